@@ -1,0 +1,1 @@
+"""The Hydra config tree, found by Hydra as pkg://semloc.conf."""

@@ -1,0 +1,6 @@
+# semloc localize dataset.path=DATASET map_dir=MAP out=RESULTS [pipeline=NAME]
+defaults:
+  - common
+  - _self_
+map_dir: ???
+out: ???                  # RESULTS folder: poses.txt, results.json

@@ -1,0 +1,4 @@
+# semloc synth preset=tiny|default seed=0 out=DIR
+preset: tiny
+seed: 0
+out: ???

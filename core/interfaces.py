@@ -1,0 +1,139 @@
+"""The abstract interface of each kind of component. Each has one or two abstract methods.
+
+Every implementation carries a `Conf` dataclass (its options, defaults and validation in
+`__post_init__`) and is constructed as `Impl(conf)`. Optional capabilities (batching, GPU, fitting on
+the database) are extra methods with defaults, never new interfaces.
+"""
+from __future__ import annotations
+
+import abc
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, ClassVar, Sequence
+
+import numpy as np
+
+from .types import Camera, Image, LabelMap, LocalFeatures, MapHandle, Matches, PoseEstimate
+
+
+@dataclass(frozen=True)
+class NoOptions:
+    """The Conf of a component without options."""
+
+
+class Component(abc.ABC):
+    """Base of all components: holds the validated `conf`."""
+
+    Conf: ClassVar[type] = NoOptions
+
+    def __init__(self, conf: Any | None = None) -> None:
+        if conf is None:
+            conf = self.Conf()
+        elif not isinstance(conf, self.Conf):
+            raise TypeError(f"{type(self).__name__} takes a {self.Conf.__name__}, got {type(conf).__name__}")
+        self.conf = conf
+
+    def __repr__(self) -> str:
+        return f"{type(self).__name__}({self.conf!r})"
+
+
+class FeatureExtractor(Component):
+    """Detects keypoints and computes local descriptors."""
+
+    @abc.abstractmethod
+    def extract(self, image: Image) -> LocalFeatures:
+        """Keypoints (N, 2) in COLMAP pixel convention, scores (N,), descriptors (N, D)."""
+
+    def extract_batch(self, images: Sequence[Image]) -> list[LocalFeatures]:
+        """Extract several images; override when the model batches."""
+        return [self.extract(im) for im in images]
+
+
+class Matcher(Component):
+    """Matches the local features of a query to those of a database image (same kind)."""
+
+    @abc.abstractmethod
+    def match(self, feats_q: LocalFeatures, feats_db: LocalFeatures) -> Matches:
+        """Index pairs (M, 2) of (query, database) keypoints and scores (M,)."""
+
+
+class GlobalDescriptor(Component):
+    """Computes one descriptor per image for retrieval."""
+
+    @abc.abstractmethod
+    def describe(self, image: Image) -> np.ndarray:
+        """(D,) float32 descriptor, L2-normalized unless the implementation says otherwise."""
+
+    def fit(self, images: Sequence[Image]) -> None:
+        """Learn what the descriptor needs from database images (codebook, PCA). Default: nothing."""
+
+
+class Retriever(GlobalDescriptor):
+    """A global descriptor with an index: `index` the database, then `query` the top k.
+
+    The default index is exact inner-product search over L2-normalized descriptors; implementations
+    with their own index (vocabulary tree, faiss) override `index` and `query`.
+    """
+
+    def index(self, names: Sequence[str], descriptors: np.ndarray) -> None:
+        descriptors = np.asarray(descriptors, dtype=np.float32)
+        if descriptors.ndim != 2 or descriptors.shape[0] != len(names):
+            raise ValueError(f"index: descriptors must be ({len(names)}, D), got {descriptors.shape}")
+        self._names = list(names)
+        self._db = descriptors
+
+    def query(self, descriptor: np.ndarray, k: int) -> list[tuple[str, float]]:
+        """The k most similar database images as (name, similarity), best first."""
+        if not hasattr(self, "_db"):
+            raise RuntimeError(f"{type(self).__name__}.query called before index(): index the database first")
+        sim = self._db @ np.asarray(descriptor, dtype=np.float32).reshape(-1)
+        order = np.argsort(-sim, kind="stable")[: max(0, int(k))]
+        return [(self._names[i], float(sim[i])) for i in order]
+
+
+class Segmenter(Component):
+    """Semantic segmentation into Cityscapes train ids."""
+
+    @abc.abstractmethod
+    def segment(self, image: Image) -> LabelMap:
+        """(H, W) uint8 train ids (255 = void) at the image's resolution."""
+
+
+class MapBuilder(Component):
+    """Builds a (dense semantic) map of a dataset's database images into a directory."""
+
+    @abc.abstractmethod
+    def build(self, dataset: Any, out_dir: Path) -> MapHandle:
+        """Write the map into `out_dir` (resumable) and return a handle to it."""
+
+
+class PoseSolver(Component):
+    """Absolute pose from 2D-3D correspondences."""
+
+    @abc.abstractmethod
+    def solve(
+        self,
+        points2d: np.ndarray,
+        points3d: np.ndarray,
+        camera: Camera,
+        weights: np.ndarray | None = None,
+    ) -> PoseEstimate | None:
+        """cam_from_world and inliers, or None when no pose is supported by the data.
+
+        Args:
+            points2d: (N, 2) pixels, COLMAP convention.
+            points3d: (N, 3) world points.
+            camera: the query's intrinsics.
+            weights: (N,) non-negative sampling weights; None = uniform.
+        """
+
+
+#: The config group of each kind and the interface its components implement.
+KINDS: dict[str, type[Component]] = {
+    "features": FeatureExtractor,
+    "matcher": Matcher,
+    "retrieval": GlobalDescriptor,
+    "segmentation": Segmenter,
+    "map": MapBuilder,
+    "solver": PoseSolver,
+}

@@ -1,0 +1,84 @@
+"""Nearest-neighbour matching of local descriptors: mutual check and Lowe's ratio test, batched in torch."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+
+from semloc.core.hookspecs import hookimpl
+from semloc.core.interfaces import Matcher
+from semloc.core.types import LocalFeatures, Matches
+
+
+@dataclass(frozen=True)
+class NNConf:
+    mutual: bool = True                # keep a pair only if each is the other's nearest neighbour
+    ratio_test: float | None = None    # Lowe's ratio on L2 distances (e.g. 0.8); None = off
+    max_distance: float | None = None  # reject pairs farther than this L2 distance; None = off
+    chunk: int = 2048                  # query rows per block (bounds memory: chunk x N_db floats)
+
+    def __post_init__(self) -> None:
+        if self.ratio_test is not None and not 0 < self.ratio_test <= 1:
+            raise ValueError(f"ratio_test must be in (0, 1], got {self.ratio_test}")
+        if self.chunk < 1:
+            raise ValueError("chunk must be >= 1")
+
+
+def nearest_neighbours(
+    q: torch.Tensor, db: torch.Tensor, chunk: int, need_second: bool
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor]:
+    """For each query row: index and squared L2 distance of its nearest db row (and the 2nd distance);
+    for each db row: index of its nearest query row. Blocks of `chunk` query rows bound the memory."""
+    db_sq = (db * db).sum(1)
+    nn_idx, nn_d, nn_d2 = [], [], []
+    col_best = torch.full((db.shape[0],), float("inf"), dtype=db.dtype)
+    col_arg = torch.zeros(db.shape[0], dtype=torch.long)
+    for start in range(0, q.shape[0], chunk):
+        qb = q[start : start + chunk]
+        d = ((qb * qb).sum(1, keepdim=True) + db_sq[None] - 2.0 * qb @ db.T).clamp_min_(0)
+        k = 2 if need_second and db.shape[0] > 1 else 1
+        vals, idx = d.topk(k, dim=1, largest=False)
+        nn_idx.append(idx[:, 0])
+        nn_d.append(vals[:, 0])
+        nn_d2.append(vals[:, 1] if k == 2 else torch.full_like(vals[:, 0], float("inf")))
+        cmin, carg = d.min(dim=0)
+        better = cmin < col_best
+        col_best = torch.where(better, cmin, col_best)
+        col_arg = torch.where(better, carg + start, col_arg)
+    return torch.cat(nn_idx), torch.cat(nn_d), torch.cat(nn_d2) if need_second else None, col_arg
+
+
+class NearestNeighborMatcher(Matcher):
+    """Mutual nearest neighbours with an optional ratio test; scores are 1 - d^2/2 (cosine for unit descriptors)."""
+
+    Conf = NNConf
+
+    def match(self, feats_q: LocalFeatures, feats_db: LocalFeatures) -> Matches:
+        if feats_q.dim != feats_db.dim and len(feats_q) and len(feats_db):
+            raise ValueError(
+                f"cannot match {feats_q.kind} ({feats_q.dim}-D) with {feats_db.kind} ({feats_db.dim}-D): "
+                "match features of the same kind"
+            )
+        if len(feats_q) == 0 or len(feats_db) == 0:
+            return Matches(np.zeros((0, 2)), np.zeros(0))
+        c = self.conf
+        with torch.no_grad():
+            q = torch.from_numpy(np.array(feats_q.descriptors))
+            db = torch.from_numpy(np.array(feats_db.descriptors))
+            idx, d1, d2, back = nearest_neighbours(q, db, c.chunk, c.ratio_test is not None)
+            keep = torch.ones_like(idx, dtype=torch.bool)
+            if c.mutual:
+                keep &= back[idx] == torch.arange(len(idx))
+            if c.ratio_test is not None:
+                keep &= d1 <= (c.ratio_test**2) * d2  # squared distances: ratio squared
+            if c.max_distance is not None:
+                keep &= d1 <= c.max_distance**2
+            qi = torch.nonzero(keep).reshape(-1)
+        pairs = np.stack([qi.numpy(), idx[qi].numpy()], axis=1)
+        return Matches(pairs, (1.0 - 0.5 * d1[qi]).numpy())
+
+
+@hookimpl
+def semloc_register_matcher(register):
+    register("nearest_neighbor", NearestNeighborMatcher)

@@ -1,0 +1,9 @@
+"""Module names of the built-in plugins. They load through the same hooks as third-party plugins,
+whether or not entry-point autoloading is on (as pytest's default plugins do)."""
+
+BUILTIN_PLUGINS: tuple[str, ...] = (
+    "semloc.plugins.features.sift",
+    "semloc.plugins.features.matchers",
+    "semloc.plugins.segmentation.label_files",
+    "semloc.plugins.solvers.baselines",
+)

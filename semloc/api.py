@@ -1,0 +1,102 @@
+"""The Python API: the same components and configs as the CLI, for notebooks and scripts.
+
+    >>> import semloc
+    >>> sift = semloc.create("features", "sift", max_keypoints=4096)
+    >>> cfg = semloc.compose("localize", ["dataset.path=data/world", "map_dir=maps/world", "out=res"])
+"""
+from __future__ import annotations
+
+import threading
+from typing import Any, Sequence
+
+from omegaconf import DictConfig
+
+from .core.interfaces import Component
+from .core.registry import Registry, load_registry
+
+_lock = threading.Lock()
+_registry: Registry | None = None
+
+#: CLI command -> name of its top config in semloc.conf.
+COMMAND_CONFIGS: dict[str, str] = {
+    "demo": "demo",
+    "synth": "synth",
+    "build-map": "build_map",
+    "localize": "localize",
+    "evaluate": "evaluate",
+    "compare": "compare",
+}
+
+
+def registry(reload: bool = False) -> Registry:
+    """The registry of built-in and (unless SEMLOC_DISABLE_PLUGIN_AUTOLOAD=1) third-party components.
+
+    Plugins load on the first call, once; `reload=True` loads them again (after installing a plugin).
+    """
+    global _registry
+    from ._builtins import BUILTIN_PLUGINS
+
+    with _lock:
+        if _registry is None or reload:
+            _registry = load_registry(BUILTIN_PLUGINS)
+        return _registry
+
+
+def create(kind: str, name: str, **options: Any) -> Component:
+    """A configured component, e.g. `create("features", "sift", max_keypoints=4096)`.
+
+    Args:
+        kind: a config group: features, matcher, retrieval, segmentation, map, solver.
+        name: a registered component name (`semloc plugins` lists them).
+        **options: options of the component's Conf; unknown keys are errors.
+    """
+    return registry().create(kind, name, options)
+
+
+def build(kind: str, node: Any) -> Component:
+    """A component from a composed config node (`{name: ..., <options>}`), e.g. `build("solver", cfg.solver)`."""
+    return registry().build(kind, node)
+
+
+def build_features(nodes: Any) -> dict[str, Component]:
+    """Feature extractors of a composed `features` group: {label: extractor}, label = the option key."""
+    out = {}
+    for label, node in nodes.items():
+        node = dict(node)
+        node.setdefault("name", label)
+        out[str(label)] = registry().build("features", node)
+    return out
+
+
+def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """The config `semloc <command> <overrides...>` would run with.
+
+    Args:
+        command: a CLI command (demo, synth, build-map, localize, evaluate, compare) or a top config name.
+        overrides: Hydra overrides, e.g. ["pipeline=hybrid", "features=[sift,r2d2]"].
+    """
+    from hydra import compose as hydra_compose
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    registry()  # plugins file their Conf nodes in the ConfigStore before composition
+    config_name = COMMAND_CONFIGS.get(command, command)
+    with _lock:
+        GlobalHydra.instance().clear()
+        with initialize_config_module(config_module="semloc.conf", version_base=None):
+            return hydra_compose(config_name=config_name, overrides=list(overrides))
+
+
+def build_components(cfg: DictConfig) -> dict[str, Any]:
+    """Every component a composed config selects: {kind: component}, `features` as {label: extractor}.
+
+    Raises the component's error when one cannot be built (unknown option, missing weight file).
+    """
+    from .core.interfaces import KINDS
+
+    out: dict[str, Any] = {}
+    for kind in KINDS:
+        if kind not in cfg or cfg[kind] is None:
+            continue
+        out[kind] = build_features(cfg[kind]) if kind == "features" else build(kind, cfg[kind])
+    return out

@@ -1,0 +1,136 @@
+"""`semloc <command> [hydra overrides]`: a thin layer that composes a config and calls the pipeline."""
+from __future__ import annotations
+
+import logging
+import sys
+from dataclasses import dataclass
+from typing import Callable, Sequence
+
+from omegaconf import DictConfig, OmegaConf
+
+from .core.errors import SemlocError
+
+logger = logging.getLogger("semloc")
+
+
+@dataclass(frozen=True)
+class Command:
+    summary: str
+    run: Callable[[DictConfig], int]
+    usage: str
+
+
+def _not_yet(issue: int, what: str) -> Callable[[DictConfig], int]:
+    def run(cfg: DictConfig) -> int:
+        raise SemlocError(f"{what} is not built yet (tracked in issue #{issue}); nothing was run")
+
+    return run
+
+
+def _lazy(module: str, func: str = "run") -> Callable[[DictConfig], int]:
+    def run(cfg: DictConfig) -> int:
+        import importlib
+
+        return getattr(importlib.import_module(module), func)(cfg)
+
+    return run
+
+
+COMMANDS: dict[str, Command] = {
+    "demo": Command(
+        "Generate the synthetic world, build its map, localize its queries and print the recall table.",
+        _not_yet(4, "`semloc demo`"),
+        "semloc demo [preset=tiny|default] [out=RESULTS] [pipeline=NAME]",
+    ),
+    "synth": Command(
+        "Write a synthetic long-term world (database, day/dusk/night/snow/fog queries, ground truth).",
+        _not_yet(3, "`semloc synth`"),
+        "semloc synth preset=tiny|default seed=0 out=DIR",
+    ),
+    "build-map": Command(
+        "Build the dense semantic map of a dataset's database images.",
+        _not_yet(4, "`semloc build-map`"),
+        "semloc build-map dataset.path=DATASET map_dir=MAP [pipeline=NAME]",
+    ),
+    "localize": Command(
+        "Localize a dataset's queries against a map; writes poses.txt and results.json.",
+        _not_yet(4, "`semloc localize`"),
+        "semloc localize dataset.path=DATASET map_dir=MAP out=RESULTS [pipeline=NAME]",
+    ),
+    "evaluate": Command(
+        "Score RESULTS/poses.txt against the dataset's ground truth; writes RESULTS/eval.json.",
+        _not_yet(4, "`semloc evaluate`"),
+        "semloc evaluate dataset.path=DATASET out=RESULTS",
+    ),
+    "compare": Command(
+        "Run several pipelines on one dataset, reusing shared stages, and print one table.",
+        _not_yet(9, "`semloc compare`"),
+        "semloc compare pipelines=[default,...] dataset.path=DATASET map_dir=MAP out=RESULTS",
+    ),
+}
+
+
+def _usage() -> str:
+    lines = ["usage: semloc <command> [--help] [--cfg] [key=value ...]", "", "commands:"]
+    lines += [f"  {name:<10} {cmd.summary}" for name, cmd in COMMANDS.items()]
+    lines += [f"  {'plugins':<10} List every registered component, its kind and the package it came from."]
+    lines += ["", "Options are Hydra overrides, e.g. `semloc localize pipeline=hybrid features=[sift,r2d2] ...`."]
+    return "\n".join(lines)
+
+
+def plugins_table() -> str:
+    from . import api
+
+    reg = api.registry()
+    rows = [(e.kind, e.name, e.source, f"{e.cls.__module__}.{e.cls.__qualname__}") for e in reg.entries()]
+    header = ("kind", "name", "package", "class")
+    widths = [max(len(r[i]) for r in rows + [header]) for i in range(4)]
+    fmt = "  ".join(f"{{:<{w}}}" for w in widths)
+    out = [fmt.format(*header), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows]
+    for err in reg.load_errors:
+        out.append(f"FAILED plugin {err.plugin} ({err.source}): {err.error}")
+    return "\n".join(out)
+
+
+def main(argv: Sequence[str] | None = None) -> int:
+    argv = list(sys.argv[1:] if argv is None else argv)
+    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    if not argv or argv[0] in ("-h", "--help", "help"):
+        print(_usage())
+        return 0 if argv else 2
+    name, rest = argv[0], argv[1:]
+    if name == "plugins":
+        print(plugins_table())
+        return 0
+    if name not in COMMANDS:
+        print(f"semloc: unknown command {name!r}\n\n{_usage()}", file=sys.stderr)
+        return 2
+    cmd = COMMANDS[name]
+    show_help = any(a in ("-h", "--help") for a in rest)
+    show_cfg = "--cfg" in rest
+    overrides = [a for a in rest if a not in ("-h", "--help", "--cfg")]
+    try:
+        from . import api
+
+        cfg = api.compose(name, overrides)
+        if show_help or show_cfg:
+            if show_help:
+                print(f"semloc {name}: {cmd.summary}\n\nusage: {cmd.usage}\n\nconfig (with the overrides given):")
+            print(OmegaConf.to_yaml(cfg))
+            return 0
+        missing = sorted(OmegaConf.missing_keys(cfg))
+        if missing:
+            raise SemlocError(f"missing required option(s): {', '.join(missing)}; usage: {cmd.usage}")
+        return int(cmd.run(cfg) or 0)
+    except SemlocError as exc:
+        print(f"semloc {name}: error: {exc}", file=sys.stderr)
+        return 2
+    except Exception as exc:  # Hydra composition errors: unknown group option, bad override syntax
+        if type(exc).__module__.startswith(("hydra", "omegaconf")):
+            print(f"semloc {name}: config error: {str(exc).strip().splitlines()[0]}", file=sys.stderr)
+            return 2
+        raise
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,74 @@
+"""Every option of every config group composes and builds through the registry."""
+from __future__ import annotations
+
+from importlib import resources
+
+import pytest
+
+import semloc
+from semloc.core.errors import MissingWeightsError
+from semloc.core.interfaces import KINDS
+
+GROUPS = ["features", "matcher", "retrieval", "segmentation", "map", "solver", "dataset", "pipeline"]
+COMMANDS = ["demo", "synth", "build-map", "localize", "evaluate", "compare"]
+
+
+def yaml_options(group: str) -> list[str]:
+    folder = resources.files("semloc.conf") / group
+    return sorted(p.name[:-5] for p in folder.iterdir() if p.name.endswith(".yaml")) if folder.is_dir() else []
+
+
+def all_options() -> list[tuple[str, str]]:
+    reg = semloc.registry()
+    out = set()
+    for group in GROUPS:
+        out.update((group, o) for o in yaml_options(group))
+        if group in KINDS:
+            out.update((group, n) for n in reg.names(group))
+    return sorted(out)
+
+
+def test_every_group_has_options():
+    groups = {g for g, _ in all_options()}
+    assert {"features", "matcher", "segmentation", "solver", "dataset", "pipeline"} <= groups
+
+
+@pytest.mark.parametrize("group,option", all_options())
+def test_option_composes_and_builds(group, option):
+    override = f"{group}=[{option}]" if group == "features" else f"{group}={option}"
+    cfg = semloc.compose("localize", [override, "dataset.path=/tmp/ds", "map_dir=/tmp/m", "out=/tmp/o"])
+    try:
+        built = semloc.build_components(cfg)
+    except MissingWeightsError as exc:  # learned components without weights must say what to set
+        assert ".weights=" in str(exc) and group in str(exc)
+        return
+    if group == "features":
+        assert option in built["features"]
+    elif group in KINDS:
+        assert type(built[group]) is semloc.registry().get(group, cfg[group].name).cls
+
+
+@pytest.mark.parametrize("command", COMMANDS)
+def test_every_command_config_composes(command):
+    cfg = semloc.compose(command)
+    assert cfg is not None
+    if command not in ("synth", "evaluate"):
+        assert "sift" in cfg.features and cfg.solver.name
+
+
+def test_features_is_a_list_group_and_options_override():
+    cfg = semloc.compose("localize", ["features=[sift,rootsift]", "features.rootsift.max_keypoints=100"])
+    assert list(cfg.features) == ["sift", "rootsift"]
+    feats = semloc.build_features(cfg.features)
+    assert feats["rootsift"].conf.max_keypoints == 100 and feats["rootsift"].conf.root
+
+
+def test_no_target_paths_in_yaml():
+    root = resources.files("semloc.conf")
+    texts = [p.read_text() for g in [root, *[root / x for x in GROUPS]] if g.is_dir() for p in g.iterdir() if p.name.endswith(".yaml")]
+    assert texts and not any("_target_" in t for t in texts)
+
+
+def test_seed_propagates_to_solver():
+    cfg = semloc.compose("localize", ["seed=7"])
+    assert semloc.build("solver", cfg.solver).conf.seed == 7

@@ -1,0 +1,26 @@
+"""Shared fixtures. Tests that need ../shared find it beside the repository and fail loudly without it."""
+from __future__ import annotations
+
+from pathlib import Path
+
+import pytest
+
+REPO = Path(__file__).resolve().parents[1]
+SHARED = REPO.parent / "shared"
+
+
+@pytest.fixture(scope="session")
+def shared() -> Path:
+    """The project's shared folder (reference vectors, small real datasets); CI lays it beside the clone."""
+    if not (SHARED / "reference").is_dir() or not (SHARED / "data").is_dir():
+        pytest.fail(f"{SHARED} is missing: tests need ../shared (reference/ and data/) beside the repository")
+    return SHARED
+
+
+@pytest.fixture
+def fresh_registry():
+    """Reload plugins after the test body changed sys.path or the environment, and again afterwards."""
+    import semloc
+
+    yield lambda: semloc.registry(reload=True)
+    semloc.registry(reload=True)

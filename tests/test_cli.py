@@ -1,0 +1,52 @@
+"""The `semloc` command: listing, help, composition errors, one-line reasons and exit codes."""
+from __future__ import annotations
+
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from semloc.cli import main
+
+REPO = Path(__file__).resolve().parents[1]
+
+
+def test_plugins_lists_builtins(capsys):
+    assert main(["plugins"]) == 0
+    rows = [l.split()[:3] for l in capsys.readouterr().out.splitlines()]
+    for kind, name in [("features", "sift"), ("features", "rootsift"), ("matcher", "nearest_neighbor"),
+                       ("solver", "poselib"), ("solver", "pycolmap"), ("segmentation", "label_files")]:
+        assert [kind, name, "semloc"] in rows
+
+
+@pytest.mark.parametrize("command", ["demo", "synth", "build-map", "localize", "evaluate", "compare"])
+def test_help_says_what_and_shows_config(command, capsys):
+    assert main([command, "--help"]) == 0
+    out = capsys.readouterr().out
+    assert out.startswith(f"semloc {command}: ") and "usage: semloc " + command in out and "config" in out
+
+
+def test_help_reflects_overrides(capsys):
+    assert main(["localize", "--help", "features=[rootsift]", "solver=pycolmap"]) == 0
+    out = capsys.readouterr().out
+    assert "rootsift:" in out and "name: pycolmap" in out
+
+
+def test_unknown_command_and_unknown_option(capsys):
+    assert main(["localise"]) == 2
+    assert "unknown command 'localise'" in capsys.readouterr().err
+    assert main(["localize", "features=[surf]", "map_dir=m", "out=o"]) == 2
+    assert "features/surf" in capsys.readouterr().err
+
+
+def test_missing_required_option_is_one_line_reason(capsys):
+    assert main(["localize", "dataset.path=x"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "map_dir, out" in err[0]
+
+
+def test_console_script_runs():
+    exe = Path(sys.executable).with_name("semloc")
+    out = subprocess.run([str(exe), "--help"], capture_output=True, text=True)
+    assert out.returncode == 0 and "plugins" in out.stdout
