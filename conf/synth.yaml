@@ -1,4 +1,6 @@
 # semloc synth preset=tiny|default seed=0 out=DIR
-preset: tiny
-seed: 0
+preset: tiny              # tiny: ~20 db + 12 queries at 320x240 (tests); default: ~120 + 60 at 640x480 (demo)
+seed: 0                   # the same seed gives identical files
 out: ???
+overwrite: false          # replace a non-empty out folder
+grid: null                # also write a picture grid of one place (db/day/dusk/night/snow/fog, depth, labels)

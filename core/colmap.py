@@ -52,3 +52,18 @@ def estimate_absolute_pose(
         return None
     mask = np.asarray(res["inlier_mask"], dtype=bool).reshape(-1)
     return pose_from_rigid3d(res["cam_from_world"]), mask, int(res.get("num_trials", 0) or 0)
+
+
+def read_reconstruction(path) -> dict[str, tuple[Camera, Pose]]:
+    """Cameras and cam_from_world of every registered image of a model folder, as pycolmap reads it.
+
+    Used to check that semloc's own model writer (core.colmap_model) produces what COLMAP reads.
+    """
+    pycolmap = _pycolmap()
+    rec = pycolmap.Reconstruction(str(path))
+    out = {}
+    for _, im in rec.images.items():
+        rigid = im.cam_from_world() if callable(im.cam_from_world) else im.cam_from_world  # method since 3.12
+        cam = rec.cameras[im.camera_id]
+        out[im.name] = (Camera(cam.model.name, cam.width, cam.height, np.asarray(cam.params)), pose_from_rigid3d(rigid))
+    return out

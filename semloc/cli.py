@@ -44,8 +44,8 @@ COMMANDS: dict[str, Command] = {
     ),
     "synth": Command(
         "Write a synthetic long-term world (database, day/dusk/night/snow/fog queries, ground truth).",
-        _not_yet(3, "`semloc synth`"),
-        "semloc synth preset=tiny|default seed=0 out=DIR",
+        _lazy("semloc.commands", "synth"),
+        "semloc synth preset=tiny|default seed=0 out=DIR [grid=PICTURE.jpg]",
     ),
     "build-map": Command(
         "Build the dense semantic map of a dataset's database images.",

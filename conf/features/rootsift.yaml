@@ -2,4 +2,4 @@
 rootsift:
   name: rootsift
   max_keypoints: 8192
-  contrast_threshold: 0.02
+  contrast_threshold: 0.01

@@ -2,4 +2,4 @@
 sift:
   name: sift
   max_keypoints: 8192
-  contrast_threshold: 0.02
+  contrast_threshold: 0.01

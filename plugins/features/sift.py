@@ -14,7 +14,7 @@ from semloc.core.types import Image, LocalFeatures
 @dataclass(frozen=True)
 class SIFTConf:
     max_keypoints: int = 8192          # strongest responses kept (0 = all)
-    contrast_threshold: float = 0.02   # OpenCV default 0.04; lower keeps the weak contrast of night images
+    contrast_threshold: float = 0.01   # OpenCV default 0.04; lower keeps the weak contrast of night images
     edge_threshold: float = 10.0       # Lowe's edge-response limit
     n_octave_layers: int = 3           # scales per octave
     sigma: float = 1.6                 # blur of the first octave

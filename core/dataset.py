@@ -1,0 +1,201 @@
+"""The benchmark dataset layout (shared/DESIGN.md, "Data on disk"): the one module that reads and writes it.
+
+    DATASET/images/<name>                     database and query images
+    DATASET/sparse/                           COLMAP model of the database images
+    DATASET/queries_with_intrinsics.txt       name MODEL W H params...
+    DATASET/queries_gt.txt                    optional: name qw qx qy qz tx ty tz (cam_from_world)
+    DATASET/conditions.txt                    optional: name condition
+    DATASET/depth/<name>.npy                  optional: float32 (H, W) z-depth in metres, 0 = unknown
+    DATASET/semantics/<name>.png              optional: uint8 Cityscapes train ids, 255 = void
+
+Ground truth of queries is only reachable through `query_ground_truth()`, which evaluation and named
+oracle plugins call; the localizer never does.
+"""
+from __future__ import annotations
+
+import logging
+import os
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Iterable, Mapping
+
+import cv2
+import numpy as np
+
+from . import colmap_model
+from .errors import DatasetError
+from .types import Camera, Image, ImageRecord, Pose
+
+logger = logging.getLogger(__name__)
+
+QUERIES = "queries_with_intrinsics.txt"
+GROUND_TRUTH = "queries_gt.txt"
+CONDITIONS = "conditions.txt"
+
+
+def _rows(path: Path) -> Iterable[tuple[int, list[str]]]:
+    for k, line in enumerate(path.read_text().splitlines(), 1):
+        line = line.strip()
+        if line and not line.startswith("#"):
+            yield k, line.split()
+
+
+def read_queries(path: Path) -> list[ImageRecord]:
+    """`name MODEL W H params...` per line (Aachen format)."""
+    out = []
+    for k, el in _rows(path):
+        if len(el) < 5:
+            raise DatasetError(f"{path}:{k}: expected `name MODEL WIDTH HEIGHT params...`, got {' '.join(el)!r}")
+        try:
+            cam = Camera(el[1], int(el[2]), int(el[3]), np.array(el[4:], float))
+        except ValueError as exc:
+            raise DatasetError(f"{path}:{k}: query {el[0]!r}: {exc}") from None
+        out.append(ImageRecord(el[0], cam))
+    return out
+
+
+def read_poses(path: Path) -> dict[str, Pose]:
+    """`name qw qx qy qz tx ty tz` per line (cam_from_world; visuallocalization.net format)."""
+    out = {}
+    for k, el in _rows(path):
+        if len(el) != 8:
+            raise DatasetError(f"{path}:{k}: expected `name qw qx qy qz tx ty tz`, got {' '.join(el)!r}")
+        try:
+            out[el[0]] = Pose(np.array(el[1:5], float), np.array(el[5:8], float))
+        except ValueError as exc:
+            raise DatasetError(f"{path}:{k}: {exc}") from None
+    return out
+
+
+def read_conditions(path: Path) -> dict[str, str]:
+    return {el[0]: el[1] for _, el in _rows(path) if len(el) >= 2}
+
+
+def _atomic_text(path: Path, lines: Iterable[str]) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_text("".join(f"{l}\n" for l in lines))
+    os.replace(tmp, path)
+
+
+def write_queries(path: Path, records: Iterable[ImageRecord]) -> None:
+    _atomic_text(path, (f"{r.name} {r.camera.model} {r.camera.width} {r.camera.height} "
+                        + " ".join(repr(float(p)) for p in r.camera.params) for r in records))
+
+
+def write_poses(path: Path, poses: Mapping[str, Pose]) -> None:
+    _atomic_text(path, (f"{name} " + " ".join(repr(float(x)) for x in (*p.qvec, *p.tvec)) for name, p in poses.items()))
+
+
+def write_conditions(path: Path, conditions: Mapping[str, str]) -> None:
+    _atomic_text(path, (f"{n} {c}" for n, c in conditions.items()))
+
+
+def per_image_path(root: Path, folder: str, name: str, suffix: str) -> Path:
+    """DATASET/<folder>/<name with suffix>, e.g. depth/db/0001.npy for images/db/0001.png."""
+    return Path(root) / folder / Path(name).with_suffix(suffix)
+
+
+def write_image(path: Path, rgb: np.ndarray, jpeg_quality: int = 95) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    params = [cv2.IMWRITE_JPEG_QUALITY, int(jpeg_quality)] if path.suffix.lower() in (".jpg", ".jpeg") else []
+    ok, buf = cv2.imencode(path.suffix, cv2.cvtColor(rgb, cv2.COLOR_RGB2BGR), params)
+    if not ok:
+        raise DatasetError(f"could not encode {path}")
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(buf.tobytes())
+    os.replace(tmp, path)
+
+
+def write_depth(path: Path, depth: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(path.name + ".tmp.npy")
+    np.save(tmp, np.asarray(depth, np.float32))
+    os.replace(tmp, path)
+
+
+def write_labels(path: Path, labels: np.ndarray) -> None:
+    path.parent.mkdir(parents=True, exist_ok=True)
+    ok, buf = cv2.imencode(".png", np.asarray(labels, np.uint8))
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.write_bytes(buf.tobytes())
+    os.replace(tmp, path)
+
+
+@dataclass
+class Dataset:
+    """A dataset in the benchmark layout, validated on open."""
+
+    root: Path
+    database: list[ImageRecord]
+    queries: list[ImageRecord]
+    conditions: dict[str, str]
+    model: colmap_model.ColmapModel
+
+    @classmethod
+    def open(cls, root: str | Path) -> "Dataset":
+        root = Path(root)
+        if not root.is_dir():
+            raise DatasetError(f"dataset folder {root} does not exist (set dataset.path=DATASET)")
+        model = colmap_model.read_model(root / "sparse")
+        conditions = read_conditions(root / CONDITIONS) if (root / CONDITIONS).exists() else {}
+        database = [
+            ImageRecord(im.name, model.cameras[im.camera_id], im.cam_from_world, conditions.get(im.name))
+            for _, im in sorted(model.images.items())
+        ]
+        if not (root / QUERIES).exists():
+            raise DatasetError(f"{root / QUERIES} is missing: list the queries as `name MODEL W H params...`")
+        queries = [ImageRecord(q.name, q.camera, None, conditions.get(q.name)) for q in read_queries(root / QUERIES)]
+        names = [r.name for r in database] + [r.name for r in queries]
+        missing = [n for n in names if not (root / "images" / n).is_file()]
+        if missing:
+            raise DatasetError(
+                f"{len(missing)} listed image(s) not found under {root / 'images'}, e.g. {missing[:3]}; "
+                "fix the image folder or the model/query list"
+            )
+        dup = {n for n in names if names.count(n) > 1} if len(set(names)) != len(names) else set()
+        if dup:
+            raise DatasetError(f"image names listed twice (database and queries must be distinct): {sorted(dup)[:3]}")
+        return cls(root, database, queries, conditions, model)
+
+    def record(self, name: str) -> ImageRecord:
+        for r in (*self.database, *self.queries):
+            if r.name == name:
+                return r
+        raise DatasetError(f"{name!r} is neither a database image nor a query of {self.root}")
+
+    def image(self, name: str, camera: Camera | None = None) -> Image:
+        """Pixels of an image as RGB uint8; checks its size against its camera."""
+        path = self.root / "images" / name
+        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        if bgr is None:
+            raise DatasetError(f"cannot read image {path}: missing or corrupt")
+        camera = camera or self.record(name).camera
+        try:
+            return Image(name, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), camera)
+        except ValueError as exc:
+            raise DatasetError(str(exc)) from None
+
+    def depth(self, name: str) -> np.ndarray | None:
+        """Ground-truth or imported z-depth (H, W) float32 of a database image; None when absent."""
+        path = per_image_path(self.root, "depth", name, ".npy")
+        if not path.exists():
+            return None
+        d = np.load(path)
+        if d.ndim != 2:
+            raise DatasetError(f"{path}: depth must be (H, W), got {d.shape}")
+        return d.astype(np.float32)
+
+    def semantics(self, name: str) -> np.ndarray | None:
+        path = per_image_path(self.root, "semantics", name, ".png")
+        if not path.exists():
+            return None
+        lab = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+        if lab is None or lab.ndim != 2:
+            raise DatasetError(f"{path}: not a single-channel label PNG")
+        return lab
+
+    def query_ground_truth(self) -> dict[str, Pose]:
+        """Ground-truth poses of the queries (for evaluation and oracle plugins only)."""
+        path = self.root / GROUND_TRUTH
+        return read_poses(path) if path.exists() else {}

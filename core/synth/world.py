@@ -1,0 +1,233 @@
+"""Presets, camera trajectories and the writer of a synthetic world in the benchmark layout."""
+from __future__ import annotations
+
+import json
+import logging
+import os
+import shutil
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from .. import colmap_model, dataset
+from ..errors import SemlocError
+from ..geometry import look_at
+from ..types import Camera, ImageRecord, Pose
+from .render import CONDITIONS, Renderer
+from .scene import Scene, Street, build_scene, dynamic_objects
+
+logger = logging.getLogger(__name__)
+
+FORMAT_VERSION = 1
+QUERY_CONDITIONS = ("day", "dusk", "night", "snow", "fog")
+
+
+@dataclass(frozen=True)
+class Preset:
+    """A world's size. Streets are ((ax, ay), (bx, by), oneway stretch or None)."""
+
+    streets: tuple
+    width: int
+    height: int
+    db_spacing: float
+    queries: dict = field(default_factory=dict)   # condition -> number of queries
+    reverse: dict = field(default_factory=dict)   # condition -> how many of them face against the database
+    db_height: float = 1.7
+    lane: float = 1.8
+
+
+PRESETS: dict[str, Preset] = {
+    "tiny": Preset(
+        streets=(((0.0, 0.0), (60.0, 0.0), (29.0, 60.0)),),
+        width=320, height=240, db_spacing=4.0,
+        queries={"day": 4, "dusk": 2, "night": 3, "snow": 1, "fog": 2}, reverse={"dusk": 1},
+    ),
+    "default": Preset(
+        streets=(((-64.0, 0.0), (64.0, 0.0), None), ((0.0, -64.0), (0.0, 64.0), (70.0, 128.0))),
+        width=640, height=480, db_spacing=3.5,
+        queries={c: 12 for c in QUERY_CONDITIONS}, reverse={c: 1 for c in QUERY_CONDITIONS},
+    ),
+}
+
+
+@dataclass(frozen=True)
+class Shot:
+    name: str
+    pose: Pose
+    street: int
+    s: float
+    direction: int          # +1 along the street, -1 against
+    condition: str
+    reverse: bool = False
+
+
+def db_camera(p: Preset) -> Camera:
+    f = 0.78 * p.width
+    return Camera("PINHOLE", p.width, p.height, [f, f, p.width / 2, p.height / 2])
+
+
+def query_camera(p: Preset) -> Camera:
+    return Camera("SIMPLE_PINHOLE", p.width, p.height, [0.85 * p.width, p.width / 2, p.height / 2])
+
+
+def camera_pose(center: np.ndarray, yaw: float, pitch: float = 0.0, roll: float = 0.0) -> Pose:
+    forward = np.array([np.cos(yaw) * np.cos(pitch), np.sin(yaw) * np.cos(pitch), np.sin(pitch)])
+    R = look_at(center, center + forward)
+    c, s = np.cos(roll), np.sin(roll)
+    R = np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]]) @ R
+    return Pose.from_Rt(R, -R @ center)
+
+
+def _oneway(street: Street, s: float) -> bool:
+    return street.oneway is not None and street.oneway[0] <= s <= street.oneway[1]
+
+
+def database_shots(streets: list[Street], p: Preset) -> list[Shot]:
+    """Regular spacing along every street, both directions (one only on a street's one-way stretch)."""
+    shots = []
+    for k, st in enumerate(streets):
+        heading = np.arctan2(st.direction[1], st.direction[0])
+        for s in np.arange(6.0, st.length - 5.9, p.db_spacing):
+            for direction in (1, -1):
+                if direction < 0 and _oneway(st, s):
+                    continue
+                center = np.r_[st.point(s, -direction * p.lane), p.db_height]
+                pose = camera_pose(center, heading + (0 if direction > 0 else np.pi), np.radians(-3.0))
+                shots.append(Shot(f"db/{len(shots):04d}.jpg", pose, k, float(s), direction, "db"))
+    return shots
+
+
+def query_shots(streets: list[Street], p: Preset, rng: np.random.Generator) -> list[Shot]:
+    """Offset from the database: lateral and height shifts, yaw up to 30 degrees, small pitch and roll.
+    `reverse` queries face against every database image nearby (on a one-way stretch)."""
+    shots = []
+    oneway = [(k, st) for k, st in enumerate(streets) if st.oneway is not None]
+    for cond in QUERY_CONDITIONS:
+        n, n_rev = p.queries.get(cond, 0), p.reverse.get(cond, 0)
+        for i in range(n):
+            reverse = i >= n - n_rev and bool(oneway)
+            if reverse:
+                k, st = oneway[int(rng.integers(len(oneway)))]
+                # 15 m inside the stretch: no database image facing the query's way within 15 m
+                hi = st.length - 8.0 if st.oneway[1] >= st.length - 6.0 else st.oneway[1] - 15.0
+                s = float(rng.uniform(st.oneway[0] + 15.0, hi))
+                direction = -1
+            else:
+                k = int(rng.integers(len(streets)))
+                st = streets[k]
+                s = float(rng.uniform(8.0, st.length - 8.0))
+                direction = 1 if _oneway(st, s) else int(rng.choice([-1, 1]))
+            heading = np.arctan2(st.direction[1], st.direction[0]) + (0 if direction > 0 else np.pi)
+            lateral = -direction * p.lane + float(rng.uniform(-1.2, 1.2))
+            center = np.r_[st.point(s, lateral), p.db_height + float(rng.uniform(-0.3, 0.3))]
+            yaw = heading + np.radians(float(rng.uniform(-30, 30)))
+            pose = camera_pose(center, yaw, np.radians(float(rng.uniform(-6, 3))), np.radians(float(rng.uniform(-3, 3))))
+            shots.append(Shot(f"query/{cond}/{i:04d}.jpg", pose, k, s, direction, cond, reverse))
+    return shots
+
+
+def nearest_db(query: Shot, db: list[Shot]) -> str:
+    """The database image closest in position among those facing within 60 degrees of the query."""
+    zq = query.pose.R[2]
+    best, best_d = "", np.inf
+    for d in db:
+        if d.pose.R[2] @ zq < 0.5:
+            continue
+        dist = np.linalg.norm(d.pose.center - query.pose.center)
+        if dist < best_d:
+            best, best_d = d.name, dist
+    return best
+
+
+@dataclass
+class World:
+    """A generated (not yet written) world: scene, shots, and per-session renderers on demand."""
+
+    preset: Preset
+    seed: int
+    scene: Scene
+    db: list[Shot]
+    queries: list[Shot]
+
+    def renderer(self, session: str, also_avoid: np.ndarray | None = None) -> Renderer:
+        """`db` or a query condition: that session's trees and dynamic objects (kept away from the
+        session's cameras and from `also_avoid` (N, 3) centres)."""
+        cond = CONDITIONS[session]
+        shots = self.db if session == "db" else [q for q in self.queries if q.condition == session]
+        rng = np.random.default_rng([self.seed, 7, list(CONDITIONS).index(session)])
+        centers = np.array([s.pose.center for s in shots]).reshape(-1, 3)
+        if also_avoid is not None:
+            centers = np.concatenate([centers, np.asarray(also_avoid, float).reshape(-1, 3)])
+        density = 0.6 if session == "night" else 1.0
+        return Renderer(self.scene, cond.trees, dynamic_objects(self.scene, rng, centers, density))
+
+
+def make_world(preset: str, seed: int) -> World:
+    if preset not in PRESETS:
+        raise SemlocError(f"unknown synthetic preset {preset!r}; presets are {sorted(PRESETS)}")
+    p = PRESETS[preset]
+    rng = np.random.default_rng([seed, 1])
+    streets = [Street(np.array(a, float), np.array(b, float), oneway=ow) for a, b, ow in p.streets]
+    scene = build_scene(streets, rng)
+    db = database_shots(streets, p)
+    queries = query_shots(streets, p, np.random.default_rng([seed, 2]))
+    return World(p, seed, scene, db, queries)
+
+
+def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False, progress: bool = True) -> Path:
+    """Generate a world and write it in the benchmark layout to `out` (written to a temporary folder
+    first, then renamed, so an interrupted run leaves no half-written dataset)."""
+    out = Path(out)
+    if out.exists() and any(out.iterdir()) and not overwrite:
+        raise SemlocError(f"{out} exists and is not empty; choose another out= or pass overwrite=true")
+    t0 = time.time()
+    world = make_world(preset, seed)
+    p = world.preset
+    tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
+    shutil.rmtree(tmp, ignore_errors=True)
+    tmp.mkdir(parents=True)
+    dbcam, qcam = db_camera(p), query_camera(p)
+    total = len(world.db) + len(world.queries)
+    bar = tqdm(total=total, desc=f"synth {preset}", unit="img", disable=not progress)
+    for session in ("db", *QUERY_CONDITIONS):
+        shots = world.db if session == "db" else [q for q in world.queries if q.condition == session]
+        if not shots:
+            continue
+        renderer = world.renderer(session)
+        cond = CONDITIONS[session]
+        cam = dbcam if session == "db" else qcam
+        for shot in shots:
+            rgb, depth, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name))
+            dataset.write_image(tmp / "images" / shot.name, rgb, cond.jpeg_quality)
+            dataset.write_labels(dataset.per_image_path(tmp, "semantics", shot.name, ".png"), labels)
+            if session == "db":
+                dataset.write_depth(dataset.per_image_path(tmp, "depth", shot.name, ".npy"), depth)
+            bar.update()
+    bar.close()
+    model = colmap_model.ColmapModel(
+        {1: dbcam}, {i + 1: colmap_model.ColmapImage(s.name, 1, s.pose) for i, s in enumerate(world.db)}
+    )
+    colmap_model.write_text(model, tmp / "sparse")
+    dataset.write_queries(tmp / dataset.QUERIES, [ImageRecord(q.name, qcam) for q in world.queries])
+    dataset.write_poses(tmp / dataset.GROUND_TRUTH, {q.name: q.pose for q in world.queries})
+    dataset.write_conditions(tmp / dataset.CONDITIONS, {q.name: q.condition for q in world.queries})
+    meta = {
+        "generator": "semloc.core.synth", "format_version": FORMAT_VERSION, "preset": preset, "seed": seed,
+        "queries": {q.name: {"condition": q.condition, "reverse": q.reverse, "street": q.street, "s": q.s,
+                             "nearest_db": nearest_db(q, world.db)} for q in world.queries},
+    }
+    (tmp / "synthetic.json").write_text(json.dumps(meta, indent=1))
+    if out.exists():
+        shutil.rmtree(out)
+    out.parent.mkdir(parents=True, exist_ok=True)
+    os.replace(tmp, out)
+    logger.info("wrote %s world (%d database, %d queries) to %s in %.1f s", preset, len(world.db), len(world.queries), out,
+                time.time() - t0)
+    return out
+
+
+def _image_seed(seed: int, name: str) -> int:
+    return int(np.random.SeedSequence([seed, *name.encode()]).generate_state(1)[0])

@@ -1,0 +1,167 @@
+"""The synthetic world: layout, ground-truth consistency, determinism and real difficulty (tiny preset)."""
+from __future__ import annotations
+
+import hashlib
+import json
+
+import numpy as np
+import pytest
+
+import semloc
+from semloc.core import colmap
+from semloc.core.dataset import Dataset
+from semloc.core.errors import SemlocError
+from semloc.core.labels import DEFAULT_DYNAMIC, ids_of
+from semloc.core.synth.render import CONDITIONS
+from semloc.core.synth.world import PRESETS, db_camera, make_world, nearest_db, query_camera, write_world
+from semloc.core.types import Image
+
+
+@pytest.fixture(scope="module")
+def tiny(tmp_path_factory):
+    return write_world("tiny", 0, tmp_path_factory.mktemp("w") / "tiny", progress=False)
+
+
+def tree_digest(root) -> dict[str, str]:
+    return {str(p.relative_to(root)): hashlib.sha256(p.read_bytes()).hexdigest() for p in sorted(root.rglob("*")) if p.is_file()}
+
+
+def test_layout_is_read_by_the_dataset_loader(tiny):
+    ds = Dataset.open(tiny)
+    assert len(ds.database) == 19 and len(ds.queries) == 12
+    counts = {c: sum(1 for q in ds.queries if q.condition == c) for c in ("day", "dusk", "night", "snow", "fog")}
+    assert counts == PRESETS["tiny"].queries
+    assert set(ds.query_ground_truth()) == {q.name for q in ds.queries}
+    for rec in ds.database:
+        assert rec.name.startswith("db/") and rec.cam_from_world is not None
+        depth, labels = ds.depth(rec.name), ds.semantics(rec.name)
+        assert depth.shape == labels.shape == (240, 320) and depth.dtype == np.float32
+        assert np.all(depth[labels == ids_of(["sky"])[0]] == 0) and depth.max() > 10
+    q = ds.queries[0]
+    assert ds.image(q.name).pixels.shape == (240, 320, 3) and ds.depth(q.name) is None  # no query depth
+    assert ds.semantics(q.name) is not None
+
+
+def test_colmap_model_reads_back_with_pycolmap_exactly(tiny):
+    ds = Dataset.open(tiny)
+    read = colmap.read_reconstruction(tiny / "sparse")
+    assert set(read) == {r.name for r in ds.database}
+    for rec in ds.database:
+        cam, pose = read[rec.name]
+        assert cam.model == rec.camera.model and np.array_equal(cam.params, rec.camera.params)
+        assert (cam.width, cam.height) == (rec.camera.width, rec.camera.height)
+        # pycolmap re-normalizes the quaternion: equal to the last bits of a double
+        assert np.allclose(pose.matrix, rec.cam_from_world.matrix, rtol=0, atol=1e-12)
+
+
+def test_same_seed_identical_files_other_seed_other_world(tiny, tmp_path):
+    again = write_world("tiny", 0, tmp_path / "again", progress=False)
+    assert tree_digest(again) == tree_digest(tiny)
+    other = write_world("tiny", 1, tmp_path / "other", progress=False)
+    a, b = tree_digest(tiny), tree_digest(other)
+    assert set(a) == set(b)
+    images = [k for k in a if k.startswith("images/")]
+    assert sum(a[k] != b[k] for k in images) == len(images)
+
+
+def _covisible_pairs(ds: Dataset):
+    """Consecutive database images of the same driving direction, 4 m apart: they overlap a lot."""
+    recs = ds.database
+    for a, b in zip(recs, recs[1:]):
+        za, zb = a.cam_from_world.R[2], b.cam_from_world.R[2]
+        if za @ zb > 0.99 and np.linalg.norm(a.cam_from_world.center - b.cam_from_world.center) < 9:
+            yield a, b
+
+
+def test_ground_truth_depth_and_labels_are_self_consistent(tiny):
+    """Depth of view A lifted with its pose and projected into B agrees with B's depth (1%) on >= 95% of
+    co-visible pixels, and labels agree on >= 95% of static ones. Co-visible: lands in B, not occluded."""
+    ds = Dataset.open(tiny)
+    dynamic = ids_of(list(DEFAULT_DYNAMIC))
+    pairs = list(_covisible_pairs(ds))
+    assert len(pairs) >= 5
+    for a, b in pairs:
+        da, db_ = ds.depth(a.name), ds.depth(b.name)
+        la, lb = ds.semantics(a.name), ds.semantics(b.name)
+        v, u = np.nonzero(da > 0)
+        xy = a.camera.pixel_rays(np.stack([u + 0.5, v + 0.5], 1))
+        pts = np.concatenate([xy, np.ones((len(xy), 1))], 1) * da[v, u][:, None]
+        world = a.cam_from_world.inverse().transform(pts)
+        cam_b = b.cam_from_world.transform(world)
+        front = cam_b[:, 2] > 0.1
+        uv = b.camera.project(cam_b[front]) - 0.5  # to array indices
+        z = cam_b[front, 2]
+        ui, vi = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+        inside = (ui >= 0) & (vi >= 0) & (ui < b.camera.width - 1) & (vi < b.camera.height - 1)
+        ui, vi, fu, fv, z = ui[inside], vi[inside], (uv[inside, 0] - ui[inside]), (uv[inside, 1] - vi[inside]), z[inside]
+        quad = np.stack([db_[vi, ui], db_[vi, ui + 1], db_[vi + 1, ui], db_[vi + 1, ui + 1]], 1)
+        smooth = (quad.min(1) > 0) & (quad.max(1) < 1.02 * quad.min(1))
+        interp = (quad[:, 0] * (1 - fu) * (1 - fv) + quad[:, 1] * fu * (1 - fv) + quad[:, 2] * (1 - fu) * fv + quad[:, 3] * fu * fv)
+        visible = smooth & (z <= interp * 1.05)
+        agree = np.abs(z[visible] - interp[visible]) <= 0.01 * interp[visible]
+        assert visible.sum() > 5000 and agree.mean() >= 0.95, (a.name, b.name, visible.sum(), agree.mean())
+        src = la[v, u][front][inside][visible]
+        dst = lb[np.rint(uv[inside, 1][visible]).astype(int).clip(0, b.camera.height - 1),
+                 np.rint(uv[inside, 0][visible]).astype(int).clip(0, b.camera.width - 1)]
+        static = ~np.isin(src, dynamic)
+        assert (src[static] == dst[static]).mean() >= 0.95, (a.name, b.name)
+
+
+def test_night_is_hard_for_sift_while_geometry_stays():
+    """The tiny preset's (non-reverse) query poses rendered under day, dusk and night, each matched to its
+    nearest database image: mean SIFT mutual-NN + ratio 0.8 matches rank day > dusk > night, night < day / 2.
+    The same poses are used for every condition so that only the condition differs."""
+    w = make_world("tiny", 0)
+    sift = semloc.create("features", "sift", max_keypoints=4096)
+    nn = semloc.create("matcher", "nearest_neighbor", ratio_test=0.8)
+    qcam, dcam = query_camera(w.preset), db_camera(w.preset)
+    db = {s.name: s for s in w.db}
+    dbr = w.renderer("db")
+    queries = [q for q in w.queries if not q.reverse]
+    db_feats = {}
+    means, depth_ref = {}, None
+    centers = np.array([q.pose.center for q in queries])
+    for cond in ("day", "dusk", "night"):
+        r = w.renderer(cond, also_avoid=centers)  # no dynamic object against any of these cameras
+        counts = []
+        for q in queries:
+            name = nearest_db(q, w.db)
+            if name not in db_feats:
+                db_feats[name] = sift.extract(Image(name, dbr.render(dcam, db[name].pose, CONDITIONS["db"], 0)[0]))
+            rgb, depth, labels = r.render(qcam, q.pose, CONDITIONS[cond], 1)
+            counts.append(len(nn.match(sift.extract(Image(q.name, rgb)), db_feats[name])))
+            if q is queries[0]:
+                static = (depth > 0) & ~np.isin(labels, ids_of(list(DEFAULT_DYNAMIC)))
+                if depth_ref is None:
+                    depth_ref, static_ref = depth, static
+                both = static & static_ref
+                assert np.mean(np.abs(depth[both] - depth_ref[both]) < 1e-3) > 0.99  # same static geometry
+        means[cond] = float(np.mean(counts))
+    print("mean SIFT matches per query-to-nearest-db pair:", {k: round(v, 1) for k, v in means.items()})
+    assert means["day"] > means["dusk"] > means["night"]
+    assert means["night"] < 0.5 * means["day"]
+
+
+def test_presets_sizes_and_reverse_queries():
+    for name, (lo, hi, nq) in {"tiny": (18, 22, 12), "default": (110, 130, 60)}.items():
+        w = make_world(name, 0)
+        assert lo <= len(w.db) <= hi and len(w.queries) == nq, (name, len(w.db), len(w.queries))
+        rev = [q for q in w.queries if q.reverse]
+        assert rev
+        for q in rev:  # no database image nearby looks the same way
+            z = q.pose.R[2]
+            near = [d for d in w.db if np.linalg.norm(d.pose.center - q.pose.center) < 15]
+            assert near and all(d.pose.R[2] @ z < 0.0 for d in near)
+        others = [q for q in w.queries if not q.reverse]
+        yaw_offsets = [np.degrees(np.arccos(np.clip(q.pose.R[2] @ next(d for d in w.db if d.name == nearest_db(q, w.db)).pose.R[2], -1, 1)))
+                       for q in others]
+        assert max(yaw_offsets) < 45 and np.mean(yaw_offsets) > 5
+
+
+def test_refuses_to_overwrite_and_unknown_preset(tiny, tmp_path):
+    with pytest.raises(SemlocError, match="not empty"):
+        write_world("tiny", 0, tiny, progress=False)
+    with pytest.raises(SemlocError, match="unknown synthetic preset 'huge'"):
+        write_world("huge", 0, tmp_path / "x", progress=False)
+    meta = json.loads((tiny / "synthetic.json").read_text())
+    assert meta["preset"] == "tiny" and sum(v["reverse"] for v in meta["queries"].values()) == 1
