@@ -1,13 +1,26 @@
 # What every command that localizes shares. The defaults list reads as the method's table of contents.
 defaults:
   - dataset: benchmark
-  - features: [sift]
-  - matcher: mutual_nn_ratio
+  - features: [sift]              # a list: features=[sift,r2d2] is the paper's hybrid
+  - matcher: mutual_nn            # default matcher; each feature may override options under `matcher:`
+  - retrieval: densevlad
   - segmentation: label_files
-  - solver: poselib
+  - map: depth
+  - solver: weighted_ransac       # the final pose
+  - solver@temp_solver: poselib   # the temporary pose per retrieved image (for its semantic score)
   - pipeline: default
   - _self_
 
 seed: 0                   # every random choice (RANSAC, codebooks) derives from it
+semantic: true            # false = the paper's "without semantic" ablation (uniform RANSAC sampling)
 device: cpu               # cpu | cuda | auto, for the learned components
 num_threads: null         # torch threads; null = torch's default
+
+localize:
+  top_k: 20                       # retrieved database images per query (paper: 20 day)
+  top_k_by_condition: {night: 30} # per-condition k where conditions.txt names the query's condition
+  min_matches: 12                 # 2D-3D matches a retrieved image needs for its temporary pose
+  depth_tolerance: 0.03           # relative depth agreement for bilinear lookup (else nearest pixel)
+  distance_margin: 0.0            # widen eq. (1): d_min (1 - m) < |C_Q - X| < d_max (1 + m)
+  cone_margin_deg: 0.0            # widen eq. (2) by this many degrees
+  max_queries: null               # localize only the first N queries (quick looks)

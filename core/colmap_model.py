@@ -232,3 +232,28 @@ def read_model(folder: Path) -> ColmapModel:
     if (folder / "cameras.txt").exists() and (folder / "images.txt").exists():
         return read_text(folder)
     raise DatasetError(f"no COLMAP model in {folder}: expected cameras/images .bin or .txt files")
+
+
+# -- dense workspace arrays (stereo/depth_maps/*.bin, stereo/normal_maps/*.bin) --------------------------
+def read_array(path: Path) -> np.ndarray:
+    """A COLMAP dense array: ASCII header `width&height&channels&`, then float32 in column-major order.
+    Returns (H, W) for one channel, else (H, W, C)."""
+    data = Path(path).read_bytes()
+    parts, pos = [], 0
+    for _ in range(3):
+        end = data.index(b"&", pos)
+        parts.append(int(data[pos:end]))
+        pos = end + 1
+    w, h, c = parts
+    arr = np.frombuffer(data, "<f4", count=w * h * c, offset=pos).reshape((w, h, c), order="F")
+    arr = np.transpose(arr, (1, 0, 2))
+    return np.ascontiguousarray(arr[..., 0] if c == 1 else arr)
+
+
+def write_array(path: Path, arr: np.ndarray) -> None:
+    arr = np.asarray(arr, "<f4")
+    if arr.ndim == 2:
+        arr = arr[..., None]
+    h, w, c = arr.shape
+    body = np.transpose(arr, (1, 0, 2)).reshape(-1, order="F").tobytes()
+    _atomic_write(Path(path), f"{w}&{h}&{c}&".encode() + body)

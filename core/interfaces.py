@@ -67,6 +67,13 @@ class GlobalDescriptor(Component):
     def fit(self, images: Sequence[Image]) -> None:
         """Learn what the descriptor needs from database images (codebook, PCA). Default: nothing."""
 
+    def state(self) -> dict[str, np.ndarray]:
+        """Arrays learned by `fit`, saved in the map. Default: none."""
+        return {}
+
+    def load_state(self, state: dict[str, np.ndarray]) -> None:
+        """Restore what `state` returned."""
+
 
 class Retriever(GlobalDescriptor):
     """A global descriptor with an index: `index` the database, then `query` the top k.

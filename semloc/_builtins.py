@@ -6,4 +6,7 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "semloc.plugins.features.matchers",
     "semloc.plugins.segmentation.label_files",
     "semloc.plugins.solvers.baselines",
+    "semloc.plugins.solvers.weighted_ransac",
+    "semloc.plugins.retrieval.densevlad",
+    "semloc.plugins.mapping.depth_map",
 )

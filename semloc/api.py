@@ -63,6 +63,7 @@ def build_features(nodes: Any) -> dict[str, Component]:
     out = {}
     for label, node in nodes.items():
         node = dict(node)
+        node.pop("matcher", None)  # this kind's matcher options (see `components`)
         node.setdefault("name", label)
         out[str(label)] = registry().build("features", node)
     return out
@@ -99,4 +100,29 @@ def build_components(cfg: DictConfig) -> dict[str, Any]:
         if kind not in cfg or cfg[kind] is None:
             continue
         out[kind] = build_features(cfg[kind]) if kind == "features" else build(kind, cfg[kind])
+    if "temp_solver" in cfg:
+        out["temp_solver"] = build("solver", cfg.temp_solver)
     return out
+
+
+def components(cfg: DictConfig):
+    """The pipeline's components (core.pipeline.Components) for a composed build-map/localize config."""
+    from omegaconf import OmegaConf
+
+    from .core.pipeline import Components
+
+    feats = build_features(cfg.features)
+    matchers = {}
+    for label, node in cfg.features.items():
+        options = OmegaConf.to_container(cfg.matcher, resolve=True)
+        options.update(OmegaConf.to_container(node, resolve=True).get("matcher") or {})
+        matchers[str(label)] = registry().build("matcher", options)
+    return Components(
+        features=feats,
+        matchers=matchers,
+        retrieval=build("retrieval", cfg.retrieval),
+        segmentation=build("segmentation", cfg.segmentation),
+        map=build("map", cfg.map),
+        solver=build("solver", cfg.solver),
+        temp_solver=build("solver", cfg.temp_solver),
+    )

@@ -39,7 +39,7 @@ def _lazy(module: str, func: str = "run") -> Callable[[DictConfig], int]:
 COMMANDS: dict[str, Command] = {
     "demo": Command(
         "Generate the synthetic world, build its map, localize its queries and print the recall table.",
-        _not_yet(4, "`semloc demo`"),
+        _lazy("semloc.commands", "demo"),
         "semloc demo [preset=tiny|default] [out=RESULTS] [pipeline=NAME]",
     ),
     "synth": Command(
@@ -49,17 +49,17 @@ COMMANDS: dict[str, Command] = {
     ),
     "build-map": Command(
         "Build the dense semantic map of a dataset's database images.",
-        _not_yet(4, "`semloc build-map`"),
+        _lazy("semloc.commands", "build_map"),
         "semloc build-map dataset.path=DATASET map_dir=MAP [pipeline=NAME]",
     ),
     "localize": Command(
         "Localize a dataset's queries against a map; writes poses.txt and results.json.",
-        _not_yet(4, "`semloc localize`"),
+        _lazy("semloc.commands", "localize"),
         "semloc localize dataset.path=DATASET map_dir=MAP out=RESULTS [pipeline=NAME]",
     ),
     "evaluate": Command(
         "Score RESULTS/poses.txt against the dataset's ground truth; writes RESULTS/eval.json.",
-        _not_yet(4, "`semloc evaluate`"),
+        _lazy("semloc.commands", "evaluate"),
         "semloc evaluate dataset.path=DATASET out=RESULTS",
     ),
     "compare": Command(

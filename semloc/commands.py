@@ -17,3 +17,102 @@ def synth(cfg: DictConfig) -> int:
         logger.info("picture grid written to %s", cfg.grid)
     print(f"synthetic {cfg.preset} world (seed {cfg.seed}) written to {out}")
     return 0
+
+
+def _meta(cfg: DictConfig, semantic: bool) -> dict:
+    from omegaconf import OmegaConf
+
+    return {
+        "method": OmegaConf.to_container(cfg.method, resolve=True),
+        "semantic": semantic,
+        "segmentation": cfg.segmentation.name,
+        "oracle_segmentation": bool(cfg.segmentation.get("oracle", False)),
+        "config": OmegaConf.to_container(cfg, resolve=True),
+    }
+
+
+def build_map(cfg: DictConfig) -> int:
+    from . import api
+    from .core import pipeline
+
+    md = pipeline.build_map(cfg, api.components(cfg))
+    print(f"map built in {md.path}")
+    return 0
+
+
+def localize(cfg: DictConfig) -> int:
+    from . import api
+    from .core import pipeline
+
+    res = pipeline.Localizer(cfg, api.components(cfg)).run({"run": bool(cfg.semantic)})["run"]
+    pipeline.write_results(cfg.out, res, _meta(cfg, bool(cfg.semantic)))
+    print(f"localized {sum(r.localized for r in res)}/{len(res)} queries; poses in {cfg.out}/poses.txt")
+    return 0
+
+
+def evaluate_results(dataset_path, out) -> dict:
+    import json
+    import os
+    from pathlib import Path
+
+    from .core import dataset, evaluation
+    from .core.errors import SemlocError
+
+    ds = dataset.Dataset.open(dataset_path)
+    gt = ds.query_ground_truth()
+    if not gt:
+        raise SemlocError(f"{ds.root / dataset.GROUND_TRUTH} is missing: evaluation needs ground-truth query poses")
+    poses_path = Path(out) / "poses.txt"
+    if not poses_path.exists():
+        raise SemlocError(f"{poses_path} is missing; run `semloc localize ... out={out}` first")
+    result = evaluation.evaluate(dataset.read_poses(poses_path), gt, {q.name: q.condition or "all" for q in ds.queries})
+    tmp = Path(out) / "eval.json.tmp"
+    tmp.write_text(json.dumps(result, indent=1))
+    os.replace(tmp, Path(out) / "eval.json")
+    return result
+
+
+def evaluate(cfg: DictConfig) -> int:
+    from .core import evaluation
+
+    result = evaluate_results(cfg.dataset.path, cfg.out)
+    for name in ("benchmark", "aachen_night"):
+        print(evaluation.format_table(result, name, f"recall ({name} thresholds), {cfg.out}"))
+    return 0
+
+
+def demo(cfg: DictConfig) -> int:
+    """Synthetic world -> map -> localize (with and without semantics) -> evaluate -> tables."""
+    import time
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    from . import api
+    from .core import evaluation, pipeline
+    from .core.synth import world
+
+    root = Path(cfg.out)
+    data = root / f"world_{cfg.preset}_seed{cfg.seed}"
+    times = {}
+    t = time.time()
+    if not (data / "synthetic.json").exists():
+        world.write_world(cfg.preset, int(cfg.seed), data, overwrite=True)
+    times["world"] = time.time() - t
+    cfg = cfg.copy()
+    OmegaConf.update(cfg, "dataset.path", str(data))
+    OmegaConf.update(cfg, "map_dir", str(root / "map"), force_add=True)
+    comps = api.components(cfg)
+    t = time.time()
+    pipeline.build_map(cfg, comps)
+    times["map"] = time.time() - t
+    t = time.time()
+    runs = pipeline.Localizer(cfg, comps).run({"semantic": True, "no_semantic": False})
+    times["localize (both variants)"] = time.time() - t
+    for variant, res in runs.items():
+        pipeline.write_results(root / variant, res, _meta(cfg, variant == "semantic"))
+        result = evaluate_results(data, root / variant)
+        print(evaluation.format_table(result, "benchmark", f"\n{cfg.method.name} pipeline, {variant.replace('_', ' ')} "
+                                      f"(segmentation: {cfg.segmentation.name}{', oracle' if cfg.segmentation.get('oracle') else ''})"))
+    print("\ntime: " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + f"; results in {root}")
+    return 0

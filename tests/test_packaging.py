@@ -22,7 +22,7 @@ for bad in ("core", "plugins", "conf"):
         sys.exit(f"top-level {bad!r} is importable")
 import semloc, semloc.core.types, semloc.plugins.features.sift, semloc.conf
 cfg = semloc.compose("localize", ["features=[sift]"])
-assert cfg.features.sift.max_keypoints == 8192 and cfg.solver.name == "poselib"
+assert cfg.features.sift.max_keypoints == 4096 and cfg.solver.name == "weighted_ransac"
 print(semloc.__file__)
 print(semloc.core.__file__)
 """

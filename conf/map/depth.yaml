@@ -1,0 +1,8 @@
+# The dense semantic map from per-image depth maps (DATASET/depth/, or a COLMAP dense workspace).
+name: depth
+depth_source: dataset
+depth_dtype: float16
+stride: 4
+voxel_size: 0.25
+depth_tolerance: 0.02
+min_cone_deg: 5.0

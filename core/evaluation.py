@@ -1,0 +1,74 @@
+"""Evaluation as in the Long-Term Visual Localization benchmark: recall at (position, rotation) thresholds
+per condition, plus median errors. Queries without a pose count as failures."""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .types import Pose
+
+#: Threshold sets (metres, degrees). Aachen day and RobotCar/CMU use the benchmark's standard set.
+THRESHOLDS: dict[str, tuple[tuple[float, float], ...]] = {
+    "benchmark": ((0.25, 2.0), (0.5, 5.0), (5.0, 10.0)),
+    "aachen_day": ((0.25, 2.0), (0.5, 5.0), (5.0, 10.0)),
+    "aachen_night": ((0.5, 2.0), (1.0, 5.0), (5.0, 10.0)),
+    "robotcar": ((0.25, 2.0), (0.5, 5.0), (5.0, 10.0)),
+}
+
+
+@dataclass(frozen=True)
+class QueryError:
+    name: str
+    condition: str
+    position: float   # metres (inf when not localized)
+    rotation: float   # degrees (inf when not localized)
+
+
+def pose_errors(estimates: dict[str, Pose], ground_truth: dict[str, Pose], conditions: dict[str, str]) -> list[QueryError]:
+    out = []
+    for name, gt in sorted(ground_truth.items()):
+        est = estimates.get(name)
+        dp, dr = est.errors_to(gt) if est is not None else (np.inf, np.inf)
+        out.append(QueryError(name, conditions.get(name, "all"), dp, dr))
+    return out
+
+
+def recall(errors: list[QueryError], thresholds: tuple[tuple[float, float], ...]) -> list[float]:
+    if not errors:
+        return [0.0] * len(thresholds)
+    return [float(np.mean([e.position <= t and e.rotation <= r for e in errors])) for t, r in thresholds]
+
+
+def evaluate(estimates: dict[str, Pose], ground_truth: dict[str, Pose], conditions: dict[str, str]) -> dict:
+    """{condition: {num_queries, localized, recall: {set: [r1, r2, r3]}, median_position, median_rotation}};
+    condition `all` pools every query."""
+    errors = pose_errors(estimates, ground_truth, conditions)
+    groups: dict[str, list[QueryError]] = {"all": errors}
+    for e in errors:
+        groups.setdefault(e.condition, []).append(e)
+    table = {}
+    for cond, errs in groups.items():
+        pos = np.array([e.position for e in errs])
+        rot = np.array([e.rotation for e in errs])
+        table[cond] = {
+            "num_queries": len(errs),
+            "localized": int(np.isfinite(pos).sum()),
+            "recall": {name: recall(errs, th) for name, th in THRESHOLDS.items()},
+            "median_position": float(np.median(pos)) if len(pos) else float("nan"),
+            "median_rotation": float(np.median(rot)) if len(rot) else float("nan"),
+        }
+    return {"thresholds": {k: [list(t) for t in v] for k, v in THRESHOLDS.items()}, "conditions": table,
+            "errors": {e.name: [e.position, e.rotation] for e in errors}}
+
+
+def format_table(result: dict, threshold_set: str = "benchmark", title: str = "") -> str:
+    """Recall table (percent) per condition, in the benchmark's style."""
+    th = THRESHOLDS[threshold_set]
+    head = " / ".join(f"{t:g}m,{r:g}°" for t, r in th)
+    rows = [title] if title else []
+    rows.append(f"{'condition':<10} {'queries':>7}  {head:<28} {'med. pos':>9} {'med. rot':>9}")
+    for cond, v in result["conditions"].items():
+        rec = " / ".join(f"{100 * x:5.1f}" for x in v["recall"][threshold_set])
+        rows.append(f"{cond:<10} {v['num_queries']:>7}  {rec:<28} {v['median_position']:>8.3f}m {v['median_rotation']:>8.2f}°")
+    return "\n".join(rows)

@@ -1,0 +1,269 @@
+"""The method, stage by stage: build the map of the database, then localize each query.
+
+    build_map:  features per kind -> retrieval index -> database segmentation -> dense semantic map
+    localize:   query features, global descriptor, segmentation -> top-k database images ->
+                per image: match per kind, lift to 2D-3D by depth, temporary pose, semantic score ->
+                every match weighted by its image's score -> weighted RANSAC PnP
+
+Each stage reads and writes the map directory (core.mapdir); the components come in through
+`Components`, built from the config by the registry (semloc.api), so this module sees only interfaces.
+"""
+from __future__ import annotations
+
+import logging
+import time
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from omegaconf import DictConfig, OmegaConf
+from tqdm import tqdm
+
+from . import lift
+from .dataset import Dataset
+from .errors import SemlocError
+from .interfaces import FeatureExtractor, MapBuilder, Matcher, PoseSolver, Retriever, Segmenter
+from .mapdir import MapDir, config_hash, read_points_ply
+from .semantic import semantic_score
+from .types import Correspondences2D3D, ImageRecord, Pose
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass
+class Components:
+    """Everything a pipeline config selects, built and ready."""
+
+    features: dict[str, FeatureExtractor]
+    matchers: dict[str, Matcher]
+    retrieval: Retriever
+    segmentation: Segmenter
+    map: MapBuilder
+    solver: PoseSolver
+    temp_solver: PoseSolver
+
+
+def part_hashes(cfg: DictConfig) -> dict[str, str]:
+    """Config hash of each map part; a part depends on the parts it reads."""
+    feats = {label: config_hash({k: v for k, v in OmegaConf.to_container(node, resolve=True).items() if k != "matcher"})
+             for label, node in cfg.features.items()}
+    sem = config_hash(cfg.segmentation)
+    out = {f"features/{label}": h for label, h in feats.items()}
+    out["retrieval"] = config_hash(cfg.retrieval)
+    out["semantics"] = sem
+    out["map"] = config_hash({"map": OmegaConf.to_container(cfg.map, resolve=True), "semantics": sem})
+    return out
+
+
+def build_map(cfg: DictConfig, comps: Components) -> MapDir:
+    ds = Dataset.open(cfg.dataset.path)
+    md = MapDir(cfg.map_dir)
+    hashes = part_hashes(cfg)
+    db = ds.database
+    for label, extractor in comps.features.items():
+        part = f"features/{label}"
+        if md.part_done(part, hashes[part]):
+            continue
+        if not md.begin_part(part, hashes[part]):
+            with md.h5("features.h5", "a") as f:
+                if label in f:
+                    del f[label]
+        with md.h5("features.h5", "a") as f:
+            for rec in tqdm(db, desc=f"features {label}", unit="img"):
+                if not md.has_features(f, label, rec.name):
+                    md.put_features(f, label, rec.name, extractor.extract(ds.image(rec.name)))
+        md.finish_part(part)
+    if not md.part_done("retrieval", hashes["retrieval"]):
+        md.begin_part("retrieval", hashes["retrieval"])
+        images = [ds.image(r.name) for r in tqdm(db, desc="load database", unit="img")]
+        comps.retrieval.fit(images)
+        descs = np.stack([comps.retrieval.describe(im) for im in tqdm(images, desc="retrieval", unit="img")])
+        state = {f"state_{k}": v for k, v in comps.retrieval.state().items()}
+        path = md.path / "retrieval.npz"
+        np.savez(path.with_name("retrieval.tmp.npz"), names=np.array([r.name for r in db]), descriptors=descs, **state)
+        path.with_name("retrieval.tmp.npz").replace(path)
+        md.finish_part("retrieval")
+    if not md.part_done("semantics", hashes["semantics"]):
+        if not md.begin_part("semantics", hashes["semantics"]):
+            md.reset_file("semantics.h5")
+        with md.h5("semantics.h5", "a") as f:
+            for rec in tqdm(db, desc="segment database", unit="img"):
+                if not md.has(f, "", rec.name):
+                    md.put_array(f, "", rec.name, comps.segmentation.segment(ds.image(rec.name)).labels)
+        md.finish_part("semantics")
+    if not md.part_done("map", hashes["map"]):
+        if not md.begin_part("map", hashes["map"]):
+            for name in ("depth.h5", "points.ply", "visibility.h5"):
+                md.reset_file(name)
+        handle = comps.map.build(ds, md.path)
+        md.finish_part("map", {"builder": handle.builder})
+    return md
+
+
+@dataclass
+class QueryResult:
+    name: str
+    condition: str | None
+    localized: bool = False
+    reason: str = ""
+    cam_from_world: Pose | None = None
+    num_matches: int = 0
+    num_inliers: int = 0
+    retrieved: list[dict] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+
+    def to_json(self) -> dict[str, Any]:
+        pose = None if self.cam_from_world is None else [*self.cam_from_world.qvec.tolist(), *self.cam_from_world.tvec.tolist()]
+        return {"name": self.name, "condition": self.condition, "localized": self.localized, "reason": self.reason,
+                "cam_from_world": pose, "num_matches": self.num_matches, "num_inliers": self.num_inliers,
+                "retrieved": self.retrieved, "timings": {k: round(v, 4) for k, v in self.timings.items()}}
+
+
+class _Timer:
+    def __init__(self, timings: dict[str, float]) -> None:
+        self.timings = timings
+
+    def __call__(self, stage: str):
+        timer = self
+
+        class _Ctx:
+            def __enter__(self):
+                self.t = time.perf_counter()
+
+            def __exit__(self, *exc):
+                timer.timings[stage] = timer.timings.get(stage, 0.0) + time.perf_counter() - self.t
+
+        return _Ctx()
+
+
+class Localizer:
+    """Localizes queries of a dataset against a built map."""
+
+    def __init__(self, cfg: DictConfig, comps: Components) -> None:
+        self.cfg, self.c = cfg, comps
+        self.ds = Dataset.open(cfg.dataset.path)
+        self.md = MapDir.open_existing(cfg.map_dir)
+        for part, digest in part_hashes(cfg).items():
+            info = self.md.require(part)
+            if info["hash"] != digest:
+                raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built with another config; "
+                                  "rerun `semloc build-map` with the same pipeline")
+        data = np.load(self.md.path / "retrieval.npz")
+        comps.retrieval.load_state({k[6:]: data[k] for k in data.files if k.startswith("state_")})
+        comps.retrieval.index([str(n) for n in data["names"]], data["descriptors"])
+        self.points = read_points_ply(self.md.path / "points.ply")
+        self.db = {r.name: r for r in self.ds.database}
+        self.lc = cfg.localize
+
+    def top_k(self, condition: str | None) -> int:
+        by = self.lc.get("top_k_by_condition") or {}
+        return int(by.get(condition, self.lc.top_k)) if condition else int(self.lc.top_k)
+
+    def run(self, variants: dict[str, bool]) -> dict[str, list[QueryResult]]:
+        """Localize every query once per variant ({name: semantic?}); matching and scoring are shared."""
+        results: dict[str, list[QueryResult]] = {v: [] for v in variants}
+        queries = list(self.ds.queries)
+        if self.lc.get("max_queries"):
+            queries = queries[: int(self.lc.max_queries)]
+        with self.md.h5("features.h5") as ff, self.md.h5("depth.h5") as fd, self.md.h5("visibility.h5") as fv:
+            self._stores = (ff, fd, fv)
+            for q in tqdm(queries, desc="localize", unit="query"):
+                for name, res in self._localize_safe(q, variants).items():
+                    results[name].append(res)
+        return results
+
+    def _localize_safe(self, q: ImageRecord, variants: dict[str, bool]) -> dict[str, QueryResult]:
+        try:
+            return self._localize(q, variants)
+        except Exception as exc:  # a failing query is recorded, the run goes on
+            logger.warning("query %s failed: %s: %s", q.name, type(exc).__name__, exc)
+            return {v: QueryResult(q.name, q.condition, reason=f"{type(exc).__name__}: {exc}") for v in variants}
+
+    def _localize(self, q: ImageRecord, variants: dict[str, bool]) -> dict[str, QueryResult]:
+        ff, fd, fv = self._stores
+        timings: dict[str, float] = {}
+        timer = _Timer(timings)
+        t0 = time.perf_counter()
+        with timer("load"):
+            image = self.ds.image(q.name, q.camera)
+        with timer("features"):
+            feats_q = {label: ext.extract(image) for label, ext in self.c.features.items()}
+        with timer("retrieval"):
+            retrieved = self.c.retrieval.query(self.c.retrieval.describe(image), self.top_k(q.condition))
+        need_semantic = any(variants.values())
+        labels_q = None
+        if need_semantic:
+            with timer("segmentation"):
+                labels_q = self.c.segmentation.segment(image).labels
+        parts, diag, scores = [], [], []
+        for db_name, sim in retrieved:
+            rec = self.db[db_name]
+            with timer("matching"):
+                depth = self.md.get_array(fd, "", db_name).astype(np.float32)
+                p2s, p3s, kinds = [], [], []
+                for label, fq in feats_q.items():
+                    fdb = self.md.get_features(ff, label, db_name)
+                    m = self.c.matchers[label].match(fq, fdb)
+                    X, valid = lift.lift(fdb.keypoints[m.indices[:, 1]], depth, rec.camera, rec.cam_from_world,
+                                         float(self.lc.depth_tolerance))
+                    p2s.append(fq.keypoints[m.indices[valid, 0]])
+                    p3s.append(X[valid])
+                    kinds.append(np.full(int(valid.sum()), list(feats_q).index(label)))
+                p2, p3, kid = np.concatenate(p2s), np.concatenate(p3s), np.concatenate(kinds)
+            entry = {"name": db_name, "similarity": round(float(sim), 5), "matches": int(len(p2)),
+                     "temp_inliers": 0, "semantic_score": 0, "projected": 0}
+            score = 0
+            if need_semantic and len(p2) >= int(self.lc.min_matches):
+                with timer("temporary_poses"):
+                    temp = self.c.temp_solver.solve(p2, p3, q.camera)
+                if temp is not None:
+                    entry["temp_inliers"] = temp.num_inliers
+                    with timer("semantic_scoring"):
+                        idx = self.md.get_array(fv, "", db_name)
+                        s = semantic_score(self.points.subset(idx), temp.cam_from_world, q.camera, labels_q,
+                                           float(self.lc.distance_margin), np.radians(float(self.lc.cone_margin_deg)))
+                    score = s.score
+                    entry["semantic_score"], entry["projected"] = s.score, s.projected
+            diag.append(entry)
+            scores.append(score)
+            parts.append(Correspondences2D3D(p2, p3, np.ones(len(p2)), kid, np.zeros(len(p2)), tuple(feats_q), (db_name,)))
+        corr = Correspondences2D3D.concatenate(parts)
+        image_scores = np.array(scores, np.float64)
+        shared = time.perf_counter() - t0
+        out = {}
+        for variant, semantic in variants.items():
+            res = QueryResult(q.name, q.condition, retrieved=diag, timings=dict(timings), num_matches=len(corr))
+            if len(corr) < 4:
+                res.reason = "no 2D-3D matches" if len(corr) == 0 else f"only {len(corr)} 2D-3D matches"
+            else:
+                weights = None
+                if semantic and image_scores.sum() > 0:
+                    weights = image_scores[corr.db_ids] / image_scores[corr.db_ids].sum()
+                t = time.perf_counter()
+                est = self.c.solver.solve(corr.points2d, corr.points3d, q.camera, weights)
+                res.timings["final_pose"] = time.perf_counter() - t
+                if est is None:
+                    res.reason = "no pose supported by enough inliers (or degenerate correspondences)"
+                else:
+                    res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
+            res.timings["total"] = shared + res.timings.get("final_pose", 0.0)
+            out[variant] = res
+        return out
+
+
+def write_results(out_dir, results: list[QueryResult], meta: dict) -> None:
+    """RESULTS/poses.txt (visuallocalization.net format, localized queries only) and results.json."""
+    import json
+    import os
+    from pathlib import Path
+
+    from .dataset import write_poses
+
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    write_poses(out / "poses.txt", {r.name: r.cam_from_world for r in results if r.localized})
+    doc = {**meta, "num_queries": len(results), "num_localized": sum(r.localized for r in results),
+           "queries": [r.to_json() for r in results]}
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, out / "results.json")

@@ -1,0 +1,99 @@
+"""Visibility statistics of map points (eq. 1-2) and the semantic consistency score of a pose.
+
+A map point X seen from database cameras C_m has d_min/d_max = min/max |C_m - X|, a mean viewing
+direction v_m (unit mean of (X - C_m)/|X - C_m|) and a cone half-angle theta = max angle between v_m
+and the individual directions (at least `min_cone`). It counts as visible from a query camera at C_Q
+when d_min < |C_Q - X| < d_max (eq. 1) and angle((X - C_Q)/|X - C_Q|, v_m) < theta (eq. 2).
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from .labels import VOID
+from .mapdir import SemanticPoints
+from .types import Camera, Pose
+
+
+def visibility_statistics(xyz: np.ndarray, point_idx: np.ndarray, centers: np.ndarray, min_cone: float):
+    """(d_min, d_max, view, theta, n_obs) of points (N, 3) from observations (point index, camera centre).
+
+    Args:
+        xyz: (N, 3) points.
+        point_idx: (M,) index of the observed point of each observation.
+        centers: (M, 3) centre of the observing camera of each observation.
+        min_cone: smallest cone half-angle in radians (a point seen once still has a cone).
+    """
+    n = len(xyz)
+    rel = xyz[point_idx] - centers
+    dist = np.linalg.norm(rel, axis=1)
+    unit = rel / np.maximum(dist, 1e-12)[:, None]
+    d_min = np.full(n, np.inf)
+    d_max = np.zeros(n)
+    np.minimum.at(d_min, point_idx, dist)
+    np.maximum.at(d_max, point_idx, dist)
+    acc = np.zeros((n, 3))
+    np.add.at(acc, point_idx, unit)
+    view = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-12)[:, None]
+    ang = np.arccos(np.clip(np.sum(unit * view[point_idx], 1), -1, 1))
+    theta = np.full(n, float(min_cone))
+    np.maximum.at(theta, point_idx, ang)
+    n_obs = np.bincount(point_idx, minlength=n)
+    d_min[n_obs == 0] = 0
+    return d_min, d_max, view, theta, n_obs
+
+
+def visible_from(points: SemanticPoints, center: np.ndarray, distance_margin: float = 0.0, cone_margin: float = 0.0) -> np.ndarray:
+    """Mask (N,) of points passing eq. (1)-(2) for a camera at `center`; margins widen the tests
+    (relative distance margin, extra cone angle in radians). Zero margins = the paper's tests."""
+    rel = points.xyz - np.asarray(center, np.float64)
+    dist = np.linalg.norm(rel, axis=1)
+    in_range = (dist > points.d_min * (1 - distance_margin)) & (dist < points.d_max * (1 + distance_margin))
+    cosang = np.sum(rel * points.view, 1) / np.maximum(dist, 1e-12)
+    in_cone = cosang > np.cos(np.minimum(points.theta + cone_margin, np.pi))
+    return in_range & in_cone
+
+
+@dataclass(frozen=True)
+class SemanticScore:
+    """Agreements between projected visible map labels and the query's segmentation."""
+
+    score: int          # number of agreeing labels
+    projected: int      # visible points that land in the image (and on a non-void query label)
+
+    @property
+    def ratio(self) -> float:
+        return self.score / self.projected if self.projected else 0.0
+
+
+def semantic_score(
+    points: SemanticPoints,
+    cam_from_world: Pose,
+    camera: Camera,
+    query_labels: np.ndarray,
+    distance_margin: float = 0.0,
+    cone_margin: float = 0.0,
+) -> SemanticScore:
+    """Project the points visible from the pose into the query label map and count label agreements.
+
+    Cost is linear in len(points): callers pass the points of the retrieved database image only (the
+    map's per-image visibility index), which bounds the work per retrieved image by what one database
+    view sees.
+    """
+    if len(points) == 0:
+        return SemanticScore(0, 0)
+    vis = visible_from(points, cam_from_world.center, distance_margin, cone_margin)
+    if not vis.any():
+        return SemanticScore(0, 0)
+    cam = cam_from_world.transform(points.xyz[vis])
+    front = cam[:, 2] > 1e-6
+    uv = camera.project(cam[front])
+    h, w = query_labels.shape
+    col = np.floor(uv[:, 0]).astype(np.int64)  # COLMAP pixel convention: pixel j spans [j, j+1)
+    row = np.floor(uv[:, 1]).astype(np.int64)
+    inside = (col >= 0) & (row >= 0) & (col < w) & (row < h)
+    q = query_labels[row[inside], col[inside]]
+    m = points.labels[vis][front][inside]
+    known = q != VOID
+    return SemanticScore(int(np.sum(q[known] == m[known])), int(known.sum()))

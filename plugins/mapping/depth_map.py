@@ -1,0 +1,160 @@
+"""The dense semantic map from database poses, per-image depth maps and label maps.
+
+Depth maps come from the dataset (`DATASET/depth/`, e.g. ground truth or a previous MVS run) or from a
+COLMAP dense workspace (`stereo/depth_maps/<name>.<type>.bin`). Pixels sampled on a grid are lifted to
+3D and fused in a voxel grid; every fused point is then projected into every database image and counts
+as seen by those whose depth agrees (the visibility index). Its label is the majority vote over those
+images' label maps; dynamic classes are removed; d_min, d_max and the viewing cone follow eq. (1)-(2).
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+from tqdm import tqdm
+
+from semloc.core import colmap_model, lift
+from semloc.core.errors import DatasetError
+from semloc.core.hookspecs import hookimpl
+from semloc.core.interfaces import MapBuilder
+from semloc.core.labels import DEFAULT_DYNAMIC, NUM_CLASSES, VOID, ids_of
+from semloc.core.mapdir import MapDir, SemanticPoints, write_points_ply
+from semloc.core.semantic import visibility_statistics
+from semloc.core.types import MapHandle
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DepthMapConf:
+    depth_source: str = "dataset"          # dataset: DATASET/depth/*.npy; colmap: a COLMAP dense workspace
+    colmap_workspace: str | None = None    # folder holding stereo/depth_maps/ (depth_source=colmap)
+    colmap_depth_type: str = "geometric"   # geometric | photometric (COLMAP's file suffix)
+    depth_dtype: str = "float16"           # storage of depth maps in the map: float16 (half the size) or float32
+    stride: int = 4                        # pixel step of the samples lifted to 3D
+    voxel_size: float = 0.25               # fusion grid in map units (metres)
+    depth_tolerance: float = 0.02          # relative depth agreement for "image m sees point X"
+    min_cone_deg: float = 5.0              # smallest viewing-cone half-angle (points seen from one direction)
+    dynamic_classes: list[str] = field(default_factory=lambda: list(DEFAULT_DYNAMIC))  # removed from the map
+
+    def __post_init__(self) -> None:
+        if self.depth_source not in ("dataset", "colmap"):
+            raise ValueError(f"depth_source must be 'dataset' or 'colmap', got {self.depth_source!r}")
+        if self.depth_source == "colmap" and not self.colmap_workspace:
+            raise ValueError("depth_source=colmap needs map.colmap_workspace=PATH (the folder with stereo/depth_maps/)")
+        if self.depth_dtype not in ("float16", "float32"):
+            raise ValueError("depth_dtype must be float16 or float32")
+        if self.stride < 1 or self.voxel_size <= 0 or self.depth_tolerance <= 0:
+            raise ValueError("stride >= 1, voxel_size > 0 and depth_tolerance > 0 are required")
+        ids_of(list(self.dynamic_classes))
+
+
+class DepthSemanticMap(MapBuilder):
+    """`map=depth`: the dense semantic map of the paper, from depth maps instead of triangulation."""
+
+    Conf = DepthMapConf
+
+    def load_depth(self, dataset, name: str, shape: tuple[int, int]) -> np.ndarray:
+        c = self.conf
+        if c.depth_source == "dataset":
+            depth = dataset.depth(name)
+            if depth is None:
+                raise DatasetError(f"no depth map for database image {name!r} in {dataset.root / 'depth'}; "
+                                   "provide DATASET/depth/<name>.npy or use map.depth_source=colmap")
+        else:
+            path = Path(c.colmap_workspace) / "stereo" / "depth_maps" / f"{Path(name).name}.{c.colmap_depth_type}.bin"
+            nested = Path(c.colmap_workspace) / "stereo" / "depth_maps" / f"{name}.{c.colmap_depth_type}.bin"
+            path = nested if nested.exists() else path
+            if not path.exists():
+                raise DatasetError(f"no COLMAP depth map for {name!r}: expected {nested}")
+            depth = colmap_model.read_array(path)
+        if depth.shape != shape:
+            raise DatasetError(f"depth map of {name!r} is {depth.shape[::-1]} but its camera is {shape[::-1]}")
+        depth = np.where(np.isfinite(depth) & (depth > 0), depth, 0).astype(np.float32)
+        return depth
+
+    def build(self, dataset, out_dir: Path) -> MapHandle:
+        c = self.conf
+        md = MapDir(out_dir)
+        db = dataset.database
+        with md.h5("depth.h5", "a") as f:
+            for rec in tqdm(db, desc="depth maps", unit="img"):
+                if not md.has(f, "", rec.name):
+                    depth = self.load_depth(dataset, rec.name, (rec.camera.height, rec.camera.width))
+                    md.put_array(f, "", rec.name, depth.astype(c.depth_dtype))
+        samples, sample_img = [], []
+        with md.h5("depth.h5") as fd:
+            for k, rec in enumerate(tqdm(db, desc="lift samples", unit="img")):
+                depth = md.get_array(fd, "", rec.name).astype(np.float32)
+                v, u = np.mgrid[c.stride // 2 : depth.shape[0] : c.stride, c.stride // 2 : depth.shape[1] : c.stride]
+                v, u = v.ravel(), u.ravel()
+                z = depth[v, u]
+                ok = z > 0
+                pts = lift.backproject(np.stack([u[ok] + 0.5, v[ok] + 0.5], 1), z[ok], rec.camera, rec.cam_from_world)
+                samples.append(pts)
+                sample_img.append(np.full(len(pts), k, np.int32))
+        xyz = self._fuse(np.concatenate(samples))
+        logger.info("fused %d samples into %d voxels of %.2f m", sum(map(len, samples)), len(xyz), c.voxel_size)
+        obs_pt, obs_img, votes = self._observe(md, db, xyz)
+        labels = np.argmax(votes[:, :NUM_CLASSES], 1).astype(np.uint8)
+        labels[votes[:, :NUM_CLASSES].sum(1) == 0] = VOID
+        seen = np.bincount(obs_pt, minlength=len(xyz)) > 0
+        keep = seen & (labels != VOID) & ~np.isin(labels, ids_of(list(c.dynamic_classes)))
+        remap = np.full(len(xyz), -1, np.int64)
+        remap[keep] = np.arange(keep.sum())
+        sel = keep[obs_pt]
+        obs_pt, obs_img = remap[obs_pt[sel]], obs_img[sel]
+        xyz, labels = xyz[keep], labels[keep]
+        centers = np.array([r.cam_from_world.center for r in db])
+        d_min, d_max, view, theta, n_obs = visibility_statistics(xyz, obs_pt, centers[obs_img], np.radians(c.min_cone_deg))
+        points = SemanticPoints(xyz, labels, d_min, d_max, view, theta, n_obs)
+        write_points_ply(md.path / "points.ply.part", points)
+        (md.path / "points.ply.part").replace(md.path / "points.ply")
+        md.reset_file("visibility.h5.part")
+        with md.h5("visibility.h5.part", "w") as f:
+            order = np.argsort(obs_img, kind="stable")
+            bounds = np.searchsorted(obs_img[order], np.arange(len(db) + 1))
+            for k, rec in enumerate(db):
+                md.put_array(f, "", rec.name, obs_pt[order[bounds[k] : bounds[k + 1]]].astype(np.int32))
+        (md.path / "visibility.h5.part").replace(md.path / "visibility.h5")
+        logger.info("semantic map: %d points (%d removed as dynamic/void/unseen)", len(points), int((~keep).sum()))
+        return MapHandle(md.path, "depth", ("depth", "points", "visibility"))
+
+    def _fuse(self, pts: np.ndarray) -> np.ndarray:
+        key = np.floor(pts / self.conf.voxel_size).astype(np.int64)
+        key -= key.min(0)
+        code = (key[:, 0] << 42) | (key[:, 1] << 21) | key[:, 2]
+        uniq, inv = np.unique(code, return_inverse=True)
+        count = np.bincount(inv, minlength=len(uniq)).astype(np.float64)
+        return np.stack([np.bincount(inv, weights=pts[:, i], minlength=len(uniq)) / count for i in range(3)], 1)
+
+    def _observe(self, md: MapDir, db, xyz: np.ndarray):
+        """Which database images see each point (depth agrees), and the label votes of those images."""
+        votes = np.zeros((len(xyz), NUM_CLASSES + 1), np.int32)
+        obs_pt, obs_img = [], []
+        tol = self.conf.depth_tolerance
+        with md.h5("depth.h5") as fd, md.h5("semantics.h5") as fs:
+            for k, rec in enumerate(tqdm(db, desc="visibility", unit="img")):
+                depth = md.get_array(fd, "", rec.name).astype(np.float32)
+                lab = md.get_array(fs, "", rec.name)
+                cam = rec.cam_from_world.transform(xyz)
+                front = np.nonzero(cam[:, 2] > 0.05)[0]
+                uv = rec.camera.project(cam[front])
+                col, row = np.floor(uv[:, 0]).astype(np.int64), np.floor(uv[:, 1]).astype(np.int64)
+                inside = (col >= 0) & (row >= 0) & (col < rec.camera.width) & (row < rec.camera.height)
+                idx, col, row = front[inside], col[inside], row[inside]
+                d = depth[row, col]
+                seen = (d > 0) & (np.abs(cam[idx, 2] - d) <= tol * d)
+                idx, col, row = idx[seen], col[seen], row[seen]
+                l = lab[row, col].astype(np.int64)
+                np.add.at(votes, (idx, np.where(l == VOID, NUM_CLASSES, l)), 1)
+                obs_pt.append(idx)
+                obs_img.append(np.full(len(idx), k, np.int64))
+        return np.concatenate(obs_pt), np.concatenate(obs_img), votes
+
+
+@hookimpl
+def semloc_register_map(register):
+    register("depth", DepthSemanticMap)

@@ -1,0 +1,135 @@
+"""DenseVLAD (Torii et al., "24/7 place recognition by view synthesis", CVPR 2015), without learned weights.
+
+Dense RootSIFT on a regular grid at several patch sizes, VLAD over a codebook learned on the database
+(hard assignment, residuals, intra-normalization, L2), then PCA-whitening learned on the database VLADs
+and a final L2. `fit` learns codebook and whitening; `state`/`load_state` persist them in the map.
+"""
+from __future__ import annotations
+
+import logging
+from dataclasses import dataclass, field
+from typing import Sequence
+
+import cv2
+import numpy as np
+
+from semloc.core.hookspecs import hookimpl
+from semloc.core.interfaces import Retriever
+from semloc.core.types import Image
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class DenseVLADConf:
+    patch_sizes: list[float] = field(default_factory=lambda: [8.0, 12.0, 16.0, 24.0])  # SIFT region sizes, px
+    step: int = 6                    # grid step in pixels (at the resized image)
+    max_side: int = 640              # images are resized so that their longer side is at most this
+    clusters: int = 64               # codebook size (Torii et al. use 128)
+    train_descriptors: int = 60000   # local descriptors sampled from the database to learn the codebook
+    kmeans_iterations: int = 20
+    pca_dim: int = 256               # whitened dimension (capped at #database images - 1)
+    seed: int = 0                    # codebook initialization and descriptor sampling
+
+    def __post_init__(self) -> None:
+        if not self.patch_sizes or min(self.patch_sizes) <= 0 or self.step < 1 or self.clusters < 2:
+            raise ValueError("patch_sizes must be > 0, step >= 1 and clusters >= 2")
+
+
+def kmeans(x: np.ndarray, k: int, iterations: int, rng: np.random.Generator) -> np.ndarray:
+    """Lloyd's k-means with k-means++ seeding; (k, D) float32 centres."""
+    x = np.asarray(x, np.float32)
+    centers = [x[rng.integers(len(x))]]
+    d2 = np.sum((x - centers[0]) ** 2, 1)
+    for _ in range(1, k):
+        centers.append(x[rng.choice(len(x), p=d2 / d2.sum())] if d2.sum() > 0 else x[rng.integers(len(x))])
+        d2 = np.minimum(d2, np.sum((x - centers[-1]) ** 2, 1))
+    c = np.stack(centers)
+    for _ in range(iterations):
+        assign = assign_nearest(x, c)
+        for j in range(k):
+            members = x[assign == j]
+            if len(members):
+                c[j] = members.mean(0)
+    return c
+
+
+def assign_nearest(x: np.ndarray, c: np.ndarray) -> np.ndarray:
+    d = np.sum(x * x, 1)[:, None] + np.sum(c * c, 1)[None] - 2 * x @ c.T
+    return np.argmin(d, 1)
+
+
+class DenseVLAD(Retriever):
+    Conf = DenseVLADConf
+
+    def __init__(self, conf: DenseVLADConf | None = None) -> None:
+        super().__init__(conf)
+        self._sift = cv2.SIFT_create()
+        self.codebook: np.ndarray | None = None
+        self.pca_mean = self.pca_proj = None
+
+    def local_descriptors(self, image: Image) -> np.ndarray:
+        """Dense RootSIFT (N, 128) at every grid point and patch size."""
+        gray = cv2.cvtColor(image.pixels, cv2.COLOR_RGB2GRAY)
+        scale = min(1.0, self.conf.max_side / max(gray.shape))
+        if scale < 1:
+            gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
+        h, w = gray.shape
+        out = []
+        for size in self.conf.patch_sizes:
+            m = int(size)
+            kps = [cv2.KeyPoint(float(x), float(y), float(size)) for y in range(m, h - m, self.conf.step)
+                   for x in range(m, w - m, self.conf.step)]
+            if not kps:
+                continue
+            _, desc = self._sift.compute(gray, kps)
+            if desc is not None:
+                out.append(desc)
+        if not out:
+            return np.zeros((0, 128), np.float32)
+        d = np.concatenate(out).astype(np.float32)
+        d /= np.maximum(d.sum(1, keepdims=True), 1e-12)
+        return np.sqrt(d)
+
+    def vlad(self, desc: np.ndarray) -> np.ndarray:
+        k, dim = self.codebook.shape
+        v = np.zeros((k, dim), np.float32)
+        if len(desc):
+            assign = assign_nearest(desc, self.codebook)
+            np.add.at(v, assign, desc - self.codebook[assign])
+        v /= np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)  # intra-normalization
+        v = v.ravel()
+        return v / max(float(np.linalg.norm(v)), 1e-12)
+
+    def fit(self, images: Sequence[Image]) -> None:
+        c = self.conf
+        rng = np.random.default_rng(c.seed)
+        per_image = max(1, c.train_descriptors // max(1, len(images)))
+        locals_ = [self.local_descriptors(im) for im in images]
+        train = np.concatenate([d[rng.choice(len(d), min(per_image, len(d)), replace=False)] for d in locals_ if len(d)])
+        if len(train) < c.clusters:
+            raise ValueError(f"DenseVLAD needs at least {c.clusters} local descriptors to learn its codebook, got {len(train)}")
+        self.codebook = kmeans(train, c.clusters, c.kmeans_iterations, rng)
+        vlads = np.stack([self.vlad(d) for d in locals_])
+        self.pca_mean = vlads.mean(0)
+        u, s, vt = np.linalg.svd(vlads - self.pca_mean, full_matrices=False)
+        dim = max(1, min(c.pca_dim, len(images) - 1, int(np.sum(s > 1e-6 * s[0]))))
+        self.pca_proj = (vt[:dim] / (s[:dim, None] / np.sqrt(max(1, len(images) - 1)) + 1e-6)).astype(np.float32)
+        logger.info("DenseVLAD fitted: %d clusters, %d-D whitened from %d images", c.clusters, dim, len(images))
+
+    def describe(self, image: Image) -> np.ndarray:
+        if self.codebook is None:
+            raise RuntimeError("DenseVLAD.describe before fit(): fit the codebook on the database (semloc build-map does)")
+        v = self.pca_proj @ (self.vlad(self.local_descriptors(image)) - self.pca_mean)
+        return (v / max(float(np.linalg.norm(v)), 1e-12)).astype(np.float32)
+
+    def state(self) -> dict[str, np.ndarray]:
+        return {"codebook": self.codebook, "pca_mean": self.pca_mean, "pca_proj": self.pca_proj}
+
+    def load_state(self, state: dict[str, np.ndarray]) -> None:
+        self.codebook, self.pca_mean, self.pca_proj = state["codebook"], state["pca_mean"], state["pca_proj"]
+
+
+@hookimpl
+def semloc_register_retrieval(register):
+    register("densevlad", DenseVLAD)

@@ -1,0 +1,133 @@
+"""Weighted RANSAC PnP: minimal samples drawn with per-match probabilities (the paper's final solver).
+
+Each match carries a weight (its retrieved image's semantic score); weights are normalized to sampling
+probabilities, so matches from semantically consistent images are drawn more often. P3P (PoseLib) on
+each sample, candidates scored in batches (inlier count, MSAC to break ties), local optimization of
+each new best (non-linear refinement on its inliers), adaptive termination from the probability mass
+of the inliers, and a final robust refinement. Deterministic under `seed`.
+"""
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from semloc.core.hookspecs import hookimpl
+from semloc.core.interfaces import PoseSolver
+from semloc.core.types import Camera, Pose, PoseEstimate
+
+from .baselines import RansacConf, _checked, camera_dict
+
+
+@dataclass(frozen=True)
+class WeightedRansacConf(RansacConf):
+    batch: int = 32                  # samples drawn and scored together (vectorized scoring)
+    preemptive: int = 100            # candidates are first scored on this many random matches; the best few in full
+    local_optimization: bool = True  # refine each new best on its inliers (LO-RANSAC)
+    final_refinement: bool = True    # robust non-linear refinement of the winner on all its inliers
+
+
+def _to_poselib(pose: Pose):
+    import poselib
+
+    p = poselib.CameraPose()
+    p.q, p.t = pose.qvec, pose.tvec
+    return p
+
+
+def _score(Rs: np.ndarray, ts: np.ndarray, X: np.ndarray, xy: np.ndarray, f: np.ndarray, thr2: float):
+    """Inlier masks (P, N) and MSAC costs (P,) of candidate poses, errors in pixels."""
+    cam = np.matmul(X[None], np.transpose(Rs, (0, 2, 1))) + ts[:, None, :]
+    z = cam[..., 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        e2 = np.sum(((cam[..., :2] / z[..., None] - xy[None]) * f) ** 2, -1)
+    e2 = np.where(z > 1e-9, e2, np.inf)
+    return e2 < thr2, np.minimum(e2, thr2).sum(1)
+
+
+def _degenerate(X: np.ndarray) -> bool:
+    """All inlier 3D points (nearly) on a line: the pose is not determined."""
+    if len(X) < 4:
+        return True
+    s = np.linalg.svd(X - X.mean(0), compute_uv=False)
+    return s[1] < 1e-6 * max(s[0], 1e-12) * np.sqrt(len(X))
+
+
+class WeightedRansac(PoseSolver):
+    Conf = WeightedRansacConf
+
+    def solve(self, points2d, points3d, camera: Camera, weights=None) -> PoseEstimate | None:
+        import poselib
+
+        c = self.conf
+        p2, X = _checked(points2d, points3d, weights)
+        n = len(p2)
+        if n < 4:
+            return None
+        w = np.ones(n) if weights is None else np.asarray(weights, np.float64)
+        if not np.all(np.isfinite(w)) or w.min() < 0:
+            raise ValueError("weights must be finite and >= 0")
+        if w.sum() <= 0:
+            w = np.ones(n)
+        prob = w / w.sum()
+        cdf = np.cumsum(prob)
+        xy = camera.pixel_rays(p2)
+        bearings = np.concatenate([xy, np.ones((n, 1))], 1)
+        bearings /= np.linalg.norm(bearings, axis=1, keepdims=True)
+        f = camera.focal_lengths
+        thr2 = c.max_reproj_error**2
+        cam_d = camera_dict(camera)
+        rng = np.random.default_rng(c.seed)
+        sub = rng.choice(n, min(n, c.preemptive), replace=False)
+        best_mask, best_count, best_cost, best_pose = None, 0, np.inf, None
+        needed, it = c.max_iterations, 0
+        log_fail = np.log(1.0 - c.success_prob)
+        while it < c.min_iterations or it < min(needed, c.max_iterations):
+            idx = np.searchsorted(cdf, rng.random((c.batch, 3)) * cdf[-1]).clip(0, n - 1)
+            it += c.batch
+            distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])
+            Rs, ts = [], []
+            for s in idx[distinct]:
+                for cand in poselib.p3p(bearings[s], X[s]):
+                    Rs.append(cand.R)
+                    ts.append(cand.t)
+            if not Rs:
+                continue
+            Rs, ts = np.array(Rs), np.array(ts)
+            if len(Rs) > 4 and n > 2 * c.preemptive:
+                sub_mask, sub_cost = _score(Rs, ts, X[sub], xy[sub], f, thr2)
+                top = np.lexsort((sub_cost, -sub_mask.sum(1)))[:4]
+                Rs, ts = Rs[top], ts[top]
+            masks, costs = _score(Rs, ts, X, xy, f, thr2)
+            counts = masks.sum(1)
+            j = int(np.lexsort((costs, -counts))[0])
+            if counts[j] < 3 or (counts[j], -costs[j]) <= (best_count, -best_cost):
+                continue
+            pose = Pose.from_Rt(Rs[j], ts[j])
+            mask, cost = masks[j], costs[j]
+            if c.local_optimization and mask.sum() >= 4:
+                refined, _ = poselib.refine_absolute_pose(p2[mask], X[mask], _to_poselib(pose), cam_d,
+                                                          {"max_iterations": 25, "loss_type": "TRUNCATED",
+                                                           "loss_scale": c.max_reproj_error})
+                lo_pose = Pose.from_Rt(np.asarray(refined.R), np.asarray(refined.t))
+                lo_mask, lo_cost = _score(lo_pose.R[None], lo_pose.tvec[None], X, xy, f, thr2)
+                if (lo_mask[0].sum(), -lo_cost[0]) > (mask.sum(), -cost):
+                    pose, mask, cost = lo_pose, lo_mask[0], lo_cost[0]
+            best_pose, best_mask, best_count, best_cost = pose, mask, int(mask.sum()), float(cost)
+            mass = float(prob[best_mask].sum())
+            needed = int(np.ceil(log_fail / np.log(max(1e-12, 1.0 - mass**3)))) if mass < 1 else 0
+        if best_pose is None or best_count < c.min_inliers or _degenerate(X[best_mask]):
+            return None
+        if c.final_refinement:
+            refined, _ = poselib.refine_absolute_pose(p2[best_mask], X[best_mask], _to_poselib(best_pose), cam_d,
+                                                      {"loss_type": "CAUCHY", "loss_scale": 0.5 * c.max_reproj_error})
+            pose = Pose.from_Rt(np.asarray(refined.R), np.asarray(refined.t))
+            mask, _ = _score(pose.R[None], pose.tvec[None], X, xy, f, thr2)
+            if mask[0].sum() >= best_count:
+                best_pose, best_mask = pose, mask[0]
+        return PoseEstimate(best_pose, best_mask, it, "weighted_ransac")
+
+
+@hookimpl
+def semloc_register_solver(register):
+    register("weighted_ransac", WeightedRansac)
