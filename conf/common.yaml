@@ -20,7 +20,7 @@ localize:
   top_k: 20                       # retrieved database images per query (paper: 20 day)
   top_k_by_condition: {night: 30} # per-condition k where conditions.txt names the query's condition
   min_matches: 12                 # 2D-3D matches a retrieved image needs for its temporary pose
-  depth_tolerance: 0.03           # relative depth agreement for bilinear lookup (else nearest pixel)
+  depth_tolerance: 0.1            # neighbours within this relative inverse depth are interpolated (else left out)
   distance_margin: 0.0            # widen eq. (1): d_min (1 - m) < |C_Q - X| < d_max (1 + m)
   cone_margin_deg: 0.0            # widen eq. (2) by this many degrees
   max_queries: null               # localize only the first N queries (quick looks)

@@ -147,12 +147,15 @@ class Dataset:
             raise DatasetError(f"{root / QUERIES} is missing: list the queries as `name MODEL W H params...`")
         queries = [ImageRecord(q.name, q.camera, None, conditions.get(q.name)) for q in read_queries(root / QUERIES)]
         names = [r.name for r in database] + [r.name for r in queries]
-        missing = [n for n in names if not (root / "images" / n).is_file()]
+        missing = [r.name for r in database if not (root / "images" / r.name).is_file()]
         if missing:
             raise DatasetError(
-                f"{len(missing)} listed image(s) not found under {root / 'images'}, e.g. {missing[:3]}; "
-                "fix the image folder or the model/query list"
+                f"{len(missing)} database image(s) of {root / 'sparse'} not found under {root / 'images'}, e.g. "
+                f"{missing[:3]}; fix the image folder or the model"
             )
+        missing_q = [r.name for r in queries if not (root / "images" / r.name).is_file()]
+        if missing_q:  # a query without its image is reported as not localized; the others still run
+            logger.warning("%d query image(s) not found under %s, e.g. %s", len(missing_q), root / "images", missing_q[:3])
         dup = {n for n in names if names.count(n) > 1} if len(set(names)) != len(names) else set()
         if dup:
             raise DatasetError(f"image names listed twice (database and queries must be distinct): {sorted(dup)[:3]}")

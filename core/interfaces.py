@@ -67,6 +67,11 @@ class GlobalDescriptor(Component):
     def fit(self, images: Sequence[Image]) -> None:
         """Learn what the descriptor needs from database images (codebook, PCA). Default: nothing."""
 
+    def fit_describe(self, images: Sequence[Image]) -> np.ndarray:
+        """`fit`, then the (N, D) descriptors of the same images; override to share work between the two."""
+        self.fit(images)
+        return np.stack([self.describe(im) for im in images])
+
     def state(self) -> dict[str, np.ndarray]:
         """Arrays learned by `fit`, saved in the map. Default: none."""
         return {}

@@ -6,11 +6,12 @@ import numpy as np
 from .types import Camera, Pose
 
 
-def sample_depth(depth: np.ndarray, points2d: np.ndarray, tolerance: float = 0.03) -> np.ndarray:
+def sample_depth(depth: np.ndarray, points2d: np.ndarray, tolerance: float = 0.1) -> np.ndarray:
     """Depth at sub-pixel positions (N, 2) (COLMAP convention), 0 where unknown.
 
-    Bilinear where the four neighbours agree within `tolerance` (relative); at a discontinuity the
-    nearest pixel's depth is used instead, so foreground and background depths are never mixed.
+    Inverse depth is interpolated bilinearly (exact on planes) over those of the four neighbours that lie
+    on the nearest pixel's surface (inverse depth within `tolerance`, relative); neighbours across a
+    discontinuity are left out, so foreground and background are never mixed. Unknown nearest depth = 0.
     """
     h, w = depth.shape
     uv = np.asarray(points2d, np.float64) - 0.5  # to array coordinates (pixel centres at integers)
@@ -20,13 +21,17 @@ def sample_depth(depth: np.ndarray, points2d: np.ndarray, tolerance: float = 0.0
     fv = np.clip(uv[:, 1] - v0, 0, 1)
     d = depth.astype(np.float64)
     q = np.stack([d[v0, u0], d[v0, u0 + 1], d[v0 + 1, u0], d[v0 + 1, u0 + 1]], 1)
-    bil = q[:, 0] * (1 - fu) * (1 - fv) + q[:, 1] * fu * (1 - fv) + q[:, 2] * (1 - fu) * fv + q[:, 3] * fu * fv
-    smooth = (q.min(1) > 0) & (q.max(1) <= q.min(1) * (1 + tolerance))
-    un = np.clip(np.rint(uv[:, 0]).astype(np.int64), 0, w - 1)
-    vn = np.clip(np.rint(uv[:, 1]).astype(np.int64), 0, h - 1)
-    out = np.where(smooth, bil, d[vn, un])
+    wts = np.stack([(1 - fu) * (1 - fv), fu * (1 - fv), (1 - fu) * fv, fu * fv], 1)
+    with np.errstate(divide="ignore"):
+        inv = np.where(q > 0, 1.0 / q, 0.0)
+    nearest = np.argmax(wts, 1)
+    ref = inv[np.arange(len(inv)), nearest]
+    keep = (q > 0) & (np.abs(inv - ref[:, None]) <= tolerance * ref[:, None])
+    wsum = np.sum(wts * keep, 1)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        out = wsum / np.sum(wts * keep * inv, 1)
     inside = (uv[:, 0] >= -0.5) & (uv[:, 1] >= -0.5) & (uv[:, 0] <= w - 0.5) & (uv[:, 1] <= h - 0.5)
-    return np.where(inside & np.isfinite(out), out, 0.0)
+    return np.where(inside & (ref > 0) & np.isfinite(out), out, 0.0)
 
 
 def backproject(points2d: np.ndarray, z: np.ndarray, camera: Camera, cam_from_world: Pose) -> np.ndarray:
@@ -36,7 +41,7 @@ def backproject(points2d: np.ndarray, z: np.ndarray, camera: Camera, cam_from_wo
     return cam_from_world.inverse().transform(cam)
 
 
-def lift(points2d: np.ndarray, depth: np.ndarray, camera: Camera, cam_from_world: Pose, tolerance: float = 0.03):
+def lift(points2d: np.ndarray, depth: np.ndarray, camera: Camera, cam_from_world: Pose, tolerance: float = 0.1):
     """(points3d (N, 3), valid (N,)) for keypoints of a database image; invalid where depth is unknown."""
     if depth.shape != (camera.height, camera.width):
         raise ValueError(f"depth map is {depth.shape[::-1]} but the camera is {camera.width}x{camera.height}")

@@ -76,8 +76,7 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
     if not md.part_done("retrieval", hashes["retrieval"]):
         md.begin_part("retrieval", hashes["retrieval"])
         images = [ds.image(r.name) for r in tqdm(db, desc="load database", unit="img")]
-        comps.retrieval.fit(images)
-        descs = np.stack([comps.retrieval.describe(im) for im in tqdm(images, desc="retrieval", unit="img")])
+        descs = comps.retrieval.fit_describe(images)
         state = {f"state_{k}": v for k, v in comps.retrieval.state().items()}
         path = md.path / "retrieval.npz"
         np.savez(path.with_name("retrieval.tmp.npz"), names=np.array([r.name for r in db]), descriptors=descs, **state)
@@ -218,6 +217,7 @@ class Localizer:
                     temp = self.c.temp_solver.solve(p2, p3, q.camera)
                 if temp is not None:
                     entry["temp_inliers"] = temp.num_inliers
+                    entry["temp_pose"] = [*temp.cam_from_world.qvec.tolist(), *temp.cam_from_world.tvec.tolist()]
                     with timer("semantic_scoring"):
                         idx = self.md.get_array(fv, "", db_name)
                         s = semantic_score(self.points.subset(idx), temp.cam_from_world, q.camera, labels_q,

@@ -24,3 +24,24 @@ def fresh_registry():
 
     yield lambda: semloc.registry(reload=True)
     semloc.registry(reload=True)
+
+
+@pytest.fixture(scope="session")
+def tiny_world(tmp_path_factory) -> Path:
+    """The tiny synthetic world (seed 0), written once per test session."""
+    from semloc.core.synth.world import write_world
+
+    return write_world("tiny", 0, tmp_path_factory.mktemp("worlds") / "tiny", progress=False)
+
+
+@pytest.fixture(scope="session")
+def tiny_map(tiny_world, tmp_path_factory):
+    """(config, components) of the default pipeline with its map built on the tiny world."""
+    import semloc
+    from semloc.core import pipeline
+
+    map_dir = tmp_path_factory.mktemp("maps") / "tiny"
+    cfg = semloc.compose("localize", [f"dataset.path={tiny_world}", f"map_dir={map_dir}", "out=unused"])
+    comps = semloc.api.components(cfg)
+    pipeline.build_map(cfg, comps)
+    return cfg, comps

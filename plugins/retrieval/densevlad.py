@@ -22,8 +22,8 @@ logger = logging.getLogger(__name__)
 
 @dataclass(frozen=True)
 class DenseVLADConf:
-    patch_sizes: list[float] = field(default_factory=lambda: [8.0, 12.0, 16.0, 24.0])  # SIFT region sizes, px
-    step: int = 6                    # grid step in pixels (at the resized image)
+    bin_sizes: list[int] = field(default_factory=lambda: [2, 3, 4, 6])  # SIFT spatial bin sizes, px (4x4 bins)
+    step: int = 4                    # grid step in pixels (at the resized image)
     max_side: int = 640              # images are resized so that their longer side is at most this
     clusters: int = 64               # codebook size (Torii et al. use 128)
     train_descriptors: int = 60000   # local descriptors sampled from the database to learn the codebook
@@ -32,8 +32,40 @@ class DenseVLADConf:
     seed: int = 0                    # codebook initialization and descriptor sampling
 
     def __post_init__(self) -> None:
-        if not self.patch_sizes or min(self.patch_sizes) <= 0 or self.step < 1 or self.clusters < 2:
-            raise ValueError("patch_sizes must be > 0, step >= 1 and clusters >= 2")
+        if not self.bin_sizes or min(self.bin_sizes) <= 0 or self.step < 1 or self.clusters < 2:
+            raise ValueError("bin_sizes must be > 0, step >= 1 and clusters >= 2")
+
+
+def dense_sift(gray: np.ndarray, bin_size: int, step: int) -> np.ndarray:
+    """SIFT descriptors (N, 128) on a regular grid (as VLFeat's dsift): 8 orientation channels of the
+    gradient magnitude, each pooled with a bilinear (triangular) window of the bin size, sampled at 4x4
+    bin centres around every grid point; L2-normalized, clipped at 0.2, renormalized."""
+    g = cv2.GaussianBlur(gray.astype(np.float32), (0, 0), max(0.5, bin_size / 3.0))
+    gx = cv2.Sobel(g, cv2.CV_32F, 1, 0, ksize=1)
+    gy = cv2.Sobel(g, cv2.CV_32F, 0, 1, ksize=1)
+    mag, ang = np.hypot(gx, gy), np.mod(np.arctan2(gy, gx), 2 * np.pi) / (2 * np.pi) * 8
+    lo = np.floor(ang).astype(np.int64) % 8
+    frac = (ang - np.floor(ang)).astype(np.float32)
+    chans = np.zeros((8, *gray.shape), np.float32)
+    for o in range(8):
+        chans[o] = mag * np.where(lo == o, 1 - frac, 0) + mag * np.where((lo + 1) % 8 == o, frac, 0)
+    tri = np.concatenate([np.arange(1, bin_size + 1), np.arange(bin_size - 1, 0, -1)]).astype(np.float32)
+    tri /= tri.sum()
+    pooled = np.stack([cv2.sepFilter2D(c, -1, tri, tri) for c in chans])
+    h, w = gray.shape
+    half = 2 * bin_size
+    ys = np.arange(half, h - half, step)
+    xs = np.arange(half, w - half, step)
+    if not len(ys) or not len(xs):
+        return np.zeros((0, 128), np.float32)
+    offs = (np.arange(4) - 1.5) * bin_size
+    yy = np.rint(ys[:, None] + offs[None]).astype(np.int64)  # (ny, 4)
+    xx = np.rint(xs[:, None] + offs[None]).astype(np.int64)  # (nx, 4)
+    d = pooled[:, yy[:, None, :, None], xx[None, :, None, :]]  # (8, ny, nx, 4, 4)
+    d = np.transpose(d, (1, 2, 3, 4, 0)).reshape(len(ys) * len(xs), 128)
+    d /= np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
+    d = np.minimum(d, 0.2)
+    return d / np.maximum(np.linalg.norm(d, axis=1, keepdims=True), 1e-12)
 
 
 def kmeans(x: np.ndarray, k: int, iterations: int, rng: np.random.Generator) -> np.ndarray:
@@ -64,7 +96,6 @@ class DenseVLAD(Retriever):
 
     def __init__(self, conf: DenseVLADConf | None = None) -> None:
         super().__init__(conf)
-        self._sift = cv2.SIFT_create()
         self.codebook: np.ndarray | None = None
         self.pca_mean = self.pca_proj = None
 
@@ -74,22 +105,10 @@ class DenseVLAD(Retriever):
         scale = min(1.0, self.conf.max_side / max(gray.shape))
         if scale < 1:
             gray = cv2.resize(gray, None, fx=scale, fy=scale, interpolation=cv2.INTER_AREA)
-        h, w = gray.shape
-        out = []
-        for size in self.conf.patch_sizes:
-            m = int(size)
-            kps = [cv2.KeyPoint(float(x), float(y), float(size)) for y in range(m, h - m, self.conf.step)
-                   for x in range(m, w - m, self.conf.step)]
-            if not kps:
-                continue
-            _, desc = self._sift.compute(gray, kps)
-            if desc is not None:
-                out.append(desc)
-        if not out:
-            return np.zeros((0, 128), np.float32)
-        d = np.concatenate(out).astype(np.float32)
+        d = np.concatenate([dense_sift(gray, int(b), self.conf.step) for b in self.conf.bin_sizes])
+        d = d[np.linalg.norm(d, axis=1) > 0]  # flat patches have no descriptor
         d /= np.maximum(d.sum(1, keepdims=True), 1e-12)
-        return np.sqrt(d)
+        return np.sqrt(d).astype(np.float32)
 
     def vlad(self, desc: np.ndarray) -> np.ndarray:
         k, dim = self.codebook.shape
@@ -102,26 +121,39 @@ class DenseVLAD(Retriever):
         return v / max(float(np.linalg.norm(v)), 1e-12)
 
     def fit(self, images: Sequence[Image]) -> None:
+        self.fit_describe(images)
+
+    def fit_describe(self, images: Sequence[Image]) -> np.ndarray:
+        """Learn codebook and whitening on the database and return its descriptors (one pass of local
+        descriptors for the codebook sample, one for the VLADs)."""
         c = self.conf
         rng = np.random.default_rng(c.seed)
         per_image = max(1, c.train_descriptors // max(1, len(images)))
-        locals_ = [self.local_descriptors(im) for im in images]
-        train = np.concatenate([d[rng.choice(len(d), min(per_image, len(d)), replace=False)] for d in locals_ if len(d)])
+        train = []
+        for im in images:
+            d = self.local_descriptors(im)
+            if len(d):
+                train.append(d[rng.choice(len(d), min(per_image, len(d)), replace=False)])
+        train = np.concatenate(train) if train else np.zeros((0, 128), np.float32)
         if len(train) < c.clusters:
             raise ValueError(f"DenseVLAD needs at least {c.clusters} local descriptors to learn its codebook, got {len(train)}")
         self.codebook = kmeans(train, c.clusters, c.kmeans_iterations, rng)
-        vlads = np.stack([self.vlad(d) for d in locals_])
+        vlads = np.stack([self.vlad(self.local_descriptors(im)) for im in images])
         self.pca_mean = vlads.mean(0)
         u, s, vt = np.linalg.svd(vlads - self.pca_mean, full_matrices=False)
         dim = max(1, min(c.pca_dim, len(images) - 1, int(np.sum(s > 1e-6 * s[0]))))
         self.pca_proj = (vt[:dim] / (s[:dim, None] / np.sqrt(max(1, len(images) - 1)) + 1e-6)).astype(np.float32)
         logger.info("DenseVLAD fitted: %d clusters, %d-D whitened from %d images", c.clusters, dim, len(images))
+        return self._whiten(vlads)
+
+    def _whiten(self, vlads: np.ndarray) -> np.ndarray:
+        v = (vlads - self.pca_mean) @ self.pca_proj.T
+        return (v / np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)).astype(np.float32)
 
     def describe(self, image: Image) -> np.ndarray:
         if self.codebook is None:
             raise RuntimeError("DenseVLAD.describe before fit(): fit the codebook on the database (semloc build-map does)")
-        v = self.pca_proj @ (self.vlad(self.local_descriptors(image)) - self.pca_mean)
-        return (v / max(float(np.linalg.norm(v)), 1e-12)).astype(np.float32)
+        return self._whiten(self.vlad(self.local_descriptors(image))[None])[0]
 
     def state(self) -> dict[str, np.ndarray]:
         return {"codebook": self.codebook, "pca_mean": self.pca_mean, "pca_proj": self.pca_proj}

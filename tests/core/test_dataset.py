@@ -37,8 +37,16 @@ def test_opens_and_reads(small):
 
 def test_missing_image_is_named(small):
     (small / "images" / "db" / "a.png").unlink()
-    with pytest.raises(DatasetError, match=r"not found under .*images.*db/a.png"):
+    with pytest.raises(DatasetError, match=r"database image\(s\) of .*sparse not found under .*images.*db/a.png"):
         Dataset.open(small)
+
+
+def test_missing_query_image_is_left_to_the_localizer(small, caplog):
+    (small / "images" / "query" / "night" / "q.png").unlink()
+    ds = Dataset.open(small)
+    assert "1 query image(s) not found" in caplog.text
+    with pytest.raises(DatasetError, match="missing or corrupt"):
+        ds.image("query/night/q.png")
 
 
 def test_corrupt_image_and_wrong_size(small):

@@ -1,0 +1,24 @@
+import numpy as np
+
+from semloc.core.evaluation import evaluate, format_table
+from semloc.core.geometry import qvec_to_rotmat
+from semloc.core.types import Pose
+
+
+def test_recall_per_condition_and_threshold_sets():
+    gt = {f"q{i}": Pose.identity() for i in range(4)}
+    rot3 = Pose.from_Rt(qvec_to_rotmat(np.array([np.cos(np.radians(1.5)), 0, 0, np.sin(np.radians(1.5))])), np.zeros(3))
+    est = {
+        "q0": Pose(np.array([1.0, 0, 0, 0]), np.array([0.1, 0, 0])),    # 0.1 m, 0 deg
+        "q1": Pose(np.array([1.0, 0, 0, 0]), np.array([0.8, 0, 0])),    # 0.8 m: only the 5 m bin
+        "q2": rot3,                                                     # 0 m, 3 deg: 0.5m/5deg bin
+    }                                                                   # q3 not localized
+    res = evaluate(est, gt, {"q0": "day", "q1": "day", "q2": "night", "q3": "night"})
+    c = res["conditions"]
+    assert c["day"]["recall"]["benchmark"] == [0.5, 0.5, 1.0]
+    assert c["night"]["recall"]["benchmark"] == [0.0, 0.5, 0.5]
+    assert c["night"]["recall"]["aachen_night"] == [0.0, 0.5, 0.5]
+    assert c["day"]["recall"]["aachen_night"] == [0.5, 1.0, 1.0]
+    assert c["all"]["num_queries"] == 4 and c["all"]["localized"] == 3
+    assert np.isclose(c["day"]["median_position"], 0.45)
+    assert "night" in format_table(res)

@@ -1,0 +1,107 @@
+"""The paper's pipeline end to end on the tiny world, and its behaviour on bad inputs."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import cv2
+import numpy as np
+import pytest
+
+import semloc
+from semloc.cli import main
+from semloc.commands import evaluate_results
+from semloc.core import pipeline
+from semloc.core.dataset import read_poses
+
+
+@pytest.fixture(scope="module")
+def localized(tiny_map, tmp_path_factory):
+    cfg, comps = tiny_map
+    out = tmp_path_factory.mktemp("results")
+    runs = pipeline.Localizer(cfg, comps).run({"semantic": True, "no_semantic": False})
+    for name, res in runs.items():
+        pipeline.write_results(out / name, res, {"semantic": name == "semantic"})
+        evaluate_results(cfg.dataset.path, out / name)
+    return cfg, out, runs
+
+
+def test_day_queries_within_25cm_2deg(localized):
+    _, out, _ = localized
+    ev = json.loads((out / "semantic" / "eval.json").read_text())
+    day = ev["conditions"]["day"]
+    print({c: v["recall"]["benchmark"] for c, v in ev["conditions"].items()})
+    assert day["num_queries"] == 4 and day["recall"]["benchmark"][0] >= 0.9
+
+
+def test_semantic_scores_favour_the_right_images(localized):
+    """Retrieved images whose temporary pose is right (within 1 m, 5 deg) score higher on average than those
+    whose temporary pose is wrong: the consistency score carries information about the pose."""
+    cfg, out, runs = localized
+    from semloc.core.dataset import Dataset
+    from semloc.core.types import Pose
+
+    gt = Dataset.open(cfg.dataset.path).query_ground_truth()
+    good, bad = [], []
+    for r in runs["semantic"]:
+        for d in r.retrieved:
+            if "temp_pose" in d:
+                dp, dr = Pose(np.array(d["temp_pose"][:4]), np.array(d["temp_pose"][4:])).errors_to(gt[r.name])
+                (good if dp < 1 and dr < 5 else bad).append(d["semantic_score"])
+    assert good and bad
+    assert np.mean(good) > 1.5 * np.mean(bad), (np.mean(good), np.mean(bad))
+
+
+def test_outputs_complete_and_in_submission_format(localized):
+    cfg, out, runs = localized
+    doc = json.loads((out / "semantic" / "results.json").read_text())
+    assert doc["num_queries"] == 12 and len(doc["queries"]) == 12
+    poses = read_poses(out / "semantic" / "poses.txt")
+    assert set(poses) == {q["name"] for q in doc["queries"] if q["localized"]}
+    q = doc["queries"][0]
+    assert {"retrieved", "timings", "num_inliers", "reason"} <= set(q)
+    assert {"features", "retrieval", "matching", "final_pose", "total"} <= set(q["timings"])
+    assert len(q["retrieved"]) == min(cfg.localize.top_k, 19)
+    for line in (out / "semantic" / "poses.txt").read_text().splitlines():
+        name, *vals = line.split()
+        assert name.startswith("query/") and len(vals) == 7
+
+
+def test_bad_queries_are_recorded_and_the_run_goes_on(tiny_map, tmp_path):
+    cfg, comps = tiny_map
+    data = tmp_path / "broken"
+    shutil.copytree(cfg.dataset.path, data)
+    (data / "images" / "query" / "fog" / "0000.jpg").unlink()                                   # missing
+    (data / "images" / "query" / "snow" / "0000.jpg").write_bytes(b"\xff\xd8 truncated")          # corrupt
+    cv2.imwrite(str(data / "images" / "query" / "dusk" / "0001.jpg"), np.zeros((240, 320, 3), np.uint8))  # no features
+    noise = np.random.default_rng(0).integers(0, 255, (240, 320, 3), dtype=np.uint8)
+    cv2.imwrite(str(data / "images" / "query" / "night" / "0000.jpg"), noise)                     # no true match
+    bcfg = cfg.copy()
+    bcfg.dataset.path = str(data)
+    bcfg.segmentation.root = str(cfg.dataset.path)  # the map's segmentation config (hash) is unchanged
+    res = {r.name: r for r in pipeline.Localizer(bcfg, comps).run({"run": True})["run"]}
+    assert len(res) == 12
+    assert not res["query/fog/0000.jpg"].localized and "missing or corrupt" in res["query/fog/0000.jpg"].reason
+    assert not res["query/snow/0000.jpg"].localized and "missing or corrupt" in res["query/snow/0000.jpg"].reason
+    assert not res["query/dusk/0001.jpg"].localized and "2D-3D matches" in res["query/dusk/0001.jpg"].reason
+    night = res["query/night/0000.jpg"]
+    assert not night.localized or night.num_inliers < 12
+    assert sum(r.localized for r in res.values()) >= 4  # the untouched day queries still localize
+    pipeline.write_results(tmp_path / "out", list(res.values()), {})
+    assert len(json.loads((tmp_path / "out" / "results.json").read_text())["queries"]) == 12
+
+
+def test_commands_exit_nonzero_with_one_line_on_unusable_inputs(tmp_path, capsys):
+    assert main(["localize", f"dataset.path={tmp_path / 'none'}", f"map_dir={tmp_path}", f"out={tmp_path}"]) == 2
+    err = capsys.readouterr().err.strip().splitlines()
+    assert len(err) == 1 and "does not exist" in err[0]
+    assert main(["evaluate", f"dataset.path={tmp_path / 'none'}", f"out={tmp_path}"]) == 2
+
+
+def test_localize_needs_a_map_built_with_the_same_config(tiny_map, tmp_path, capsys):
+    cfg, _ = tiny_map
+    args = [f"dataset.path={cfg.dataset.path}", f"map_dir={cfg.map_dir}", f"out={tmp_path}"]
+    assert main(["localize", *args, "map.voxel_size=0.5"]) == 2
+    assert "built with another config" in capsys.readouterr().err
+    assert main(["localize", f"dataset.path={cfg.dataset.path}", f"map_dir={tmp_path / 'nomap'}", f"out={tmp_path}"]) == 2
+    assert "not a semloc map" in capsys.readouterr().err
