@@ -205,3 +205,27 @@ class MapDir:
             raise SemlocError(f"{f.filename} has no {kind} features of {name!r}; rebuild the map")
         g = f[key]
         return LocalFeatures(kind, g["keypoints"][()], g["scores"][()], g["descriptors"][()].astype(np.float32))
+
+
+def write_semantic_points(md: MapDir, points: SemanticPoints, obs_pt: np.ndarray, obs_img: np.ndarray, names: list[str]) -> None:
+    """points.ply and visibility.h5 (indices of the points each database image sees), each written
+    under a temporary name and renamed."""
+    write_points_ply(md.path / "points.ply.part", points)
+    (md.path / "points.ply.part").replace(md.path / "points.ply")
+    md.reset_file("visibility.h5.part")
+    with md.h5("visibility.h5.part", "w") as f:
+        order = np.argsort(obs_img, kind="stable")
+        bounds = np.searchsorted(obs_img[order], np.arange(len(names) + 1))
+        for k, name in enumerate(names):
+            md.put_array(f, "", name, obs_pt[order[bounds[k] : bounds[k + 1]]].astype(np.int32))
+    (md.path / "visibility.h5.part").replace(md.path / "visibility.h5")
+
+
+def store_depths(md: MapDir, records, load, dtype: str) -> None:
+    """depth.h5: `load(record) -> (H, W) float32` for each database record not stored yet (resumable)."""
+    from tqdm import tqdm
+
+    with md.h5("depth.h5", "a") as f:
+        for rec in tqdm(records, desc="depth maps", unit="img"):
+            if not md.has(f, "", rec.name):
+                md.put_array(f, "", rec.name, np.asarray(load(rec), np.float32).astype(dtype))

@@ -64,6 +64,7 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
         part = f"features/{label}"
         if md.part_done(part, hashes[part]):
             continue
+        t0 = time.time()
         if not md.begin_part(part, hashes[part]):
             with md.h5("features.h5", "a") as f:
                 if label in f:
@@ -72,30 +73,33 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
             for rec in tqdm(db, desc=f"features {label}", unit="img"):
                 if not md.has_features(f, label, rec.name):
                     md.put_features(f, label, rec.name, extractor.extract(ds.image(rec.name)))
-        md.finish_part(part)
+        md.finish_part(part, {"seconds": round(time.time() - t0, 2)})
     if not md.part_done("retrieval", hashes["retrieval"]):
         md.begin_part("retrieval", hashes["retrieval"])
+        t0 = time.time()
         images = [ds.image(r.name) for r in tqdm(db, desc="load database", unit="img")]
         descs = comps.retrieval.fit_describe(images)
         state = {f"state_{k}": v for k, v in comps.retrieval.state().items()}
         path = md.path / "retrieval.npz"
         np.savez(path.with_name("retrieval.tmp.npz"), names=np.array([r.name for r in db]), descriptors=descs, **state)
         path.with_name("retrieval.tmp.npz").replace(path)
-        md.finish_part("retrieval")
+        md.finish_part("retrieval", {"seconds": round(time.time() - t0, 2)})
     if not md.part_done("semantics", hashes["semantics"]):
         if not md.begin_part("semantics", hashes["semantics"]):
             md.reset_file("semantics.h5")
+        t0 = time.time()
         with md.h5("semantics.h5", "a") as f:
             for rec in tqdm(db, desc="segment database", unit="img"):
                 if not md.has(f, "", rec.name):
                     md.put_array(f, "", rec.name, comps.segmentation.segment(ds.image(rec.name)).labels)
-        md.finish_part("semantics")
+        md.finish_part("semantics", {"seconds": round(time.time() - t0, 2)})
     if not md.part_done("map", hashes["map"]):
         if not md.begin_part("map", hashes["map"]):
             for name in ("depth.h5", "points.ply", "visibility.h5"):
                 md.reset_file(name)
+        t0 = time.time()
         handle = comps.map.build(ds, md.path)
-        md.finish_part("map", {"builder": handle.builder})
+        md.finish_part("map", {"builder": handle.builder, "seconds": round(time.time() - t0, 2)})
     return md
 
 
@@ -110,11 +114,14 @@ class QueryResult:
     num_inliers: int = 0
     retrieved: list[dict] = field(default_factory=list)
     timings: dict[str, float] = field(default_factory=dict)
+    inliers_by_kind: dict[str, int] = field(default_factory=dict)
+    inlier_hull_area: float = 0.0   # px^2: how much of the query image the inliers cover
 
     def to_json(self) -> dict[str, Any]:
         pose = None if self.cam_from_world is None else [*self.cam_from_world.qvec.tolist(), *self.cam_from_world.tvec.tolist()]
         return {"name": self.name, "condition": self.condition, "localized": self.localized, "reason": self.reason,
                 "cam_from_world": pose, "num_matches": self.num_matches, "num_inliers": self.num_inliers,
+                "inliers_by_kind": self.inliers_by_kind, "inlier_hull_area": round(self.inlier_hull_area, 1),
                 "retrieved": self.retrieved, "timings": {k: round(v, 4) for k, v in self.timings.items()}}
 
 
@@ -246,9 +253,20 @@ class Localizer:
                     res.reason = "no pose supported by enough inliers (or degenerate correspondences)"
                 else:
                     res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
+                    res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (corr.kind_ids == i))) for i, k in enumerate(corr.kinds)}
+                    res.inlier_hull_area = hull_area(corr.points2d[est.inlier_mask])
             res.timings["total"] = shared + res.timings.get("final_pose", 0.0)
             out[variant] = res
         return out
+
+
+def hull_area(points: np.ndarray) -> float:
+    """Area in px^2 of the convex hull of 2D points (0 for fewer than 3)."""
+    import cv2
+
+    if len(points) < 3:
+        return 0.0
+    return float(cv2.contourArea(cv2.convexHull(np.asarray(points, np.float32))))
 
 
 def write_results(out_dir, results: list[QueryResult], meta: dict) -> None:

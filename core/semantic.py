@@ -26,21 +26,25 @@ def visibility_statistics(xyz: np.ndarray, point_idx: np.ndarray, centers: np.nd
         min_cone: smallest cone half-angle in radians (a point seen once still has a cone).
     """
     n = len(xyz)
-    rel = xyz[point_idx] - centers
+    order = np.argsort(point_idx, kind="stable")  # group observations by point; reduceat instead of ufunc.at
+    pidx = np.asarray(point_idx)[order]
+    rel = xyz[pidx] - np.asarray(centers)[order]
     dist = np.linalg.norm(rel, axis=1)
     unit = rel / np.maximum(dist, 1e-12)[:, None]
-    d_min = np.full(n, np.inf)
-    d_max = np.zeros(n)
-    np.minimum.at(d_min, point_idx, dist)
-    np.maximum.at(d_max, point_idx, dist)
+    d_min, d_max = np.zeros(n), np.zeros(n)
     acc = np.zeros((n, 3))
-    np.add.at(acc, point_idx, unit)
-    view = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-12)[:, None]
-    ang = np.arccos(np.clip(np.sum(unit * view[point_idx], 1), -1, 1))
     theta = np.full(n, float(min_cone))
-    np.maximum.at(theta, point_idx, ang)
-    n_obs = np.bincount(point_idx, minlength=n)
-    d_min[n_obs == 0] = 0
+    n_obs = np.bincount(pidx, minlength=n)
+    if len(pidx):
+        starts = np.flatnonzero(np.r_[True, pidx[1:] != pidx[:-1]])
+        pts = pidx[starts]
+        d_min[pts] = np.minimum.reduceat(dist, starts)
+        d_max[pts] = np.maximum.reduceat(dist, starts)
+        acc[pts] = np.add.reduceat(unit, starts, axis=0)
+    view = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-12)[:, None]
+    if len(pidx):
+        ang = np.arccos(np.clip(np.sum(unit * view[pidx], 1), -1, 1))
+        theta[pts] = np.maximum(theta[pts], np.maximum.reduceat(ang, starts))
     return d_min, d_max, view, theta, n_obs
 
 

@@ -139,7 +139,8 @@ class Renderer:
         flip = np.sum(normals * dirs, 1) > 0
         normals[flip] *= -1
         t_safe = np.where(hit, t, 0.0)
-        return {"points": origin + dirs * t_safe[:, None], "normals": normals, "dirs": dirs, "depth": t_safe, "tri": tri}
+        return {"points": origin + dirs * t_safe[:, None], "normals": normals, "dirs": dirs, "depth": t_safe, "tri": tri,
+                "center": pose.center}
 
     def render(self, camera: Camera, pose: Pose, cond: Condition, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
         """(rgb (H, W, 3) uint8, depth (H, W) float32 z in metres, labels (H, W) uint8) of one view."""
@@ -226,13 +227,15 @@ class Renderer:
                 lam[np.nonzero(lit)[0][occluded]] = 0.0
             light += lam[:, None].astype(np.float32) * np.asarray(c.sun, np.float32)
         if c.lamps > 0 and len(sc.lamps):
-            light += self._lamps(p, n, c.lamps)
+            light += self._lamps(p, n, c.lamps, g["center"])
         return albedo * light + emission
 
-    def _lamps(self, p: np.ndarray, n: np.ndarray, power: float) -> np.ndarray:
+    def _lamps(self, p: np.ndarray, n: np.ndarray, power: float, center: np.ndarray) -> np.ndarray:
         out = np.zeros((len(p), 3), np.float32)
         color = np.array([1.0, 0.8, 0.5], np.float32)
-        for lamp in self.scene.lamps:
+        p, n = p.astype(np.float32), n.astype(np.float32)
+        lamps = self.scene.lamps[np.linalg.norm(self.scene.lamps - center, axis=1) < 70.0]  # the rest is fog-dark
+        for lamp in lamps.astype(np.float32):
             d = lamp - p
             dist2 = np.sum(d * d, 1)
             near = dist2 < 40.0**2

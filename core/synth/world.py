@@ -210,6 +210,7 @@ def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False
     model = colmap_model.ColmapModel(
         {1: dbcam}, {i + 1: colmap_model.ColmapImage(s.name, 1, s.pose) for i, s in enumerate(world.db)}
     )
+    sfm_points(model, tmp)
     colmap_model.write_text(model, tmp / "sparse")
     dataset.write_queries(tmp / dataset.QUERIES, [ImageRecord(q.name, qcam) for q in world.queries])
     dataset.write_poses(tmp / dataset.GROUND_TRUTH, {q.name: q.pose for q in world.queries})
@@ -227,6 +228,58 @@ def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False
     logger.info("wrote %s world (%d database, %d queries) to %s in %.1f s", preset, len(world.db), len(world.queries), out,
                 time.time() - t0)
     return out
+
+
+def sfm_points(model: colmap_model.ColmapModel, root: Path, per_image: int = 600, voxel: float = 0.05) -> None:
+    """Give the model SfM-like 3D points with tracks, as a real dataset's model has: SIFT keypoints of each
+    database image lifted with its ground-truth depth, merged in 5 cm voxels, and observed by every
+    database image whose depth agrees (1%) at the projection. Tracks shorter than 2 are dropped."""
+    import cv2
+
+    from ..lift import lift
+
+    sift = cv2.SIFT_create(nfeatures=per_image)
+    items = sorted(model.images.items())
+    pts, cols = [], []
+    depths = {}
+    for iid, im in items:
+        rgb = cv2.imread(str(root / "images" / im.name))
+        depth = np.load(dataset.per_image_path(root, "depth", im.name, ".npy"))
+        depths[iid] = depth
+        kps = sift.detect(cv2.cvtColor(rgb, cv2.COLOR_BGR2GRAY), None)
+        xy = np.array([k.pt for k in kps], np.float64).reshape(-1, 2) + 0.5
+        X, ok = lift(xy, depth, model.cameras[im.camera_id], im.cam_from_world)
+        pts.append(X[ok])
+        ij = np.floor(xy[ok]).astype(int)
+        cols.append(rgb[ij[:, 1], ij[:, 0], ::-1])
+    xyz, rgb = np.concatenate(pts), np.concatenate(cols)
+    key = np.floor(xyz / voxel).astype(np.int64)
+    _, first = np.unique(key, axis=0, return_index=True)
+    xyz, rgb = xyz[np.sort(first)], rgb[np.sort(first)]
+    tracks: list[list[tuple[int, int]]] = [[] for _ in range(len(xyz))]
+    for iid, im in items:
+        cam = model.cameras[im.camera_id]
+        c = im.cam_from_world.transform(xyz)
+        idx = np.nonzero(c[:, 2] > 0.1)[0]
+        uv = cam.project(c[idx])
+        col, row = np.floor(uv[:, 0]).astype(int), np.floor(uv[:, 1]).astype(int)
+        inside = (col >= 0) & (row >= 0) & (col < cam.width) & (row < cam.height)
+        idx, uv, col, row = idx[inside], uv[inside], col[inside], row[inside]
+        d = depths[iid][row, col]
+        seen = (d > 0) & (np.abs(c[idx, 2] - d) < 0.01 * d)
+        im.points2d = uv[seen]
+        im.point3d_ids = idx[seen].astype(np.int64)  # renumbered below
+        for k, p in enumerate(idx[seen]):
+            tracks[p].append((iid, k))
+    keep = np.array([len(t) >= 2 for t in tracks], bool)
+    new_id = np.full(len(xyz), -1, np.int64)
+    new_id[keep] = np.arange(1, keep.sum() + 1)
+    for _, im in items:
+        im.point3d_ids = new_id[im.point3d_ids]
+    model.point_ids = new_id[keep]
+    model.xyz, model.rgb = xyz[keep], rgb[keep].astype(np.uint8)
+    model.error = np.zeros(int(keep.sum()))
+    model.tracks = [np.array(t, np.int64) for t, k in zip(tracks, keep) if k]
 
 
 def _image_seed(seed: int, name: str) -> int:

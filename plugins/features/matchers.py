@@ -25,6 +25,32 @@ class NNConf:
             raise ValueError("chunk must be >= 1")
 
 
+def _unit_norm(x: torch.Tensor) -> bool:
+    n = torch.linalg.vector_norm(x, dim=1)
+    return bool(torch.all((n - 1).abs() < 1e-3))
+
+
+def nearest_neighbours_unit(
+    q: torch.Tensor, db: torch.Tensor, chunk: int, need_second: bool
+) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, np.ndarray]:
+    """As `nearest_neighbours` for unit-norm descriptors, from similarities (d^2 = 2 - 2 s): one matmul
+    per block, a row maximum (or top-2), and the column maxima (values) for the mutual check."""
+    nn_idx, nn_s, nn_s2 = [], [], []
+    col_best = np.full(db.shape[0], -np.inf, np.float32)
+    for start in range(0, q.shape[0], chunk):
+        sim = q[start : start + chunk] @ db.T
+        if need_second and db.shape[0] > 1:
+            vals, idx = sim.topk(2, dim=1)
+            nn_s2.append(vals[:, 1])
+        else:
+            vals, idx = sim.max(dim=1, keepdim=True)
+            nn_s2.append(torch.full_like(vals[:, 0], -np.inf))
+        nn_idx.append(idx[:, 0])
+        nn_s.append(vals[:, 0])
+        np.maximum(col_best, sim.numpy().max(0), out=col_best)
+    return torch.cat(nn_idx), torch.cat(nn_s), torch.cat(nn_s2) if need_second else None, col_best
+
+
 def nearest_neighbours(
     q: torch.Tensor, db: torch.Tensor, chunk: int, need_second: bool
 ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, torch.Tensor]:
@@ -66,10 +92,17 @@ class NearestNeighborMatcher(Matcher):
         with torch.no_grad():
             q = torch.from_numpy(np.array(feats_q.descriptors))
             db = torch.from_numpy(np.array(feats_db.descriptors))
-            idx, d1, d2, back = nearest_neighbours(q, db, c.chunk, c.ratio_test is not None)
+            if _unit_norm(q) and _unit_norm(db):
+                idx, s1, s2, col_best = nearest_neighbours_unit(q, db, c.chunk, c.ratio_test is not None)
+                d1 = (2 - 2 * s1).clamp_min(0)
+                d2 = None if s2 is None else (2 - 2 * s2).clamp_min(0)
+                mutual = torch.from_numpy(s1.numpy() >= col_best[idx.numpy()])
+            else:
+                idx, d1, d2, back = nearest_neighbours(q, db, c.chunk, c.ratio_test is not None)
+                mutual = back[idx] == torch.arange(len(idx))
             keep = torch.ones_like(idx, dtype=torch.bool)
             if c.mutual:
-                keep &= back[idx] == torch.arange(len(idx))
+                keep &= mutual
             if c.ratio_test is not None:
                 keep &= d1 <= (c.ratio_test**2) * d2  # squared distances: ratio squared
             if c.max_distance is not None:

@@ -20,7 +20,7 @@ from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import MapBuilder
 from semloc.core.labels import DEFAULT_DYNAMIC, NUM_CLASSES, VOID, ids_of
-from semloc.core.mapdir import MapDir, SemanticPoints, write_points_ply
+from semloc.core.mapdir import MapDir, SemanticPoints, store_depths, write_semantic_points
 from semloc.core.semantic import visibility_statistics
 from semloc.core.types import MapHandle
 
@@ -79,11 +79,7 @@ class DepthSemanticMap(MapBuilder):
         c = self.conf
         md = MapDir(out_dir)
         db = dataset.database
-        with md.h5("depth.h5", "a") as f:
-            for rec in tqdm(db, desc="depth maps", unit="img"):
-                if not md.has(f, "", rec.name):
-                    depth = self.load_depth(dataset, rec.name, (rec.camera.height, rec.camera.width))
-                    md.put_array(f, "", rec.name, depth.astype(c.depth_dtype))
+        store_depths(md, db, lambda r: self.load_depth(dataset, r.name, (r.camera.height, r.camera.width)), c.depth_dtype)
         samples, sample_img = [], []
         with md.h5("depth.h5") as fd:
             for k, rec in enumerate(tqdm(db, desc="lift samples", unit="img")):
@@ -110,15 +106,7 @@ class DepthSemanticMap(MapBuilder):
         centers = np.array([r.cam_from_world.center for r in db])
         d_min, d_max, view, theta, n_obs = visibility_statistics(xyz, obs_pt, centers[obs_img], np.radians(c.min_cone_deg))
         points = SemanticPoints(xyz, labels, d_min, d_max, view, theta, n_obs)
-        write_points_ply(md.path / "points.ply.part", points)
-        (md.path / "points.ply.part").replace(md.path / "points.ply")
-        md.reset_file("visibility.h5.part")
-        with md.h5("visibility.h5.part", "w") as f:
-            order = np.argsort(obs_img, kind="stable")
-            bounds = np.searchsorted(obs_img[order], np.arange(len(db) + 1))
-            for k, rec in enumerate(db):
-                md.put_array(f, "", rec.name, obs_pt[order[bounds[k] : bounds[k + 1]]].astype(np.int32))
-        (md.path / "visibility.h5.part").replace(md.path / "visibility.h5")
+        write_semantic_points(md, points, obs_pt, obs_img, [r.name for r in db])
         logger.info("semantic map: %d points (%d removed as dynamic/void/unseen)", len(points), int((~keep).sum()))
         return MapHandle(md.path, "depth", ("depth", "points", "visibility"))
 
@@ -149,7 +137,8 @@ class DepthSemanticMap(MapBuilder):
                 seen = (d > 0) & (np.abs(cam[idx, 2] - d) <= tol * d)
                 idx, col, row = idx[seen], col[seen], row[seen]
                 l = lab[row, col].astype(np.int64)
-                np.add.at(votes, (idx, np.where(l == VOID, NUM_CLASSES, l)), 1)
+                flat = idx * (NUM_CLASSES + 1) + np.where(l == VOID, NUM_CLASSES, l)
+                votes += np.bincount(flat, minlength=votes.size).reshape(votes.shape).astype(np.int32)
                 obs_pt.append(idx)
                 obs_img.append(np.full(len(idx), k, np.int64))
         return np.concatenate(obs_pt), np.concatenate(obs_img), votes

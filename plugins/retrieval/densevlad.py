@@ -26,8 +26,8 @@ class DenseVLADConf:
     step: int = 4                    # grid step in pixels (at the resized image)
     max_side: int = 640              # images are resized so that their longer side is at most this
     clusters: int = 64               # codebook size (Torii et al. use 128)
-    train_descriptors: int = 60000   # local descriptors sampled from the database to learn the codebook
-    kmeans_iterations: int = 20
+    train_descriptors: int = 30000   # local descriptors sampled from the database to learn the codebook
+    kmeans_iterations: int = 15
     pca_dim: int = 256               # whitened dimension (capped at #database images - 1)
     seed: int = 0                    # codebook initialization and descriptor sampling
 
@@ -115,7 +115,9 @@ class DenseVLAD(Retriever):
         v = np.zeros((k, dim), np.float32)
         if len(desc):
             assign = assign_nearest(desc, self.codebook)
-            np.add.at(v, assign, desc - self.codebook[assign])
+            onehot = np.zeros((k, len(desc)), np.float32)
+            onehot[assign, np.arange(len(desc))] = 1.0
+            v = onehot @ desc - onehot.sum(1, keepdims=True) * self.codebook  # sum of residuals per cluster
         v /= np.maximum(np.linalg.norm(v, axis=1, keepdims=True), 1e-12)  # intra-normalization
         v = v.ravel()
         return v / max(float(np.linalg.norm(v)), 1e-12)

@@ -27,11 +27,15 @@ def reference(q, d, mutual, ratio):
     return np.array(out).reshape(-1, 2)
 
 
+@pytest.mark.parametrize("unit", [False, True])  # unit-norm descriptors take the similarity path
 @pytest.mark.parametrize("mutual,ratio,chunk", [(True, None, 7), (False, 0.8, 2048), (True, 0.9, 5)])
-def test_matches_equal_brute_force(mutual, ratio, chunk):
+def test_matches_equal_brute_force(mutual, ratio, chunk, unit):
     rng = np.random.default_rng(0)
     d = rng.normal(size=(60, 16)).astype(np.float32)
     q = np.concatenate([d[:30] + 0.05 * rng.normal(size=(30, 16)), rng.normal(size=(20, 16))]).astype(np.float32)
+    if unit:
+        d /= np.linalg.norm(d, axis=1, keepdims=True)
+        q /= np.linalg.norm(q, axis=1, keepdims=True)
     m = semloc.create("matcher", "nearest_neighbor", mutual=mutual, ratio_test=ratio, chunk=chunk).match(feats(q), feats(d))
     assert np.array_equal(m.indices, reference(q, d, mutual, ratio))
     assert len(m) >= 30 if not ratio else len(m) >= 25

@@ -1,0 +1,6 @@
+# SuperPoint (DeTone et al. 2018), official demo frontend. features.superpoint.weights=/path/to/superpoint_v1.pth
+superpoint:
+  name: superpoint
+  weights: ${oc.env:SEMLOC_SUPERPOINT_WEIGHTS,null}
+  max_keypoints: 4096
+  matcher: {ratio_test: 0.9}      # the paper's setting for SuperPoint

@@ -1,0 +1,49 @@
+"""SuperPoint against the official demo frontend (../shared/reference/superpoint_parity.npz)."""
+from __future__ import annotations
+
+import json
+
+import numpy as np
+import pytest
+import torch
+
+import semloc
+from semloc.core.errors import MissingWeightsError
+from semloc.core.types import Image
+from semloc.plugins.features.superpoint import SuperPointConf, SuperPointNet, frontend, grid_nms, load_superpoint
+
+
+def test_state_dict_equals_manifest(shared):
+    want = [(k, tuple(s)) for k, s, _ in json.loads((shared / "reference" / "superpoint.keys.json").read_text())]
+    assert sorted((k, tuple(v.shape)) for k, v in SuperPointNet().state_dict().items()) == sorted(want)
+
+
+@pytest.mark.parametrize("align", [False, True])
+def test_parity_with_the_official_frontend(shared, align):
+    ref = np.load(shared / "reference" / "superpoint_parity.npz")
+    net = load_superpoint(shared / "reference" / "superpoint_random.pth")
+    image = ref["image"][0, 0]
+    with torch.no_grad():
+        semi, desc = net(torch.from_numpy(ref["image"]))
+    assert np.allclose(semi.numpy(), ref["semi"], atol=1e-5) and np.allclose(desc.numpy(), ref["desc_raw"], atol=1e-6)
+    pts, d, heat = frontend(net, image, SuperPointConf(align_corners=align), torch.device("cpu"))
+    assert np.allclose(heat, ref["heatmap"], atol=1e-7)
+    assert pts.shape == ref["keypoints"].shape == (3, 1470)
+    assert np.array_equal(pts[:2], ref["keypoints"][:2]) and np.allclose(pts[2], ref["keypoints"][2], atol=1e-7)
+    key = "descriptors_align_corners_true" if align else "descriptors"
+    assert np.allclose(d, ref[key], atol=1e-5)
+
+
+def test_nms_keeps_the_strongest_of_a_cluster():
+    pts = np.array([[10, 12, 30, 11], [10, 11, 30, 16], [0.5, 0.9, 0.7, 0.8]], float)
+    out = grid_nms(pts, 40, 40, 4)
+    assert out[:2].T.tolist() == [[12, 11], [11, 16], [30, 30]]  # (10,10) is within 4 px of (12,11)
+
+
+def test_plugin_shapes_and_missing_weights(shared):
+    with pytest.raises(MissingWeightsError, match=r"features.superpoint.weights=.*superpoint_v1.pth"):
+        semloc.create("features", "superpoint")
+    sp = semloc.create("features", "superpoint", weights=str(shared / "reference" / "superpoint_random.pth"), max_keypoints=100)
+    rgb = np.load(shared / "reference" / "r2d2_parity.npz")["image_rgb_uint8"]
+    f = sp.extract(Image("x.png", rgb))
+    assert len(f) == 100 and f.dim == 256 and f.kind == "superpoint" and np.all(np.diff(f.scores) <= 0)
