@@ -73,7 +73,7 @@ def opencv_usac(px, X):
     params.sampler = cv2.SAMPLING_UNIFORM
     params.score = cv2.SCORE_METHOD_MAGSAC
     params.loMethod = cv2.LOCAL_OPTIM_SIGMA
-    ok, rvec, tvec, inl = cv2.solvePnPRansac(X.astype(np.float64), (px - 0.5).astype(np.float64), K, None, params=params)
+    ok, _, rvec, tvec, _ = cv2.solvePnPRansac(X.astype(np.float64), (px - 0.5).astype(np.float64), K, None, params=params)
     if not ok:
         return None
     return Pose.from_Rt(cv2.Rodrigues(rvec)[0], tvec.reshape(3))

@@ -20,7 +20,9 @@ localize:
   top_k: 20                       # retrieved database images per query (paper: 20 day)
   top_k_by_condition: {night: 30} # per-condition k where conditions.txt names the query's condition
   min_matches: 12                 # 2D-3D matches a retrieved image needs for its temporary pose
+  min_temp_inliers: 10            # a temporary pose with fewer inliers is not scored (score 0)
   depth_tolerance: 0.1            # neighbours within this relative inverse depth are interpolated (else left out)
   distance_margin: 0.0            # widen eq. (1): d_min (1 - m) < |C_Q - X| < d_max (1 + m)
   cone_margin_deg: 0.0            # widen eq. (2) by this many degrees
   max_queries: null               # localize only the first N queries (quick looks)
+  cache_images: 64                # database images (features, depth, visibility) kept in memory

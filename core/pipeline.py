@@ -10,6 +10,7 @@ Each stage reads and writes the map directory (core.mapdir); the components come
 """
 from __future__ import annotations
 
+import collections
 import logging
 import time
 from dataclasses import dataclass, field
@@ -160,6 +161,22 @@ class Localizer:
         self.points = read_points_ply(self.md.path / "points.ply")
         self.db = {r.name: r for r in self.ds.database}
         self.lc = cfg.localize
+        self._cache: collections.OrderedDict[str, tuple] = collections.OrderedDict()
+
+    def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray]:
+        """(depth, {kind: features}, visible point indices) of a database image, LRU-cached: retrieved
+        images repeat across queries of the same place."""
+        if name in self._cache:
+            self._cache.move_to_end(name)
+            return self._cache[name]
+        ff, fd, fv = self._stores
+        item = (self.md.get_array(fd, "", name).astype(np.float32),
+                {label: self.md.get_features(ff, label, name) for label in self.c.features},
+                self.md.get_array(fv, "", name))
+        self._cache[name] = item
+        if len(self._cache) > int(self.lc.get("cache_images", 64)):
+            self._cache.popitem(last=False)
+        return item
 
     def top_k(self, condition: str | None) -> int:
         by = self.lc.get("top_k_by_condition") or {}
@@ -186,7 +203,6 @@ class Localizer:
             return {v: QueryResult(q.name, q.condition, reason=f"{type(exc).__name__}: {exc}") for v in variants}
 
     def _localize(self, q: ImageRecord, variants: dict[str, bool]) -> dict[str, QueryResult]:
-        ff, fd, fv = self._stores
         timings: dict[str, float] = {}
         timer = _Timer(timings)
         t0 = time.perf_counter()
@@ -205,10 +221,10 @@ class Localizer:
         for db_name, sim in retrieved:
             rec = self.db[db_name]
             with timer("matching"):
-                depth = self.md.get_array(fd, "", db_name).astype(np.float32)
+                depth, db_feats, visible = self._db_data(db_name)
                 p2s, p3s, kinds = [], [], []
                 for label, fq in feats_q.items():
-                    fdb = self.md.get_features(ff, label, db_name)
+                    fdb = db_feats[label]
                     m = self.c.matchers[label].match(fq, fdb)
                     X, valid = lift.lift(fdb.keypoints[m.indices[:, 1]], depth, rec.camera, rec.cam_from_world,
                                          float(self.lc.depth_tolerance))
@@ -222,12 +238,14 @@ class Localizer:
             if need_semantic and len(p2) >= int(self.lc.min_matches):
                 with timer("temporary_poses"):
                     temp = self.c.temp_solver.solve(p2, p3, q.camera)
+                if temp is not None and temp.num_inliers < int(self.lc.get("min_temp_inliers", 0)):
+                    entry["temp_inliers"] = temp.num_inliers  # too weak a pose to judge its semantics: score 0
+                    temp = None
                 if temp is not None:
                     entry["temp_inliers"] = temp.num_inliers
                     entry["temp_pose"] = [*temp.cam_from_world.qvec.tolist(), *temp.cam_from_world.tvec.tolist()]
                     with timer("semantic_scoring"):
-                        idx = self.md.get_array(fv, "", db_name)
-                        s = semantic_score(self.points.subset(idx), temp.cam_from_world, q.camera, labels_q,
+                        s = semantic_score(self.points.subset(visible), temp.cam_from_world, q.camera, labels_q,
                                            float(self.lc.distance_margin), np.radians(float(self.lc.cone_margin_deg)))
                     score = s.score
                     entry["semantic_score"], entry["projected"] = s.score, s.projected

@@ -60,12 +60,17 @@ def build(kind: str, node: Any) -> Component:
 
 def build_features(nodes: Any) -> dict[str, Component]:
     """Feature extractors of a composed `features` group: {label: extractor}, label = the option key."""
+    from .core.errors import MissingWeightsError
+
     out = {}
     for label, node in nodes.items():
         node = dict(node)
         node.pop("matcher", None)  # this kind's matcher options (see `components`)
         node.setdefault("name", label)
-        out[str(label)] = registry().build("features", node)
+        try:
+            out[str(label)] = registry().build("features", node)
+        except MissingWeightsError as exc:  # name the key of this config entry, e.g. features.r2d2_paper.weights
+            raise MissingWeightsError(str(exc).replace(f"features.{node['name']}.weights", f"features.{label}.weights")) from None
     return out
 
 

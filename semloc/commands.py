@@ -31,10 +31,19 @@ def _meta(cfg: DictConfig, semantic: bool) -> dict:
     }
 
 
+def _threads(cfg: DictConfig) -> None:
+    """num_threads=N caps torch's CPU threads for the learned components (None leaves torch's default)."""
+    if cfg.get("num_threads"):
+        import torch
+
+        torch.set_num_threads(int(cfg.num_threads))
+
+
 def build_map(cfg: DictConfig) -> int:
     from . import api
     from .core import pipeline
 
+    _threads(cfg)
     md = pipeline.build_map(cfg, api.components(cfg))
     print(f"map built in {md.path}")
     return 0
@@ -44,6 +53,7 @@ def localize(cfg: DictConfig) -> int:
     from . import api
     from .core import pipeline
 
+    _threads(cfg)
     res = pipeline.Localizer(cfg, api.components(cfg)).run({"run": bool(cfg.semantic)})["run"]
     pipeline.write_results(cfg.out, res, _meta(cfg, bool(cfg.semantic)))
     print(f"localized {sum(r.localized for r in res)}/{len(res)} queries; poses in {cfg.out}/poses.txt")
@@ -81,6 +91,26 @@ def evaluate(cfg: DictConfig) -> int:
     return 0
 
 
+def _without_missing_weights(cfg: DictConfig) -> DictConfig:
+    """The demo runs with what it has: a learned feature whose weight file is not configured is dropped
+    with a message saying which option to set (the other commands fail instead)."""
+    from . import api
+    from .core.errors import MissingWeightsError, SemlocError
+
+    kept = {}
+    for label, node in cfg.features.items():
+        try:
+            api.build_features({label: node})
+            kept[label] = node
+        except MissingWeightsError as exc:
+            logger.warning("demo: leaving out features %r: %s", label, exc)
+            print(f"note: {label} left out of the demo ({exc})")
+    if not kept:
+        raise SemlocError("no feature of this pipeline can run without weights; configure one (see the notes above)")
+    cfg.features = kept
+    return cfg
+
+
 def demo(cfg: DictConfig) -> int:
     """Synthetic world -> map -> localize (with and without semantics) -> evaluate -> tables."""
     import time
@@ -92,6 +122,7 @@ def demo(cfg: DictConfig) -> int:
     from .core import evaluation, pipeline
     from .core.synth import world
 
+    _threads(cfg)
     root = Path(cfg.out)
     data = root / f"world_{cfg.preset}_seed{cfg.seed}"
     times = {}
@@ -102,6 +133,7 @@ def demo(cfg: DictConfig) -> int:
     cfg = cfg.copy()
     OmegaConf.update(cfg, "dataset.path", str(data))
     OmegaConf.update(cfg, "map_dir", str(root / "map"), force_add=True)
+    cfg = _without_missing_weights(cfg)
     comps = api.components(cfg)
     t = time.time()
     pipeline.build_map(cfg, comps)

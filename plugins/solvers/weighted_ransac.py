@@ -25,6 +25,12 @@ class WeightedRansacConf(RansacConf):
     preemptive: int = 100            # candidates are first scored on this many random matches; the best few in full
     local_optimization: bool = True  # refine each new best on its inliers (LO-RANSAC)
     final_refinement: bool = True    # robust non-linear refinement of the winner on all its inliers
+    score: str = "weighted"          # hypothesis score: weighted = sum of inlier weights; count = inlier count
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.score not in ("weighted", "count"):
+            raise ValueError("score must be 'weighted' or 'count'")
 
 
 def _to_poselib(pose: Pose):
@@ -80,6 +86,8 @@ class WeightedRansac(PoseSolver):
         rng = np.random.default_rng(c.seed)
         sub = rng.choice(n, min(n, c.preemptive), replace=False)
         best_mask, best_count, best_cost, best_pose = None, 0, np.inf, None
+        best_support = -1.0
+        support_w = prob if c.score == "weighted" else np.ones(n)  # what a hypothesis' inliers are worth
         needed, it = c.max_iterations, 0
         log_fail = np.log(1.0 - c.success_prob)
         while it < c.min_iterations or it < min(needed, c.max_iterations):
@@ -99,9 +107,9 @@ class WeightedRansac(PoseSolver):
                 top = np.lexsort((sub_cost, -sub_mask.sum(1)))[:4]
                 Rs, ts = Rs[top], ts[top]
             masks, costs = _score(Rs, ts, X, xy, f, thr2)
-            counts = masks.sum(1)
-            j = int(np.lexsort((costs, -counts))[0])
-            if counts[j] < 3 or (counts[j], -costs[j]) <= (best_count, -best_cost):
+            support = masks @ support_w
+            j = int(np.lexsort((costs, -support))[0])
+            if masks[j].sum() < 3 or (support[j], -costs[j]) <= (best_support, -best_cost):
                 continue
             pose = Pose.from_Rt(Rs[j], ts[j])
             mask, cost = masks[j], costs[j]
@@ -111,9 +119,10 @@ class WeightedRansac(PoseSolver):
                                                            "loss_scale": c.max_reproj_error})
                 lo_pose = Pose.from_Rt(np.asarray(refined.R), np.asarray(refined.t))
                 lo_mask, lo_cost = _score(lo_pose.R[None], lo_pose.tvec[None], X, xy, f, thr2)
-                if (lo_mask[0].sum(), -lo_cost[0]) > (mask.sum(), -cost):
+                if (lo_mask[0] @ support_w, -lo_cost[0]) > (mask @ support_w, -cost):
                     pose, mask, cost = lo_pose, lo_mask[0], lo_cost[0]
             best_pose, best_mask, best_count, best_cost = pose, mask, int(mask.sum()), float(cost)
+            best_support = float(mask @ support_w)
             mass = float(prob[best_mask].sum())
             needed = int(np.ceil(log_fail / np.log(max(1e-12, 1.0 - mass**3)))) if mass < 1 else 0
         if best_pose is None or best_count < c.min_inliers or _degenerate(X[best_mask]):
@@ -123,7 +132,7 @@ class WeightedRansac(PoseSolver):
                                                       {"loss_type": "CAUCHY", "loss_scale": 0.5 * c.max_reproj_error})
             pose = Pose.from_Rt(np.asarray(refined.R), np.asarray(refined.t))
             mask, _ = _score(pose.R[None], pose.tvec[None], X, xy, f, thr2)
-            if mask[0].sum() >= best_count:
+            if mask[0] @ support_w >= best_support:
                 best_pose, best_mask = pose, mask[0]
         return PoseEstimate(best_pose, best_mask, it, "weighted_ransac")
 

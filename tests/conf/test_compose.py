@@ -40,7 +40,7 @@ def test_option_composes_and_builds(group, option):
     try:
         built = semloc.build_components(cfg)
     except MissingWeightsError as exc:  # learned components without weights must say what to set
-        assert ".weights=" in str(exc) and group in str(exc)
+        assert ".weights=" in str(exc) and "features." in str(exc)
         return
     if group == "features":
         assert option in built["features"]

@@ -20,7 +20,8 @@ def manifest(shared, name):
     return [(k.removeprefix("module."), tuple(s)) for k, s, _ in json.loads((shared / "reference" / f"{name}.keys.json").read_text())]
 
 
-@pytest.mark.parametrize("name,kw", [("r2d2_WASF_N16", {}), ("r2d2_WASF_N8_big", {"mchan": 6}), ("faster2d2_WASF_N16", {"fast": True})])
+@pytest.mark.parametrize("name,kw", [("r2d2_WASF_N16", {}), ("r2d2_WAF_N16", {}), ("r2d2_WASF_N8_big", {"mchan": 6}),
+                                     ("faster2d2_WASF_N16", {"fast": True})])
 def test_state_dict_equals_manifest(shared, name, kw):
     ours = [(k, tuple(v.shape)) for k, v in R2D2Net(**kw).state_dict().items()]
     assert ours == manifest(shared, name)
