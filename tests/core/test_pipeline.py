@@ -34,22 +34,19 @@ def test_day_queries_within_25cm_2deg(localized):
     assert day["num_queries"] == 4 and day["recall"]["benchmark"][0] >= 0.9
 
 
-def test_semantic_scores_favour_the_right_images(localized):
-    """Retrieved images whose temporary pose is right (within 1 m, 5 deg) score higher on average than those
-    whose temporary pose is wrong: the consistency score carries information about the pose."""
+def test_semantic_weighting_localizes_at_least_as_many_as_without(localized):
+    """The paper's ablation on the tiny world: semantic-score-weighted RANSAC vs plain RANSAC on the same
+    matches. Weighted localizes at least as many queries within (0.25 m, 2 deg), and strictly more at night
+    or dusk, where wrong retrieved images are common."""
     cfg, out, runs = localized
-    from semloc.core.dataset import Dataset
-    from semloc.core.types import Pose
-
-    gt = Dataset.open(cfg.dataset.path).query_ground_truth()
-    good, bad = [], []
-    for r in runs["semantic"]:
-        for d in r.retrieved:
-            if "temp_pose" in d:
-                dp, dr = Pose(np.array(d["temp_pose"][:4]), np.array(d["temp_pose"][4:])).errors_to(gt[r.name])
-                (good if dp < 1 and dr < 5 else bad).append(d["semantic_score"])
-    assert good and bad
-    assert np.mean(good) > 1.5 * np.mean(bad), (np.mean(good), np.mean(bad))
+    ev = {v: json.loads((out / v / "eval.json").read_text())["conditions"] for v in runs}
+    hits = {v: {c: round(e[c]["recall"]["benchmark"][0] * e[c]["num_queries"]) for c in e} for v, e in ev.items()}
+    print("queries within 0.25 m / 2 deg:", hits)
+    assert hits["semantic"]["all"] >= hits["no_semantic"]["all"]
+    hard = lambda v: hits[v].get("night", 0) + hits[v].get("dusk", 0)  # noqa: E731
+    assert hard("semantic") > hard("no_semantic")
+    scored = [d for r in runs["semantic"] for d in r.retrieved if d["semantic_score"] > 0]
+    assert scored and all(d["temp_inliers"] >= cfg.localize.min_temp_inliers for d in scored)
 
 
 def test_outputs_complete_and_in_submission_format(localized):
