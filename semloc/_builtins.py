@@ -11,6 +11,7 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "semloc.plugins.solvers.baselines",
     "semloc.plugins.solvers.weighted_ransac",
     "semloc.plugins.retrieval.densevlad",
+    "semloc.plugins.retrieval.netvlad",
     "semloc.plugins.mapping.depth_map",
     "semloc.plugins.mapping.sparse_map",
 )

@@ -22,6 +22,8 @@ from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import FeatureExtractor
 from semloc.core.types import Image, LocalFeatures
 
+from semloc.core.devices import resolve_device
+
 OFFICIAL = "https://github.com/mihaidusmanu/d2-net (d2_tf.pth, d2_ots.pth; download links in its README)"
 CAFFE_MEAN_BGR = (103.939, 116.779, 123.68)
 
@@ -213,8 +215,7 @@ class D2Net(FeatureExtractor):
         if not self.conf.weights:
             raise MissingWeightsError(f"D2-Net needs its weights: set features.d2net.weights=/path/to/d2_tf.pth "
                                       f"(published at {OFFICIAL})")
-        dev = self.conf.device
-        self.device = torch.device("cuda" if dev == "auto" and torch.cuda.is_available() else ("cpu" if dev == "auto" else dev))
+        self.device = resolve_device(self.conf.device)
         self.net = load_d2net(self.conf.weights).dense_feature_extraction.to(self.device)
         self.kind = "d2net"
 

@@ -24,6 +24,8 @@ from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import FeatureExtractor
 from semloc.core.types import Image, LocalFeatures
 
+from semloc.core.devices import resolve_device
+
 logger = logging.getLogger(__name__)
 
 RGB_MEAN = (0.485, 0.456, 0.406)
@@ -205,8 +207,7 @@ class R2D2(FeatureExtractor):
                 "R2D2 needs its official weights: set features.r2d2.weights=/path/to/r2d2_WASF_N16.pt "
                 f"(published at {OFFICIAL})"
             )
-        dev = self.conf.device
-        self.device = torch.device("cuda" if dev == "auto" and torch.cuda.is_available() else ("cpu" if dev == "auto" else dev))
+        self.device = resolve_device(self.conf.device)
         self.net = load_r2d2(self.conf.weights).to(self.device)
         self.kind = "r2d2"
 

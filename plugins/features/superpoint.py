@@ -17,6 +17,8 @@ from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import FeatureExtractor
 from semloc.core.types import Image, LocalFeatures
 
+from semloc.core.devices import resolve_device
+
 OFFICIAL = "https://github.com/magicleap/SuperPointPretrainedNetwork (superpoint_v1.pth)"
 
 
@@ -133,8 +135,7 @@ class SuperPoint(FeatureExtractor):
         if not self.conf.weights:
             raise MissingWeightsError(f"SuperPoint needs its weights: set features.superpoint.weights=/path/to/superpoint_v1.pth "
                                       f"(published at {OFFICIAL})")
-        dev = self.conf.device
-        self.device = torch.device("cuda" if dev == "auto" and torch.cuda.is_available() else ("cpu" if dev == "auto" else dev))
+        self.device = resolve_device(self.conf.device)
         self.net = load_superpoint(self.conf.weights).to(self.device)
         self.kind = "superpoint"
 
