@@ -72,3 +72,22 @@ def format_table(result: dict, threshold_set: str = "benchmark", title: str = ""
         rec = " / ".join(f"{100 * x:5.1f}" for x in v["recall"][threshold_set])
         rows.append(f"{cond:<10} {v['num_queries']:>7}  {rec:<28} {v['median_position']:>8.3f}m {v['median_rotation']:>8.2f}°")
     return "\n".join(rows)
+
+
+def retrieval_recall(retrieved: dict[str, list[str]], db_poses: dict[str, Pose], ground_truth: dict[str, Pose],
+                     conditions: dict[str, str], ks=(1, 5, 10, 20, 30), max_distance: float = 10.0,
+                     max_angle: float = 45.0) -> dict:
+    """Recall@k of retrieval per condition: a query counts at k when one of its first k retrieved database
+    images sees the same scene: camera centres within `max_distance` and viewing directions within
+    `max_angle` degrees. Queries with no correct database image at all are counted (as misses)."""
+    groups: dict[str, list[list[bool]]] = {}
+    for name, gt in ground_truth.items():
+        z = gt.R[2]
+        hits = []
+        for db in retrieved.get(name, []):
+            p = db_poses[db]
+            ok = np.linalg.norm(p.center - gt.center) <= max_distance and float(np.clip(p.R[2] @ z, -1, 1)) >= np.cos(np.radians(max_angle))
+            hits.append(bool(ok))
+        for cond in ("all", conditions.get(name, "all")):
+            groups.setdefault(cond, []).append(hits)
+    return {cond: {f"@{k}": float(np.mean([any(h[:k]) for h in hs])) for k in ks} for cond, hs in groups.items()}

@@ -83,24 +83,26 @@ class GlobalDescriptor(Component):
 class Retriever(GlobalDescriptor):
     """A global descriptor with an index: `index` the database, then `query` the top k.
 
-    The default index is exact inner-product search over L2-normalized descriptors; implementations
-    with their own index (vocabulary tree, faiss) override `index` and `query`.
+    The default index is inner-product search over L2-normalized descriptors (core.nn_index: faiss when
+    installed, exact by default; numpy otherwise); implementations with their own index (vocabulary
+    tree) override `index` and `query`.
     """
 
-    def index(self, names: Sequence[str], descriptors: np.ndarray) -> None:
+    def index(self, names: Sequence[str], descriptors: np.ndarray, kind: str = "exact") -> None:
+        from .nn_index import NNIndex
+
         descriptors = np.asarray(descriptors, dtype=np.float32)
         if descriptors.ndim != 2 or descriptors.shape[0] != len(names):
             raise ValueError(f"index: descriptors must be ({len(names)}, D), got {descriptors.shape}")
         self._names = list(names)
-        self._db = descriptors
+        self._nn = NNIndex(descriptors, kind)
 
     def query(self, descriptor: np.ndarray, k: int) -> list[tuple[str, float]]:
         """The k most similar database images as (name, similarity), best first."""
-        if not hasattr(self, "_db"):
+        if not hasattr(self, "_nn"):
             raise RuntimeError(f"{type(self).__name__}.query called before index(): index the database first")
-        sim = self._db @ np.asarray(descriptor, dtype=np.float32).reshape(-1)
-        order = np.argsort(-sim, kind="stable")[: max(0, int(k))]
-        return [(self._names[i], float(sim[i])) for i in order]
+        sims, idx = self._nn.search(np.asarray(descriptor, dtype=np.float32).reshape(1, -1), k)
+        return [(self._names[i], float(s)) for s, i in zip(sims[0], idx[0])]
 
 
 class Segmenter(Component):

@@ -12,6 +12,7 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "semloc.plugins.solvers.weighted_ransac",
     "semloc.plugins.retrieval.densevlad",
     "semloc.plugins.retrieval.netvlad",
+    "semloc.plugins.retrieval.hybrid",
     "semloc.plugins.mapping.depth_map",
     "semloc.plugins.mapping.sparse_map",
 )

@@ -75,7 +75,13 @@ def evaluate_results(dataset_path, out) -> dict:
     poses_path = Path(out) / "poses.txt"
     if not poses_path.exists():
         raise SemlocError(f"{poses_path} is missing; run `semloc localize ... out={out}` first")
-    result = evaluation.evaluate(dataset.read_poses(poses_path), gt, {q.name: q.condition or "all" for q in ds.queries})
+    conds = {q.name: q.condition or "all" for q in ds.queries}
+    result = evaluation.evaluate(dataset.read_poses(poses_path), gt, conds)
+    if (Path(out) / "results.json").exists():
+        doc = json.loads((Path(out) / "results.json").read_text())
+        retrieved = {q["name"]: [d["name"] for d in q["retrieved"]] for q in doc["queries"]}
+        result["retrieval"] = evaluation.retrieval_recall(
+            retrieved, {r.name: r.cam_from_world for r in ds.database}, gt, conds)
     tmp = Path(out) / "eval.json.tmp"
     tmp.write_text(json.dumps(result, indent=1))
     os.replace(tmp, Path(out) / "eval.json")
@@ -88,6 +94,10 @@ def evaluate(cfg: DictConfig) -> int:
     result = evaluate_results(cfg.dataset.path, cfg.out)
     for name in ("benchmark", "aachen_night"):
         print(evaluation.format_table(result, name, f"recall ({name} thresholds), {cfg.out}"))
+    if "retrieval" in result:
+        print("\nretrieval recall (a database image within 10 m and 45 deg of the query counts)")
+        for cond, rec in result["retrieval"].items():
+            print(f"{cond:<10} " + "  ".join(f"{k} {100 * v:5.1f}" for k, v in rec.items()))
     return 0
 
 

@@ -22,3 +22,15 @@ def test_recall_per_condition_and_threshold_sets():
     assert c["all"]["num_queries"] == 4 and c["all"]["localized"] == 3
     assert np.isclose(c["day"]["median_position"], 0.45)
     assert "night" in format_table(res)
+
+
+def test_retrieval_recall_counts_images_that_see_the_same_scene():
+    from semloc.core.evaluation import retrieval_recall
+
+    q = Pose.identity()                                            # at the origin, looking along +z
+    near = Pose(np.array([1.0, 0, 0, 0]), np.array([0, 0, -3.0]))  # 3 m away, same direction
+    far = Pose(np.array([1.0, 0, 0, 0]), np.array([0, 0, -30.0]))  # 30 m away
+    back = Pose(np.array([0.0, 1, 0, 0]), np.zeros(3))             # same place, facing the other way
+    res = retrieval_recall({"q": ["far", "back", "near"]}, {"near": near, "far": far, "back": back}, {"q": q}, {"q": "night"},
+                           ks=(1, 2, 3))
+    assert res["night"] == {"@1": 0.0, "@2": 0.0, "@3": 1.0} and res["all"]["@3"] == 1.0

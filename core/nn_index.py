@@ -1,0 +1,59 @@
+"""Nearest-neighbour search over global descriptors: faiss when installed (exact inner product by default,
+HNSW for very large databases), numpy brute force otherwise. Descriptors are L2-normalized, so inner
+product = cosine similarity."""
+from __future__ import annotations
+
+import logging
+
+import numpy as np
+
+logger = logging.getLogger(__name__)
+
+
+def _faiss():
+    try:
+        import faiss  # noqa: F401
+
+        return faiss
+    except ImportError:
+        return None
+
+
+class NNIndex:
+    """Top-k by inner product. kind: `exact` (faiss IndexFlatIP, or numpy) or `hnsw` (faiss HNSW, approximate)."""
+
+    def __init__(self, descriptors: np.ndarray, kind: str = "exact", backend: str = "auto") -> None:
+        if kind not in ("exact", "hnsw"):
+            raise ValueError(f"index kind must be 'exact' or 'hnsw', got {kind!r}")
+        x = np.ascontiguousarray(descriptors, dtype=np.float32)
+        if x.ndim != 2:
+            raise ValueError(f"descriptors must be (N, D), got {x.shape}")
+        faiss = _faiss() if backend in ("auto", "faiss") else None
+        if backend == "faiss" and faiss is None:
+            raise ImportError("backend=faiss asked for but faiss is not installed (pip install faiss-cpu)")
+        if kind == "hnsw" and faiss is None:
+            raise ImportError("an HNSW index needs faiss (pip install faiss-cpu)")
+        self.backend = "faiss" if faiss is not None else "numpy"
+        self.size, self.dim = x.shape
+        if faiss is None:
+            self._x = x
+            return
+        if kind == "exact":
+            self._index = faiss.IndexFlatIP(self.dim)
+        else:
+            self._index = faiss.IndexHNSWFlat(self.dim, 32, faiss.METRIC_INNER_PRODUCT)
+            self._index.hnsw.efSearch = 128
+        self._index.add(x)
+
+    def search(self, queries: np.ndarray, k: int) -> tuple[np.ndarray, np.ndarray]:
+        """(similarities (Q, k), indices (Q, k)), best first; k is capped at the database size."""
+        q = np.ascontiguousarray(np.atleast_2d(queries), dtype=np.float32)
+        k = max(0, min(int(k), self.size))
+        if k == 0:
+            return np.zeros((len(q), 0), np.float32), np.zeros((len(q), 0), np.int64)
+        if self.backend == "faiss":
+            sims, idx = self._index.search(q, k)
+            return sims, idx.astype(np.int64)
+        sims = q @ self._x.T
+        idx = np.argsort(-sims, axis=1, kind="stable")[:, :k]
+        return np.take_along_axis(sims, idx, 1), idx
