@@ -102,7 +102,10 @@ class Registry:
 
     def build(self, kind: str, node: Mapping[str, Any]) -> Component:
         """Instantiate from a composed config node `{name: ..., <options>}`."""
-        options = dict(node)
+        from omegaconf import OmegaConf
+
+        # resolve interpolations (e.g. ${seed}) against the whole config before the node is taken apart
+        options = OmegaConf.to_container(node, resolve=True) if OmegaConf.is_config(node) else dict(node)
         try:
             name = options.pop("name")
         except KeyError:
