@@ -104,6 +104,10 @@ class Retriever(GlobalDescriptor):
         sims, idx = self._nn.search(np.asarray(descriptor, dtype=np.float32).reshape(1, -1), k)
         return [(self._names[i], float(s)) for s, i in zip(sims[0], idx[0])]
 
+    def query_image(self, image: Image, k: int) -> list[tuple[str, float]]:
+        """Retrieve for an image; override to use more than the global descriptor (spatial re-ranking)."""
+        return self.query(self.describe(image), k)
+
 
 class Segmenter(Component):
     """Semantic segmentation into Cityscapes train ids."""

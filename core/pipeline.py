@@ -211,7 +211,7 @@ class Localizer:
         with timer("features"):
             feats_q = {label: ext.extract(image) for label, ext in self.c.features.items()}
         with timer("retrieval"):
-            retrieved = self.c.retrieval.query(self.c.retrieval.describe(image), self.top_k(q.condition))
+            retrieved = self.c.retrieval.query_image(image, self.top_k(q.condition))
         need_semantic = any(variants.values())
         labels_q = None
         if need_semantic:

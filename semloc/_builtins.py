@@ -13,6 +13,7 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "semloc.plugins.retrieval.densevlad",
     "semloc.plugins.retrieval.netvlad",
     "semloc.plugins.retrieval.hybrid",
+    "semloc.plugins.retrieval.vocab_tree",
     "semloc.plugins.mapping.depth_map",
     "semloc.plugins.mapping.sparse_map",
 )
