@@ -46,49 +46,51 @@ def _checked(points2d: np.ndarray, points3d: np.ndarray, weights: np.ndarray | N
     return p2, p3
 
 
-class PoseLibSolver(PoseSolver):
+class _UnweightedSolver(PoseSolver):
+    """Checks the input, runs `_estimate` (pose, inlier mask, iterations) and applies min_inliers."""
+
+    Conf = RansacConf
+    name = ""
+
+    def solve(self, points2d, points3d, camera, weights=None) -> PoseEstimate | None:
+        p2, p3 = _checked(points2d, points3d, weights)
+        if len(p2) < 4:
+            return None
+        res = self._estimate(p2, p3, camera)
+        if res is None or res[1].shape[0] != len(p2) or res[1].sum() < self.conf.min_inliers:
+            return None
+        return PoseEstimate(res[0], res[1], res[2], self.name)
+
+    def _estimate(self, p2: np.ndarray, p3: np.ndarray, camera: Camera) -> tuple[Pose, np.ndarray, int] | None:
+        raise NotImplementedError
+
+
+class PoseLibSolver(_UnweightedSolver):
     """PoseLib LO-RANSAC P3P with non-linear refinement; ignores weights (uniform sampling)."""
 
-    Conf = RansacConf
+    name = "poselib"
 
-    def solve(self, points2d, points3d, camera, weights=None) -> PoseEstimate | None:
+    def _estimate(self, p2, p3, camera):
         import poselib
 
-        p2, p3 = _checked(points2d, points3d, weights)
-        if len(p2) < 4:
-            return None
         c = self.conf
-        ransac = {
-            "max_reproj_error": c.max_reproj_error,
-            "max_iterations": c.max_iterations,
-            "min_iterations": c.min_iterations,
-            "success_prob": c.success_prob,
-            "seed": c.seed,
-        }
+        ransac = {"max_reproj_error": c.max_reproj_error, "max_iterations": c.max_iterations,
+                  "min_iterations": c.min_iterations, "success_prob": c.success_prob, "seed": c.seed}
         pose, info = poselib.estimate_absolute_pose(p2, p3, camera_dict(camera), ransac, {})
         mask = np.asarray(info.get("inliers", []), dtype=bool).reshape(-1)
-        if mask.shape[0] != len(p2) or mask.sum() < c.min_inliers:
-            return None
-        est = Pose.from_Rt(np.asarray(pose.R), np.asarray(pose.t))
-        return PoseEstimate(est, mask, int(info.get("iterations", 0)), "poselib")
+        return Pose.from_Rt(np.asarray(pose.R), np.asarray(pose.t)), mask, int(info.get("iterations", 0))
 
 
-class PycolmapSolver(PoseSolver):
+class PycolmapSolver(_UnweightedSolver):
     """COLMAP's LO-RANSAC P3P + refinement through pycolmap; ignores weights."""
 
-    Conf = RansacConf
+    name = "pycolmap"
 
-    def solve(self, points2d, points3d, camera, weights=None) -> PoseEstimate | None:
-        p2, p3 = _checked(points2d, points3d, weights)
-        if len(p2) < 4:
-            return None
+    def _estimate(self, p2, p3, camera):
         c = self.conf
-        res = colmap.estimate_absolute_pose(
+        return colmap.estimate_absolute_pose(
             p2, p3, camera, c.max_reproj_error, c.max_iterations, c.min_iterations, c.success_prob, c.seed
         )
-        if res is None or res[1].sum() < c.min_inliers:
-            return None
-        return PoseEstimate(res[0], res[1], res[2], "pycolmap")
 
 
 @hookimpl
