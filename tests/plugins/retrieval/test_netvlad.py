@@ -99,3 +99,18 @@ def test_random_mode_is_flagged_and_missing_file_is_named(tmp_path, caplog):
     assert ext.describe(Image("a", np.zeros((48, 64, 3), np.uint8))).shape == (32768,)
     with pytest.raises(MissingWeightsError, match="retrieval.weights=.*Pitts30K_struct.mat"):
         semloc.create("retrieval", "netvlad", weights=str(tmp_path / "none.mat"))
+
+
+def test_hloc_layout_state_dict_loads(tmp_path):
+    torch.manual_seed(1)
+    net = NetVLADNet(whiten=None)
+    torch.save(net.state_dict(), tmp_path / "netvlad_hloc.pth")
+    ext = semloc.create("retrieval", "netvlad", weights=str(tmp_path / "netvlad_hloc.pth"))
+    assert not ext.random_weights and ext.net.whiten is None
+    for k, v in net.state_dict().items():
+        assert torch.equal(ext.net.state_dict()[k], v), k
+    img = np.random.default_rng(0).integers(0, 255, (48, 64, 3), dtype=np.uint8)
+    x = torch.from_numpy(img).float().permute(2, 0, 1)[None] / 255.0
+    net.mean.copy_(torch.tensor(ext.conf.mean))
+    with torch.no_grad():
+        assert np.allclose(ext.describe(Image("a", img)), net.eval()(x)[0].numpy(), atol=1e-6)
