@@ -1,7 +1,7 @@
 """Retrieval benchmarks.
 
     python benchmarks/retrieval.py scaling                 # index build and query time, faiss vs numpy
-    python benchmarks/retrieval.py recall WORLD_DIR        # recall@k per condition on a synthetic world
+    python benchmarks/retrieval.py recall WORLD_DIR [NAME ...]   # recall@k per condition on a synthetic world
 
 `scaling`: random L2-normalized 4096-D descriptors (the NetVLAD size) for 1k, 10k, 100k database images,
 100 queries, top 30. `recall`: DenseVLAD, vocabulary tree, NetVLAD (RANDOM weights: flagged) and the hybrid
@@ -37,7 +37,7 @@ def scaling() -> None:
         del db
 
 
-def recall(world: Path) -> None:
+def recall(world: Path, only: list[str] | None = None) -> None:
     import semloc
     from semloc.core.dataset import Dataset
     from semloc.core.evaluation import retrieval_recall
@@ -52,6 +52,8 @@ def recall(world: Path) -> None:
         "NetVLAD (RANDOM weights)": {"name": "netvlad", "resize_max": 640},
         "hybrid DenseVLAD + vocab tree": {"name": "hybrid", "first": {"name": "densevlad"}, "second": {"name": "vocab_tree"}},
     }
+    if only:
+        methods = {k: v for k, v in methods.items() if any(o.lower() in k.lower() for o in only)}
     order = sorted(set(conds.values()))
     print(f"retrieval recall @1/5/10/20/30 (%) on {world}")
     print(f"{'method':<32} " + " ".join(f"{c:>24}" for c in order))
@@ -71,7 +73,7 @@ def recall(world: Path) -> None:
 if __name__ == "__main__":
     if len(sys.argv) >= 2 and sys.argv[1] == "scaling":
         scaling()
-    elif len(sys.argv) == 3 and sys.argv[1] == "recall":
-        recall(Path(sys.argv[2]))
+    elif len(sys.argv) >= 3 and sys.argv[1] == "recall":
+        recall(Path(sys.argv[2]), sys.argv[3:] or None)  # optional method-name filters, e.g. hybrid netvlad
     else:
         sys.exit(__doc__)
