@@ -1,6 +1,7 @@
 # The dense semantic map from per-image depth maps (DATASET/depth/, or a COLMAP dense workspace).
 name: depth
-depth_source: dataset
+depth_source: dataset             # or colmap (with colmap_workspace=PATH holding stereo/depth_maps/)
+colmap_workspace: null
 depth_dtype: float16
 stride: 4
 voxel_size: 0.25

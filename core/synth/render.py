@@ -14,7 +14,7 @@ import numpy as np
 from ..labels import ID
 from ..types import Camera, Pose
 from .noise import fbm, hash01
-from .scene import FOLIAGE, GRASS, LAMP, PAVING, PLANAR, ROAD, SOLID, Mesh, Scene
+from .scene import FOLIAGE, GRASS, LAMP, PAVING, PLANAR, ROAD, Mesh, Scene
 
 SKY = ID["sky"]
 

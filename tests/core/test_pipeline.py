@@ -8,7 +8,6 @@ import cv2
 import numpy as np
 import pytest
 
-import semloc
 from semloc.cli import main
 from semloc.commands import evaluate_results
 from semloc.core import pipeline

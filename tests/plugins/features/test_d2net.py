@@ -11,7 +11,7 @@ import torch
 import semloc
 from semloc.core.errors import MissingWeightsError
 from semloc.core.types import Image
-from semloc.plugins.features.d2net import D2NetModel, hard_detections, load_d2net, process_multiscale, soft_detection_score
+from semloc.plugins.features.d2net import D2NetModel, hard_detections, load_d2net, soft_detection_score
 
 
 def test_state_dict_equals_manifest_and_official_layout_loads(shared, tmp_path):
@@ -55,7 +55,8 @@ def test_hard_detection_finds_a_built_peak():
     fmap = torch.stack([blob, 0.5 * blob.flip(0)])[None]
     det = hard_detections(fmap)
     pos = torch.nonzero(det[0]).tolist()
-    assert [0, 8, 11] in pos and all(p[0] == 0 or p[1] != 8 for p in pos)
+    # each blob's peak is detected in the channel that dominates there, and nothing else is
+    assert sorted(pos) == [[0, 8, 11], [1, 11, 11]]
 
 
 def test_extraction_shapes_and_missing_weights(tmp_path):

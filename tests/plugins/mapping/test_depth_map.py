@@ -78,3 +78,33 @@ def test_parts_are_cached_by_config_hash(tiny_map, tmp_path):
                                           "map.voxel_size=0.5"])
     assert pipeline.part_hashes(changed)["map"] != before["map"]["hash"]
     assert pipeline.part_hashes(changed)["features/sift"] == before["features/sift"]["hash"]
+
+
+def test_colmap_dense_workspace_import(tiny_map, tmp_path):
+    """Depth maps brought as a COLMAP dense workspace (stereo/depth_maps/<name>.geometric.bin) give the
+    same stored depths as the dataset's own, and the .bin format round-trips."""
+    import shutil
+
+    import semloc
+    from semloc.core import colmap_model, pipeline
+
+    cfg, _ = tiny_map
+    ds = Dataset.open(cfg.dataset.path)
+    ws = tmp_path / "dense"
+    for rec in ds.database:
+        path = ws / "stereo" / "depth_maps" / f"{rec.name}.geometric.bin"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        colmap_model.write_array(path, ds.depth(rec.name))
+        assert np.array_equal(colmap_model.read_array(path), ds.depth(rec.name))
+    rgbish = np.random.default_rng(0).random((5, 7, 3)).astype(np.float32)
+    colmap_model.write_array(tmp_path / "n.bin", rgbish)
+    assert np.array_equal(colmap_model.read_array(tmp_path / "n.bin"), rgbish)
+    shutil.copytree(cfg.map_dir, tmp_path / "map")
+    ccfg = semloc.compose("localize", [f"dataset.path={cfg.dataset.path}", f"map_dir={tmp_path / 'map'}", "out=x",
+                                       "map.depth_source=colmap", f"map.colmap_workspace={ws}"])
+    pipeline.build_map(ccfg, semloc.api.components(ccfg))
+    a, b = MapDir.open_existing(cfg.map_dir), MapDir.open_existing(tmp_path / "map")
+    with a.h5("depth.h5") as fa, b.h5("depth.h5") as fb:
+        for rec in ds.database:
+            assert np.array_equal(a.get_array(fa, "", rec.name), b.get_array(fb, "", rec.name))
+    assert len(read_points_ply(tmp_path / "map" / "points.ply")) == len(read_points_ply(a.path / "points.ply"))

@@ -3,7 +3,6 @@ import pytest
 
 import semloc
 from semloc.core.errors import ConfigError
-from semloc.core.types import Image
 from semloc.plugins.retrieval.hybrid import fuse
 
 
