@@ -8,6 +8,7 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "semloc.plugins.features.superpoint",
     "semloc.plugins.features.d2net",
     "semloc.plugins.segmentation.label_files",
+    "semloc.plugins.segmentation.deeplab",
     "semloc.plugins.solvers.baselines",
     "semloc.plugins.solvers.weighted_ransac",
     "semloc.plugins.retrieval.densevlad",
@@ -16,4 +17,5 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "semloc.plugins.retrieval.vocab_tree",
     "semloc.plugins.mapping.depth_map",
     "semloc.plugins.mapping.sparse_map",
+    "semloc.plugins.mapping.mvs_map",
 )
