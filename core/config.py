@@ -28,12 +28,25 @@ def conf_from_options(conf_cls: type, options: Mapping[str, Any], where: str) ->
             f"valid options: {', '.join(known) or '(none)'}"
         )
     try:
-        merged = OmegaConf.merge(OmegaConf.structured(conf_cls), options)
+        base = OmegaConf.structured(conf_cls)
+        _writable(base)  # frozen dataclasses make (nested) read-only nodes; to_object freezes the result again
+        merged = OmegaConf.merge(base, options)
         return OmegaConf.to_object(merged)
     except OmegaConfBaseException as exc:
         raise ConfigError(f"invalid option for {where}: {_first_line(exc)}") from None
     except (ValueError, TypeError) as exc:  # raised by the Conf's own __post_init__ checks
         raise ConfigError(f"invalid option for {where}: {exc}") from None
+
+
+def _writable(node: Any) -> None:
+    from omegaconf import DictConfig
+
+    node._set_flag("readonly", False)
+    if isinstance(node, DictConfig):
+        for key in node.keys():
+            child = node._get_node(key)
+            if isinstance(child, DictConfig):
+                _writable(child)
 
 
 def _first_line(exc: Exception) -> str:

@@ -22,9 +22,11 @@ COMMAND_CONFIGS: dict[str, str] = {
     "demo": "demo",
     "synth": "synth",
     "build-map": "build_map",
+    "train-segmenter": "train_segmenter",
     "localize": "localize",
     "evaluate": "evaluate",
     "compare": "compare",
+    "import": "import",
 }
 
 

@@ -20,18 +20,11 @@ class Command:
     usage: str
 
 
-def _not_yet(issue: int, what: str) -> Callable[[DictConfig], int]:
-    def run(cfg: DictConfig) -> int:
-        raise SemlocError(f"{what} is not built yet (tracked in issue #{issue}); nothing was run")
-
-    return run
-
-
-def _lazy(module: str, func: str = "run") -> Callable[[DictConfig], int]:
-    def run(cfg: DictConfig) -> int:
+def _lazy(module: str, func: str = "run") -> Callable[..., int]:
+    def run(cfg: DictConfig, *args) -> int:
         import importlib
 
-        return getattr(importlib.import_module(module), func)(cfg)
+        return getattr(importlib.import_module(module), func)(cfg, *args)
 
     return run
 
@@ -62,18 +55,28 @@ COMMANDS: dict[str, Command] = {
         _lazy("semloc.commands", "evaluate"),
         "semloc evaluate dataset.path=DATASET out=RESULTS",
     ),
+    "import": Command(
+        "Convert a published dataset (kapture, COLMAP model + images) to the benchmark layout.",
+        _lazy("semloc.commands", "import_dataset"),
+        "semloc import format=kapture mapping=DIR [query=DIR] out=DATASET | format=colmap model=DIR images=DIR out=DATASET",
+    ),
+    "train-segmenter": Command(
+        "Train or fine-tune DeepLabv3+ on a dataset's label maps; checkpoints per epoch, resumes, mIoU per condition.",
+        _lazy("semloc.commands", "train_segmenter"),
+        "semloc train-segmenter data=[DATASET,...] out=DIR [recipe=day|night_finetune init=CKPT]",
+    ),
     "compare": Command(
-        "Run several pipelines on one dataset, reusing shared stages, and print one table.",
-        _not_yet(9, "`semloc compare`"),
-        "semloc compare pipelines=[default,...] dataset.path=DATASET map_dir=MAP out=RESULTS",
+        "Run several pipelines on one dataset, reusing shared stages; one table (console, Markdown, CSV).",
+        _lazy("semloc.commands", "compare"),
+        "semloc compare pipeline=[hybrid,sift,...] dataset.path=DATASET out=RESULTS [overrides for all]",
     ),
 }
 
 
 def _usage() -> str:
     lines = ["usage: semloc <command> [--help] [--cfg] [key=value ...]", "", "commands:"]
-    lines += [f"  {name:<10} {cmd.summary}" for name, cmd in COMMANDS.items()]
-    lines += [f"  {'plugins':<10} List every registered component, its kind and the package it came from."]
+    lines += [f"  {name:<16} {cmd.summary}" for name, cmd in COMMANDS.items()]
+    lines += [f"  {'plugins':<16} List every registered component, its kind and the package it came from."]
     lines += ["", "Options are Hydra overrides, e.g. `semloc localize pipeline=hybrid features=[sift,r2d2] ...`."]
     return "\n".join(lines)
 
@@ -109,6 +112,10 @@ def main(argv: Sequence[str] | None = None) -> int:
     show_help = any(a in ("-h", "--help") for a in rest)
     show_cfg = "--cfg" in rest
     overrides = [a for a in rest if a not in ("-h", "--help", "--cfg")]
+    if name == "import" and overrides and "=" not in overrides[0]:  # `semloc import kapture ...`
+        overrides = [f"format={overrides[0]}", *overrides[1:]]
+    if name == "compare":  # pipeline=[a,b] lists the pipelines to compare, not configs to merge
+        overrides = [("pipelines=" + a.split("=", 1)[1]) if a.startswith("pipeline=") else a for a in overrides]
     try:
         from . import api
 
@@ -121,6 +128,8 @@ def main(argv: Sequence[str] | None = None) -> int:
         missing = sorted(OmegaConf.missing_keys(cfg))
         if missing:
             raise SemlocError(f"missing required option(s): {', '.join(missing)}; usage: {cmd.usage}")
+        if name == "compare":
+            return int(cmd.run(cfg, [a for a in overrides if not a.startswith("pipelines=")]) or 0)
         return int(cmd.run(cfg) or 0)
     except SemlocError as exc:
         print(f"semloc {name}: error: {exc}", file=sys.stderr)

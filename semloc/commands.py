@@ -101,6 +101,61 @@ def evaluate(cfg: DictConfig) -> int:
     return 0
 
 
+def import_dataset(cfg: DictConfig) -> int:
+    from .core import importers
+    from .core.errors import SemlocError
+
+    prefix = tuple(cfg.prefix)
+    if cfg.format == "kapture":
+        if not cfg.mapping:
+            raise SemlocError("format=kapture needs mapping=DIR (the folder holding sensors/)")
+        out = importers.import_kapture(cfg.mapping, cfg.out, cfg.query, prefix)
+    elif cfg.format == "colmap":
+        if not cfg.model or not cfg.images:
+            raise SemlocError("format=colmap needs model=SPARSE_DIR and images=DIR")
+        out = importers.import_colmap(cfg.model, cfg.images, cfg.out)
+    else:
+        raise SemlocError(f"unknown format {cfg.format!r}; formats: kapture, colmap")
+    print(f"dataset written to {out}")
+    return 0
+
+
+def train_segmenter(cfg: DictConfig) -> int:
+    from omegaconf import OmegaConf
+
+    from .core.config import conf_from_options
+    from .plugins.segmentation import deeplab_train
+
+    _threads(cfg)
+    opts = OmegaConf.to_container(cfg, resolve=True)
+    opts.pop("num_threads", None)
+    if isinstance(opts.get("data"), str):
+        opts["data"] = [opts["data"]]
+    conf = conf_from_options(deeplab_train.TrainConf, opts, "train-segmenter")
+    result = deeplab_train.train(conf)
+    if result["report"]:
+        print(deeplab_train.format_report(result["report"], f"held-out mIoU, {conf.out}/model.pt"))
+    print(f"model written to {conf.out}/model.pt (checkpoints: last.pt, best.pt; report.json)")
+    return 0
+
+
+def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
+    """Each pipeline composed as `semloc localize pipeline=NAME <the other overrides>`, run by core.study."""
+    from . import api
+    from .core import study
+
+    _threads(cfg)
+    base = [o for o in (overrides or []) if not o.startswith(("out=", "map_dir="))]
+    configs = {}
+    for name in cfg.pipelines:
+        configs[str(name)] = api.compose("localize", [f"pipeline={name}", *base, f"out={cfg.out}", f"map_dir={cfg.out}/maps/{name}"])
+    rows = study.run(configs, cfg.dataset.path, cfg.out, api.components)
+    sets = tuple(cfg.get("threshold_sets") or ["benchmark"])
+    print(study.write_tables(rows, cfg.out, sets))
+    print(f"\ntables in {cfg.out}/comparison.md, comparison.csv, comparison.json")
+    return 0
+
+
 def _without_missing_weights(cfg: DictConfig) -> DictConfig:
     """The demo runs with what it has: a learned feature whose weight file is not configured is dropped
     with a message saying which option to set (the other commands fail instead)."""

@@ -1,6 +1,7 @@
 """Presets, camera trajectories and the writer of a synthetic world in the benchmark layout."""
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import os
@@ -9,6 +10,7 @@ import time
 from dataclasses import dataclass, field
 from pathlib import Path
 
+import cv2
 import numpy as np
 from tqdm import tqdm
 
@@ -51,6 +53,10 @@ PRESETS: dict[str, Preset] = {
         queries={c: 12 for c in QUERY_CONDITIONS}, reverse={c: 1 for c in QUERY_CONDITIONS},
     ),
 }
+# The default streets with more labelled night images: training data for the shipped segmenter
+# (rendered with another seed than the demo world, so the demo's images stay held out).
+PRESETS["segtrain"] = dataclasses.replace(
+    PRESETS["default"], queries={"day": 20, "dusk": 6, "night": 45, "snow": 6, "fog": 6}, reverse={})
 
 
 @dataclass(frozen=True)
@@ -284,3 +290,20 @@ def sfm_points(model: colmap_model.ColmapModel, root: Path, per_image: int = 600
 
 def _image_seed(seed: int, name: str) -> int:
     return int(np.random.SeedSequence([seed, *name.encode()]).generate_state(1)[0])
+
+
+def render_session(preset: str, seed: int, session: str, count: int | None = None) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(name, RGB, train-id labels) of the first `count` images of one session (`db` or a query
+    condition) of a world, exactly as write_world renders them, without writing the whole world."""
+    world = make_world(preset, seed)
+    if session != "db" and session not in QUERY_CONDITIONS:
+        raise SemlocError(f"unknown session {session!r}; sessions are db and {list(QUERY_CONDITIONS)}")
+    shots = world.db if session == "db" else [q for q in world.queries if q.condition == session]
+    cam = db_camera(world.preset) if session == "db" else query_camera(world.preset)
+    renderer, cond = world.renderer(session), CONDITIONS[session]
+    out = []
+    for shot in shots[:count]:
+        rgb, _, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name))
+        ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(cond.jpeg_quality)])
+        out.append((shot.name, cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].copy(), labels))
+    return out
