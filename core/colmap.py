@@ -3,6 +3,8 @@ releases (Rigid3d quaternions are x y z w, poses moved onto frames in 3.12), and
 """
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 
 from .types import Camera, Pose
@@ -67,3 +69,107 @@ def read_reconstruction(path) -> dict[str, tuple[Camera, Pose]]:
         cam = rec.cameras[im.camera_id]
         out[im.name] = (Camera(cam.model.name, cam.width, cam.height, np.asarray(cam.params)), pose_from_rigid3d(rigid))
     return out
+
+
+# -- SfM -------------------------------------------------------------------------------------------------
+def _sift_options(max_features: int, threads: int, max_image_size: int = 1600):
+    pycolmap = _pycolmap()
+    opts = pycolmap.FeatureExtractionOptions()
+    opts.max_image_size = int(max_image_size)
+    opts.sift.max_num_features = int(max_features)
+    opts.sift.first_octave = -1          # upsampled first octave: small images still give features
+    opts.sift.peak_threshold = 0.004     # COLMAP's default 0.0067 keeps few points on low-contrast images
+    opts.num_threads = int(threads)
+    opts.use_gpu = False
+    return opts
+
+
+def _extract_and_match(database: Path, image_dir: Path, names: list[str], max_features: int, threads: int,
+                       pairs: list[tuple[str, str]] | None, camera: Camera | None, max_image_size: int = 1600) -> None:
+    """SIFT features of `names` into a new COLMAP database, then matching (exhaustive, or the given pairs)
+    with geometric verification."""
+    pycolmap = _pycolmap()
+    reader = pycolmap.ImageReaderOptions()
+    mode = pycolmap.CameraMode.AUTO
+    if camera is not None:
+        reader.camera_model = camera.model
+        reader.camera_params = ",".join(str(float(p)) for p in camera.params)
+        mode = pycolmap.CameraMode.SINGLE
+    pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=mode, reader_options=reader,
+                              extraction_options=_sift_options(max_features, threads, max_image_size), device=pycolmap.Device.cpu)
+    matching = pycolmap.FeatureMatchingOptions()
+    matching.use_gpu = False
+    matching.num_threads = int(threads)
+    if pairs is None:
+        pycolmap.match_exhaustive(database, matching_options=matching, device=pycolmap.Device.cpu)
+    else:
+        pair_file = database.with_suffix(".pairs.txt")
+        pair_file.write_text("".join(f"{a} {b}\n" for a, b in pairs))
+        opts = pycolmap.ImportedPairingOptions()
+        opts.match_list_path = str(pair_file)
+        pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=opts, device=pycolmap.Device.cpu)
+
+
+def triangulate_known_poses(model, image_dir: Path, work: Path, pairs: list[tuple[str, str]] | None = None,
+                            max_features: int = 4096, threads: int = 2):
+    """3D points for a model with known cameras and poses (the benchmark case): SIFT, matching of `pairs`
+    (None = all pairs), and COLMAP's point triangulator with poses and intrinsics held fixed.
+    Returns a semloc ColmapModel with points and tracks."""
+    from . import colmap_model
+
+    pycolmap = _pycolmap()
+    work.mkdir(parents=True, exist_ok=True)
+    database = work / "database.db"
+    database.unlink(missing_ok=True)
+    names = [im.name for _, im in sorted(model.images.items())]
+    _extract_and_match(database, image_dir, names, max_features, threads, pairs, None)
+    db = pycolmap.Database.open(str(database)) if hasattr(pycolmap.Database, "open") else pycolmap.Database(str(database))
+    by_name = {im.name: im for im in db.read_all_images()}
+    known = {im.name: (model.cameras[im.camera_id], im.cam_from_world) for im in model.images.values()}
+    cams, imgs = {}, {}
+    for name, dbim in by_name.items():
+        cam, pose = known[name]
+        cams[int(dbim.camera_id)] = cam
+        camera = db.read_camera(dbim.camera_id)
+        camera.model = getattr(pycolmap.CameraModelId, cam.model)
+        camera.width, camera.height, camera.params = cam.width, cam.height, cam.params.tolist()
+        db.update_camera(camera)
+        imgs[int(dbim.image_id)] = colmap_model.ColmapImage(name, int(dbim.camera_id), pose)
+    db.close()
+    colmap_model.write_text(colmap_model.ColmapModel(cams, imgs), work / "known")
+    rec = pycolmap.Reconstruction(str(work / "known"))
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = int(threads)
+    (work / "triangulated").mkdir(exist_ok=True)
+    rec = pycolmap.triangulate_points(rec, database, image_dir, work / "triangulated", options=opts)
+    rec.write_text(str(work / "triangulated"))
+    return colmap_model.read_text(work / "triangulated")
+
+
+def incremental_sfm(image_dir: Path, names: list[str], work: Path, camera: Camera | None = None,
+                    max_features: int = 4096, threads: int = 2, seed: int = 0, max_image_size: int = 1600):
+    """Poses and points from images alone: SIFT, exhaustive matching, COLMAP's incremental mapper.
+    `camera` (optional) fixes the intrinsics shared by all images. Returns the largest model as a
+    semloc ColmapModel (in COLMAP's arbitrary frame and scale)."""
+    from . import colmap_model
+    from .errors import SemlocError
+
+    pycolmap = _pycolmap()
+    work.mkdir(parents=True, exist_ok=True)
+    database = work / "database.db"
+    database.unlink(missing_ok=True)
+    _extract_and_match(database, image_dir, names, max_features, threads, None, camera, max_image_size)
+    opts = pycolmap.IncrementalPipelineOptions()
+    opts.num_threads = int(threads)
+    opts.random_seed = int(seed)
+    if camera is not None:
+        opts.ba_refine_focal_length = False
+        opts.ba_refine_principal_point = False
+        opts.ba_refine_extra_params = False
+    (work / "sparse").mkdir(exist_ok=True)
+    recs = pycolmap.incremental_mapping(database, image_dir, work / "sparse", options=opts)
+    if not recs:
+        raise SemlocError(f"incremental SfM registered no model from {len(names)} images in {image_dir}")
+    best = max(recs.values(), key=lambda r: r.num_reg_images())
+    best.write_text(str(work / "sparse"))
+    return colmap_model.read_text(work / "sparse")

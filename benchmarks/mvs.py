@@ -1,0 +1,94 @@
+"""PatchMatch MVS: time per depth map, and accuracy / completeness against ground-truth depth for N = 1, 2, 3.
+
+    python benchmarks/mvs.py WORLD [num_refs] [key=value PatchMatchConf overrides ...]
+
+WORLD is a synthetic world (`semloc synth preset=tiny|default ...`): its database has ground-truth depth.
+Depth maps are computed for `num_refs` consecutive database images (default 8) and each is filtered
+against the others; accuracy = median relative error of kept pixels, completeness = share of textured
+static pixels (ground truth > 0, not sky/dynamic, local grey std > 0.02) kept AND within 1% of the truth.
+"""
+from __future__ import annotations
+
+import sys
+import time
+
+import numpy as np
+import torch
+
+
+def textured_static(gray: np.ndarray, gt: np.ndarray, labels: np.ndarray) -> np.ndarray:
+    import cv2
+
+    from semloc.core.labels import DEFAULT_DYNAMIC, ids_of
+
+    g = gray.astype(np.float32) / 255
+    m = cv2.blur(g, (9, 9))
+    std = np.sqrt(np.maximum(cv2.blur(g * g, (9, 9)) - m * m, 0))
+    return (gt > 0) & ~np.isin(labels, ids_of(list(DEFAULT_DYNAMIC))) & (std > 0.02)
+
+
+def run(world: str, num_refs: int, overrides: dict) -> dict:
+    from semloc.core.dataset import Dataset
+    from semloc.plugins.mapping import patchmatch as P
+
+    ds = Dataset.open(world)
+    db, model = ds.database, ds.model
+    conf = P.PatchMatchConf(**overrides)
+    dev = torch.device(conf.device)
+    pm = P.PatchMatch(conf, dev)
+    idx = {iid: k for k, (iid, _) in enumerate(sorted(model.images.items()))}
+    tracks = [set() for _ in db]
+    for p, tr in enumerate(model.tracks):
+        for iid, _ in tr:
+            tracks[idx[int(iid)]].add(p)
+    centers = np.array([r.cam_from_world.center for r in db])
+    axes = np.array([r.cam_from_world.R[2] for r in db])
+    views = [P.undistorted(ds.image(r.name).pixels, r.camera) + (r.cam_from_world.R, r.cam_from_world.tvec) for r in db]
+    start = max(0, len(db) // 2 - num_refs // 2)
+    refs = list(range(start, min(len(db), start + num_refs)))
+    depths, times = {}, []
+    for k in refs:
+        srcs = P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)
+        r = db[k]
+        z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2] if tracks[k] else np.zeros(0)
+        t = time.perf_counter()
+        d, _, c = P.estimate(pm, views[k], [views[j] for j in srcs], P.depth_range(z, conf.depth_margin, (0.5, 200.0)))
+        times.append(time.perf_counter() - t)
+        depths[k] = np.where(c <= conf.max_cost, d, 0)
+    out = {"seconds_per_map": float(np.median(times)), "size": views[refs[0]][0].shape[::-1], "rows": []}
+    for n in (1, 2, 3):
+        errs, complete, total = [], 0, 0
+        for k in refs:
+            r = db[k]
+            neigh = [(depths[j], views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec) for j in refs if j != k]
+            agree = P.consistent_views(depths[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec, neigh, conf.tau)
+            kept = (agree >= n) & (depths[k] > 0)
+            gt = ds.depth(r.name)
+            mask = textured_static(views[k][0], gt, ds.semantics(r.name))
+            rel = np.abs(depths[k] - gt) / np.maximum(gt, 1e-6)
+            errs.append(rel[kept & (gt > 0)])
+            complete += int(np.sum(kept & mask & (rel < 0.01)))
+            total += int(mask.sum())
+        e = np.concatenate(errs)
+        out["rows"].append({"N": n, "median_rel_error": float(np.median(e)) if len(e) else float("nan"),
+                            "kept_within_1pct": float(np.mean(e < 0.01)) if len(e) else float("nan"),
+                            "completeness": complete / max(total, 1)})
+    return out
+
+
+def main() -> None:
+    if len(sys.argv) < 2:
+        sys.exit(__doc__)
+    num = int(sys.argv[2]) if len(sys.argv) > 2 and "=" not in sys.argv[2] else 8
+    over = dict(a.split("=", 1) for a in sys.argv[2:] if "=" in a)
+    over = {k: (int(v) if v.lstrip("-").isdigit() else float(v) if v.replace(".", "", 1).isdigit() else v) for k, v in over.items()}
+    res = run(sys.argv[1], num, over)
+    print(f"PatchMatch on {sys.argv[1]}: {res['seconds_per_map']:.1f} s per {res['size'][0]}x{res['size'][1]} depth map "
+          f"({torch.get_num_threads()} threads, {over or 'defaults'})")
+    print(f"{'N':>2} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13}")
+    for r in res["rows"]:
+        print(f"{r['N']:>2} {100 * r['median_rel_error']:>14.2f}% {100 * r['kept_within_1pct']:>14.1f}% {100 * r['completeness']:>12.1f}%")
+
+
+if __name__ == "__main__":
+    main()

@@ -1,0 +1,20 @@
+# The dense semantic map from images: SfM points (the dataset's, or triangulated with its known poses),
+# PatchMatch MVS per database image (torch; CPU or CUDA), the paper's filter (a depth is kept when at
+# least min_views neighbour depth maps agree within tau), then the semantic fusion of map=depth.
+name: mvs
+sfm: auto
+depth_dtype: float16
+stride: 4
+voxel_size: 0.25
+depth_tolerance: 0.02
+patchmatch:
+  num_sources: 5
+  levels: 3
+  iterations: 4
+  fine_iterations: 2
+  geom_iterations: 0      # > 0: rounds with the forward-backward reprojection error through neighbour depths
+  scale: 1.0
+  max_cost: 0.7
+  min_views: 1            # N: the paper's permissive choice
+  tau: 0.01
+  device: ${device}

@@ -1,0 +1,178 @@
+"""`map=mvs`: the dense semantic map from images alone: SfM points -> PatchMatch depth maps -> the
+paper's consistency filter -> the same semantic fusion as `map=depth`.
+
+Parts inside the map directory, each resumable:
+    MAP/sfm/            3D points of the database (the dataset's own model when it has points, else
+                        SIFT + COLMAP's triangulator with the known poses)
+    MAP/mvs_raw.h5      /<image>/{depth, cost} PatchMatch output per database image (skipped when present)
+    MAP/depth.h5        filtered depth maps at each camera's resolution (then fused like map=depth)
+"""
+from __future__ import annotations
+
+import dataclasses
+import json
+import logging
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+
+import numpy as np
+import torch
+from tqdm import tqdm
+
+from semloc.core import colmap, colmap_model
+from semloc.core.devices import resolve_device
+from semloc.core.errors import DatasetError
+from semloc.core.hookspecs import hookimpl
+from semloc.core.mapdir import MapDir
+from semloc.core.types import MapHandle
+
+from . import patchmatch as P
+from .depth_map import DepthMapConf, DepthSemanticMap
+
+logger = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True)
+class MVSMapConf(DepthMapConf):
+    patchmatch: P.PatchMatchConf = field(default_factory=P.PatchMatchConf)
+    sfm: str = "auto"                 # auto: the dataset's points if it has any, else triangulate; triangulate; dataset
+    sfm_max_features: int = 4096
+    filter_neighbours: int = 5        # neighbour depth maps the consistency filter compares with
+
+    def __post_init__(self) -> None:
+        super().__post_init__()
+        if self.sfm not in ("auto", "triangulate", "dataset"):
+            raise ValueError(f"sfm must be auto, triangulate or dataset, got {self.sfm!r}")
+
+
+class MVSSemanticMap(DepthSemanticMap):
+    Conf = MVSMapConf
+
+    def build(self, dataset, out_dir: Path) -> MapHandle:
+        md = MapDir(out_dir)
+        self._model = self._sparse(dataset, md)
+        self._compute_raw(dataset, md)
+        self._md = md
+        handle = super().build(dataset, out_dir)
+        return MapHandle(handle.path, "mvs", handle.parts)
+
+    # -- SfM points ------------------------------------------------------------------------------------
+    def _sparse(self, dataset, md: MapDir) -> colmap_model.ColmapModel:
+        c = self.conf
+        if c.sfm == "dataset" or (c.sfm == "auto" and len(dataset.model.point_ids)):
+            if not len(dataset.model.point_ids):
+                raise DatasetError(f"{dataset.root / 'sparse'} has no 3D points; use map.sfm=triangulate")
+            return dataset.model
+        done = md.path / "sfm" / "triangulated" / "points3D.txt"
+        if done.exists():
+            return colmap_model.read_text(done.parent)
+        logger.info("triangulating SfM points of %d database images with their known poses", len(dataset.database))
+        return colmap.triangulate_known_poses(dataset.model, dataset.root / "images", md.path / "sfm",
+                                              max_features=c.sfm_max_features)
+
+    def _neighbourhood(self):
+        """Per database image (in dataset order): source views and depth range from the sparse model."""
+        m = self._model
+        items = sorted(m.images.items())
+        index = {iid: k for k, (iid, _) in enumerate(items)}
+        tracks = [set() for _ in items]
+        for p, tr in enumerate(m.tracks):
+            for iid, _ in tr:
+                if int(iid) in index:
+                    tracks[index[int(iid)]].add(p)
+        centers = np.array([im.cam_from_world.center for _, im in items])
+        axes = np.array([im.cam_from_world.R[2] for _, im in items])
+        names = [im.name for _, im in items]
+        return names, tracks, centers, axes
+
+    def _compute_raw(self, dataset, md: MapDir) -> None:
+        c, pc = self.conf, self.conf.patchmatch
+        names, tracks, centers, axes = self._neighbourhood()
+        recs = {r.name: r for r in dataset.database}
+        missing = [n for n in names if n not in recs]
+        if missing:
+            raise DatasetError(f"SfM model images not in the dataset's database: {missing[:3]}")
+        device = resolve_device(pc.device)
+        pm = P.PatchMatch(pc, device)
+        cache: dict[str, tuple] = {}
+
+        def view(k: int) -> tuple:
+            name = names[k]
+            if name not in cache:
+                rec = recs[name]
+                gray, K = P.undistorted(dataset.image(name).pixels, rec.camera)
+                cache[name] = (gray, K, rec.cam_from_world.R, rec.cam_from_world.tvec)
+            return cache[name]
+
+        self._sources = {}
+        key = json.dumps({"patchmatch": asdict(pc), "sfm": c.sfm, "points": len(self._model.xyz)}, sort_keys=True)
+        if (md.path / "mvs_raw.h5").exists():
+            with md.h5("mvs_raw.h5") as f:
+                stale = f.attrs.get("conf") != key
+            if stale:
+                md.reset_file("mvs_raw.h5")   # other PatchMatch options: the raw depths are redone
+        with md.h5("mvs_raw.h5", "a") as f:
+            f.attrs["conf"] = key
+            for k, name in enumerate(tqdm(names, desc="patchmatch", unit="img")):
+                srcs = P.select_sources(centers, axes, tracks, self._model.xyz, k, pc.num_sources, pc.min_tri_angle_deg)
+                self._sources[name] = [names[j] for j in srcs]
+                if md.has(f, "", name + "|depth") and md.has(f, "", name + "|cost"):
+                    continue
+                if not srcs:
+                    raise DatasetError(f"no source view for {name!r}: no other database image shares its points or view")
+                rec = recs[name]
+                pts = self._model.xyz[list(tracks[k])] if tracks[k] else np.zeros((0, 3))
+                z = (pts @ rec.cam_from_world.R.T + rec.cam_from_world.tvec)[:, 2]
+                rng = P.depth_range(z, pc.depth_margin, (0.5, 200.0))
+                with torch.no_grad():
+                    depth, normal, cost = P.estimate(pm, view(k), [view(j) for j in srcs], rng)
+                md.put_array(f, "", name + "|depth", depth.astype(c.depth_dtype))
+                md.put_array(f, "", name + "|normal", normal.astype(np.float16))
+                md.put_array(f, "", name + "|cost", cost.astype(np.float16))
+                if len(cache) > 4 * (pc.num_sources + 1):
+                    cache.pop(next(iter(cache)))
+            if pc.geom_iterations > 0 and not f.attrs.get("geometric_done", False):
+                self._geometric_pass(f, md, pm, names, view)
+                f.attrs["geometric_done"] = True
+
+    def _geometric_pass(self, f, md: MapDir, pm: P.PatchMatch, names: list[str], view) -> None:
+        """Geometric-consistency rounds at full resolution: each depth map is refined with the
+        forward-backward reprojection error through its sources' photometric depth maps."""
+        pc = self.conf.patchmatch
+        raw = {n: md.get_array(f, "", n + "|depth").astype(np.float32) for n in names}
+        index = {n: k for k, n in enumerate(names)}
+        for name in tqdm(names, desc="patchmatch geometric", unit="img"):
+            srcs = self._sources[name]
+            init = (torch.tensor(raw[name], device=pm.device), torch.tensor(md.get_array(f, "", name + "|normal").astype(np.float32), device=pm.device))
+            lo, hi = float(raw[name][raw[name] > 0].min()), float(raw[name].max())
+            one = P.PatchMatch(dataclasses.replace(pc, levels=1, fine_iterations=pc.geom_iterations), pm.device)
+            with torch.no_grad():
+                depth, normal, cost = P.estimate(one, view(index[name]), [view(index[s]) for s in srcs], (lo, hi),
+                                                 src_depths=[raw[s] for s in srcs], init=init)
+            md.put_array(f, "", name + "|depth", depth.astype(self.conf.depth_dtype))
+            md.put_array(f, "", name + "|normal", normal.astype(np.float16))
+            md.put_array(f, "", name + "|cost", cost.astype(np.float16))
+
+    # -- filtered depth, read by DepthSemanticMap.build ------------------------------------------------------
+    def load_depth(self, dataset, name: str, shape: tuple[int, int]) -> np.ndarray:
+        c, pc = self.conf, self.conf.patchmatch
+        md = self._md
+        rec = dataset.record(name)
+        with md.h5("mvs_raw.h5") as f:
+            depth = md.get_array(f, "", name + "|depth").astype(np.float32)
+            cost = md.get_array(f, "", name + "|cost").astype(np.float32)
+            neigh = []
+            for other in self._sources.get(name, [])[: c.filter_neighbours]:
+                o = dataset.record(other)
+                _, Ko = P.undistorted(np.zeros((o.camera.height, o.camera.width), np.uint8), o.camera, pc.scale)
+                neigh.append((md.get_array(f, "", other + "|depth").astype(np.float32), Ko, o.cam_from_world.R, o.cam_from_world.tvec))
+        _, K = P.undistorted(np.zeros(shape, np.uint8), rec.camera, pc.scale)
+        depth = np.where(cost <= pc.max_cost, depth, 0)
+        agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau)
+        depth = np.where(agree >= pc.min_views, depth, 0).astype(np.float32)
+        return P.depth_to_camera_grid(depth, K, rec.camera)
+
+
+@hookimpl
+def semloc_register_map(register):
+    register("mvs", MVSSemanticMap)

@@ -1,0 +1,368 @@
+"""PatchMatch multi-view stereo in torch: one code path on CPU and CUDA.
+
+    per reference image:  source views from the sparse model (shared points, triangulation angle)
+      -> random depth (uniform in inverse depth) and normal per pixel
+      -> iterations of: propagation (every pixel tries the planes of neighbours at distance 1 and 5,
+         all pixels at once) and random refinement (perturbed depth/normal, new depth, new normal)
+      -> cost = 1 - bilaterally weighted NCC over a sparse patch, per source view; the views are
+         aggregated by the mean of the best half (a view where the pixel is occluded drops out)
+      -> optional geometric-consistency iterations: + forward-backward reprojection error through the
+         source views' depth maps
+    filter: a depth is kept when its reprojection agrees with at least N neighbour depth maps within a
+    relative tolerance tau ((d_R - d_N) / d_N < tau), the paper's permissive N = 1 by default.
+
+Only one reference image's hypotheses and one candidate's per-view costs are in memory at a time
+(about H*W*(samples + 10) floats per source view); nothing is kept across reference images except the
+depth maps themselves.
+"""
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+import torch
+import torch.nn.functional as F
+
+
+@dataclass(frozen=True)
+class PatchMatchConf:
+    num_sources: int = 5            # source views per reference image
+    levels: int = 3                 # coarse-to-fine pyramid: each level halves the resolution
+    iterations: int = 4             # photometric propagation + refinement rounds per coarse level
+    fine_iterations: int = 2        # rounds at full resolution
+    blur: float = 0.8               # Gaussian sigma (pixels) applied to the grey images against sensor noise
+    geom_iterations: int = 0        # map=mvs: rounds with geometric consistency after all photometric maps (0 = none)
+    geom_weight: float = 0.3        # cost += weight * min(reprojection error, geom_max_error) / geom_max_error
+    geom_max_error: float = 3.0     # pixels
+    patch_radius: int = 4           # half window (pixels)
+    patch_step: int = 2             # sample every step-th pixel of the window: (2r/step + 1)^2 samples
+    sigma_color: float = 0.12       # bilateral weight on grey-level difference to the centre (in [0, 1])
+    sigma_spatial: float = 3.0      # bilateral weight on distance to the centre (pixels)
+    best_views: int | None = None   # views aggregated per pixel (None = ceil(sources / 2))
+    min_tri_angle_deg: float = 1.0  # view selection: points seen under less parallax do not count
+    depth_margin: float = 0.25      # depth range = sparse points' 1st..99th percentile widened by this
+    scale: float = 1.0              # run on images resized by this factor (depth returned at full size)
+    max_cost: float = 0.7           # filter: photometric cost above this is dropped (cost in [0, 2])
+    min_views: int = 1              # filter: N
+    tau: float = 0.01               # filter: relative depth tolerance
+    device: str = "cpu"
+    seed: int = 0
+
+    def __post_init__(self) -> None:
+        if self.levels < 1 or self.fine_iterations < 1:
+            raise ValueError("levels >= 1 and fine_iterations >= 1 are required")
+        if self.num_sources < 1 or self.iterations < 1 or self.patch_radius < 1 or self.patch_step < 1:
+            raise ValueError("num_sources, iterations, patch_radius and patch_step must be >= 1")
+        if self.min_views < 1 or self.tau <= 0 or not 0 < self.scale <= 1:
+            raise ValueError("min_views >= 1, tau > 0 and 0 < scale <= 1 are required")
+
+
+@dataclass
+class View:
+    """A pinhole view: grey image (H, W) in [0, 1], K (3, 3), cam_from_world R (3, 3), t (3,)."""
+
+    gray: torch.Tensor
+    K: torch.Tensor
+    R: torch.Tensor
+    t: torch.Tensor
+
+    @property
+    def center(self) -> torch.Tensor:
+        return -self.R.T @ self.t
+
+
+def make_view(gray: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, device: torch.device, scale: float = 1.0,
+              blur: float = 0.0) -> View:
+    import cv2
+
+    g = gray.astype(np.float32) / (255.0 if gray.dtype == np.uint8 else 1.0)
+    if blur > 0:
+        g = cv2.GaussianBlur(g, (0, 0), blur)
+    K = np.array(K, np.float64)
+    if scale != 1.0:
+        h, w = g.shape
+        nw, nh = max(8, round(w * scale)), max(8, round(h * scale))
+        g = cv2.resize(g, (nw, nh), interpolation=cv2.INTER_AREA)
+        K[0] *= nw / w
+        K[1] *= nh / h
+    f = lambda a: torch.tensor(np.asarray(a), dtype=torch.float32, device=device)  # noqa: E731
+    return View(f(g), f(K), f(R), f(np.asarray(t).reshape(3)))
+
+
+class PatchMatch:
+    """Depth and normal maps of one reference view from its source views."""
+
+    def __init__(self, conf: PatchMatchConf, device: torch.device) -> None:
+        self.c, self.device = conf, device
+        r, s = conf.patch_radius, conf.patch_step
+        o = torch.arange(-r, r + 1, s, dtype=torch.float32, device=device)
+        oy, ox = torch.meshgrid(o, o, indexing="ij")
+        self.offsets = torch.stack([ox.reshape(-1), oy.reshape(-1)], 1)   # (K, 2) pixels
+
+    # -- setup ----------------------------------------------------------------------------------------
+    def _prepare(self, ref: View) -> None:
+        c, dev = self.c, self.device
+        h, w = ref.gray.shape
+        v, u = torch.meshgrid(torch.arange(h, device=dev, dtype=torch.float32), torch.arange(w, device=dev, dtype=torch.float32),
+                              indexing="ij")
+        Kinv = torch.linalg.inv(ref.K)
+        pix = torch.stack([u + 0.5, v + 0.5, torch.ones_like(u)], -1)
+        self.rays = pix @ Kinv.T                                            # (H, W, 3), z = 1
+        self.delta = torch.cat([self.offsets, torch.zeros(len(self.offsets), 1, device=dev)], 1) @ Kinv.T  # (K, 3), z = 0
+        self.delta[:, 2] = 0
+        # reference patches and bilateral weights, independent of the hypotheses
+        pad = c.patch_radius
+        img = F.pad(ref.gray[None, None], (pad, pad, pad, pad), mode="replicate")[0, 0]
+        patches = torch.stack([img[pad + int(oy): pad + int(oy) + h, pad + int(ox): pad + int(ox) + w] for ox, oy in self.offsets.tolist()])
+        center = ref.gray[None]
+        wts = torch.exp(-((patches - center) ** 2) / (2 * c.sigma_color ** 2)
+                        - (self.offsets ** 2).sum(1)[:, None, None] / (2 * c.sigma_spatial ** 2))
+        self.wsum = wts.sum(0)
+        self.wts = wts / self.wsum
+        self.ref_mean = (self.wts * patches).sum(0)
+        self.ref_var = (self.wts * patches ** 2).sum(0) - self.ref_mean ** 2
+        self.ref_patches = patches
+
+    # -- cost -----------------------------------------------------------------------------------------
+    def _view_cost(self, ref: View, src: View, depth: torch.Tensor, normal: torch.Tensor,
+                   src_depth: torch.Tensor | None) -> torch.Tensor:
+        """(H, W) cost of the planes (depth, normal) for one source view (2 where it does not see them)."""
+        R = src.R @ ref.R.T
+        t = src.t - R @ ref.t
+        h, w = depth.shape
+        nr = (normal * self.rays).sum(-1)                                     # n . r(p)
+        cplane = depth * nr                                                   # n . X
+        A = self.rays @ R.T                                                   # R r(p)
+        B = self.delta @ R.T                                                  # R delta_k
+        nd = normal[None, :, :, 0] * self.delta[:, 0, None, None] + normal[None, :, :, 1] * self.delta[:, 1, None, None]
+        dq = cplane[None] / (nr[None] + nd).clamp(max=-1e-6)                  # depth of each patch sample on the plane
+        Y = dq[..., None] * (A[None] + B[:, None, None, :]) + t               # (K, H, W, 3) in the source frame
+        z = Y[..., 2]
+        zc = z.clamp(min=1e-6)
+        us = src.K[0, 0] * Y[..., 0] / zc + src.K[0, 2]
+        vs = src.K[1, 1] * Y[..., 1] / zc + src.K[1, 2]
+        hs, ws = src.gray.shape
+        grid = torch.stack([2 * us / ws - 1, 2 * vs / hs - 1], -1).reshape(1, -1, w, 2)
+        vals = F.grid_sample(src.gray[None, None], grid, mode="bilinear", padding_mode="border",
+                             align_corners=False).reshape(-1, h, w)
+        m = (self.wts * vals).sum(0)
+        var = (self.wts * vals ** 2).sum(0) - m ** 2
+        cov = (self.wts * vals * self.ref_patches).sum(0) - m * self.ref_mean
+        ncc = cov / torch.sqrt((var * self.ref_var).clamp(min=1e-10))
+        cost = 1 - ncc.clamp(-1, 1)
+        k0 = len(self.offsets) // 2                                           # the centre sample
+        inside = (z[k0] > 1e-3) & (us[k0] >= 0) & (us[k0] < ws) & (vs[k0] >= 0) & (vs[k0] < hs)
+        cost = torch.where(inside & (self.ref_var > 1e-6) & (var > 1e-6), cost, torch.full_like(cost, 2.0))
+        if src_depth is not None:
+            cost = cost + self.c.geom_weight * self._reprojection(ref, src, R, t, Y[k0], us[k0], vs[k0], src_depth) / self.c.geom_max_error
+        return cost
+
+    def _reprojection(self, ref: View, src: View, R, t, Ys, us, vs, src_depth) -> torch.Tensor:
+        """min(forward-backward reprojection error, max) through the source's depth map, in reference pixels."""
+        hs, ws = src_depth.shape
+        col, row = us.long().clamp(0, ws - 1), vs.long().clamp(0, hs - 1)
+        ds = src_depth[row, col]
+        Kinv = torch.linalg.inv(src.K)
+        pix = torch.stack([us, vs, torch.ones_like(us)], -1)
+        Xs = (pix @ Kinv.T) * ds[..., None]
+        Xr = (Xs - t) @ R                                                      # back into the reference frame
+        zr = Xr[..., 2].clamp(min=1e-6)
+        ur = ref.K[0, 0] * Xr[..., 0] / zr + ref.K[0, 2]
+        vr = ref.K[1, 1] * Xr[..., 1] / zr + ref.K[1, 2]
+        h, w = us.shape
+        v, u = torch.meshgrid(torch.arange(h, device=us.device), torch.arange(w, device=us.device), indexing="ij")
+        err = torch.sqrt((ur - (u + 0.5)) ** 2 + (vr - (v + 0.5)) ** 2)
+        return torch.where(ds > 0, err.clamp(max=self.c.geom_max_error), torch.full_like(err, self.c.geom_max_error))
+
+    def cost(self, ref: View, sources: list[View], depth, normal, src_depths=None) -> torch.Tensor:
+        costs = torch.stack([self._view_cost(ref, s, depth, normal, None if src_depths is None else src_depths[i])
+                             for i, s in enumerate(sources)])
+        k = self.c.best_views or math.ceil(len(sources) / 2)
+        return torch.topk(costs, min(k, len(sources)), dim=0, largest=False).values.mean(0)
+
+    # -- hypotheses -----------------------------------------------------------------------------------
+    def _random_normal(self, shape, gen) -> torch.Tensor:
+        """Unit normals facing the camera (n . ray < 0), within 80 degrees of the viewing ray."""
+        n = torch.randn(*shape, 3, generator=gen, device=self.device)
+        n = n / n.norm(dim=-1, keepdim=True)
+        ray = self.rays / self.rays.norm(dim=-1, keepdim=True)
+        n = torch.where(((n * ray).sum(-1, keepdim=True) > 0), -n, n)
+        cos = -(n * ray).sum(-1, keepdim=True)
+        bad = cos < math.cos(math.radians(80))
+        return torch.where(bad, -ray, n)
+
+    def _perturb_normal(self, n: torch.Tensor, amount: float, gen) -> torch.Tensor:
+        p = n + amount * torch.randn(n.shape, generator=gen, device=self.device)
+        p = p / p.norm(dim=-1, keepdim=True)
+        ray = self.rays / self.rays.norm(dim=-1, keepdim=True)
+        return torch.where((p * ray).sum(-1, keepdim=True) < -0.17, p, n)
+
+    def run(self, ref: View, sources: list[View], depth_range: tuple[float, float],
+            init: tuple[torch.Tensor, torch.Tensor] | None = None, src_depths: list[torch.Tensor] | None = None,
+            iterations: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(depth, normal, cost) maps of the reference view."""
+        self._prepare(ref)
+        h, w = ref.gray.shape
+        gen = torch.Generator(device=self.device).manual_seed(self.c.seed)
+        lo, hi = 1.0 / depth_range[1], 1.0 / depth_range[0]
+        rand_depth = lambda: 1.0 / (lo + (hi - lo) * torch.rand(h, w, generator=gen, device=self.device))  # noqa: E731
+        if init is None:
+            depth, normal = rand_depth(), self._random_normal((h, w), gen)
+        else:
+            depth, normal = init
+        cost = self.cost(ref, sources, depth, normal, src_depths)
+
+        def consider(d_new, n_new):
+            nonlocal depth, normal, cost
+            d_new = d_new.clamp(depth_range[0], depth_range[1])
+            c_new = self.cost(ref, sources, d_new, n_new, src_depths)
+            better = c_new < cost
+            depth = torch.where(better, d_new, depth)
+            normal = torch.where(better[..., None], n_new, normal)
+            cost = torch.where(better, c_new, cost)
+
+        n_iter = self.c.iterations if iterations is None else iterations
+        for it in range(n_iter):
+            for dist in (1, 5):
+                for dy, dx in ((0, dist), (0, -dist), (dist, 0), (-dist, 0)):
+                    nb_d, nb_n = _roll_fill(depth, dy, dx), _roll_fill(normal, dy, dx)
+                    nb_rays = _roll_fill(self.rays, dy, dx)
+                    # the neighbour's plane, intersected with this pixel's ray
+                    cplane = nb_d * (nb_n * nb_rays).sum(-1)
+                    d_new = cplane / (nb_n * self.rays).sum(-1).clamp(max=-1e-6)
+                    consider(torch.where(d_new > 0, d_new, depth), nb_n)
+            amount = 0.5 ** (it + 1)
+            consider(depth * (1 + 0.1 * amount * (2 * torch.rand(h, w, generator=gen, device=self.device) - 1)),
+                     self._perturb_normal(normal, 0.3 * amount, gen))
+            consider(rand_depth(), normal)
+            consider(depth, self._random_normal((h, w), gen))
+        return depth, normal, cost
+
+
+def estimate(pm: PatchMatch, ref: tuple, sources: list[tuple], depth_range: tuple[float, float],
+             src_depths: list[np.ndarray] | None = None, init: tuple | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Coarse-to-fine PatchMatch of one reference view. `ref` and `sources` are (grey uint8 image, K, R, t);
+    returns (depth, normal, cost) at the reference image's full size (times conf.scale)."""
+    c, dev = pm.c, pm.device
+    state = init
+    for level in range(c.levels - 1, -1, -1):
+        s = c.scale / 2 ** level
+        rv = make_view(*ref, dev, s, c.blur)
+        svs = [make_view(*v, dev, s, c.blur) for v in sources]
+        h, w = rv.gray.shape
+        if state is not None:
+            d, n = state
+            d = F.interpolate(d[None, None], size=(h, w), mode="nearest")[0, 0]
+            n = F.interpolate(n.permute(2, 0, 1)[None], size=(h, w), mode="nearest")[0].permute(1, 2, 0)
+            state = (d.clamp(*depth_range), n / n.norm(dim=-1, keepdim=True).clamp(min=1e-6))
+        sd = None
+        if src_depths is not None and level == 0:
+            sd = [F.interpolate(torch.tensor(x, dtype=torch.float32, device=dev)[None, None], size=v.gray.shape,
+                                mode="nearest")[0, 0] for x, v in zip(src_depths, svs)]
+        its = c.fine_iterations if level == 0 else c.iterations
+        depth, normal, cost = pm.run(rv, svs, depth_range, init=state, src_depths=sd, iterations=its)
+        state = (depth, normal)
+    return depth.cpu().numpy(), normal.cpu().numpy(), cost.cpu().numpy()
+
+
+def _roll_fill(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
+    """y[v, u] = x[v - dy, u - dx], edges repeated (x is (H, W) or (H, W, C))."""
+    h, w = x.shape[:2]
+    rows = (torch.arange(h, device=x.device) - dy).clamp(0, h - 1)
+    cols = (torch.arange(w, device=x.device) - dx).clamp(0, w - 1)
+    return x[rows][:, cols]
+
+
+# -- neighbours, ranges, filtering ------------------------------------------------------------------------
+def select_sources(centers: np.ndarray, axes: np.ndarray, tracks_by_image: list[set[int]] | None, points: np.ndarray | None,
+                   ref: int, count: int, min_angle_deg: float = 1.0) -> list[int]:
+    """Source views of `ref`: by shared sparse points weighted by triangulation angle (COLMAP's
+    criterion, points under less than min_angle count nothing); without points, the nearest cameras
+    looking the same way."""
+    n = len(centers)
+    score = np.zeros(n)
+    if tracks_by_image is not None and points is not None and len(tracks_by_image[ref]):
+        mine = tracks_by_image[ref]
+        for j in range(n):
+            if j == ref:
+                continue
+            shared = np.fromiter(mine & tracks_by_image[j], np.int64)
+            if len(shared) == 0:
+                continue
+            a = points[shared] - centers[ref]
+            b = points[shared] - centers[j]
+            cos = (a * b).sum(1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1) + 1e-12)
+            ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
+            score[j] = np.sum(np.minimum(ang / 5.0, 1.0) * (ang >= min_angle_deg))
+    if not score.any():
+        d = np.linalg.norm(centers - centers[ref], axis=1)
+        same = axes @ axes[ref] > 0.5
+        score = np.where(same, 1.0 / (d + 1e-3), 0.0)
+    score[ref] = 0
+    order = np.argsort(-score, kind="stable")
+    return [int(j) for j in order[:count] if score[j] > 0]
+
+
+def depth_range(points_cam_z: np.ndarray, margin: float, fallback: tuple[float, float]) -> tuple[float, float]:
+    z = points_cam_z[points_cam_z > 0]
+    if len(z) < 10:
+        return fallback
+    lo, hi = np.percentile(z, 1), np.percentile(z, 99)
+    return float(lo * (1 - margin)), float(hi * (1 + margin))
+
+
+def consistent_views(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
+                     neighbours: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], tau: float) -> np.ndarray:
+    """(H, W) count of neighbour depth maps that agree with each depth: the reference pixel's 3D point
+    projects into the neighbour at depth d_R, the neighbour's depth there is d_N, and |d_R - d_N| / d_N < tau."""
+    h, w = depth.shape
+    v, u = np.mgrid[0:h, 0:w]
+    ok = depth > 0
+    pix = np.stack([u[ok] + 0.5, v[ok] + 0.5, np.ones(ok.sum())], 1)
+    Xc = (pix @ np.linalg.inv(K).T) * depth[ok][:, None]
+    Xw = (Xc - t) @ R                                            # world points
+    count = np.zeros((h, w), np.int32)
+    for dn, Kn, Rn, tn in neighbours:
+        Y = Xw @ Rn.T + tn
+        z = Y[:, 2]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            un, vn = Kn[0, 0] * Y[:, 0] / z + Kn[0, 2], Kn[1, 1] * Y[:, 1] / z + Kn[1, 2]
+        hn, wn = dn.shape
+        inside = (z > 0) & (un >= 0) & (vn >= 0) & (un < wn) & (vn < hn)
+        agree = np.zeros(len(z), bool)
+        d_n = dn[vn[inside].astype(np.int64), un[inside].astype(np.int64)]
+        agree[inside] = (d_n > 0) & (np.abs(z[inside] - d_n) < tau * d_n)
+        count[ok] += agree
+    return count
+
+
+# -- real cameras: undistort for MVS, and bring depth back to the image's own pixel grid ------------------------
+def undistorted(pixels: np.ndarray, camera, scale: float = 1.0) -> tuple[np.ndarray, np.ndarray]:
+    """(grey uint8 image, K) of an image resampled to a pinhole camera with the same focal length and
+    principal point, at `scale` (MVS runs on pinhole images)."""
+    import cv2
+
+    gray = pixels if pixels.ndim == 2 else cv2.cvtColor(pixels, cv2.COLOR_RGB2GRAY)
+    K = camera.K.copy()
+    if not camera.is_pinhole:
+        gray = cv2.undistort(gray, K, camera.distortion)
+    if scale != 1.0:
+        h, w = gray.shape
+        nw, nh = max(8, round(w * scale)), max(8, round(h * scale))
+        gray = cv2.resize(gray, (nw, nh), interpolation=cv2.INTER_AREA)
+        K[0] *= nw / w
+        K[1] *= nh / h
+    return gray, K
+
+
+def depth_to_camera_grid(depth: np.ndarray, K: np.ndarray, camera) -> np.ndarray:
+    """A depth map computed on the pinhole grid K, resampled (nearest) at every pixel of `camera`
+    (distortion and size); pixels that fall outside get 0."""
+    import cv2
+
+    v, u = np.mgrid[0: camera.height, 0: camera.width]
+    xy = camera.pixel_rays(np.stack([u.ravel() + 0.5, v.ravel() + 0.5], 1))
+    mx = (K[0, 0] * xy[:, 0] + K[0, 2] - 0.5).reshape(camera.height, camera.width).astype(np.float32)
+    my = (K[1, 1] * xy[:, 1] + K[1, 2] - 0.5).reshape(camera.height, camera.width).astype(np.float32)
+    return cv2.remap(depth.astype(np.float32), mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)

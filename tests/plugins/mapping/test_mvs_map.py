@@ -1,0 +1,43 @@
+"""map=mvs end to end on the tiny world (coarse settings for speed): depth maps at camera resolution
+close to the truth where kept, a semantic point cloud, and a resumable PatchMatch part."""
+from __future__ import annotations
+
+import numpy as np
+
+import semloc
+from semloc.core import pipeline
+from semloc.core.dataset import Dataset
+from semloc.core.mapdir import MapDir, read_points_ply
+from semloc.plugins.mapping import patchmatch as P
+
+FAST = ["map=mvs", "map.patchmatch.scale=0.5", "map.patchmatch.levels=2", "map.patchmatch.iterations=2",
+        "map.patchmatch.fine_iterations=1", "map.patchmatch.num_sources=3", "map.patchmatch.tau=0.02"]
+
+
+def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
+    cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST])
+    comps = semloc.api.components(cfg)
+    pipeline.build_map(cfg, comps)
+    ds = Dataset.open(tiny_world)
+    md = MapDir.open_existing(tmp_path)
+    assert md.meta["parts"]["map"]["builder"] == "mvs"
+    kept, errs = [], []
+    with md.h5("depth.h5") as f:
+        for rec in ds.database:
+            d = md.get_array(f, "", rec.name).astype(np.float32)
+            assert d.shape == (rec.camera.height, rec.camera.width)
+            gt = ds.depth(rec.name)
+            ok = (d > 0) & (gt > 0)
+            kept.append(ok.mean())
+            errs.append(np.abs(d[ok] - gt[ok]) / gt[ok])
+    e = np.concatenate(errs)
+    print(f"\nmap=mvs (half resolution): {100 * np.mean(kept):.1f}% of pixels kept, median relative error {np.median(e):.4f}")
+    assert np.mean(kept) > 0.05 and np.median(e) < 0.03
+    assert len(read_points_ply(tmp_path / "points.ply")) > 1000
+    # a second build with the same config runs no PatchMatch
+    calls = []
+    monkeypatch.setattr(P, "estimate", lambda *a, **k: calls.append(1))
+    md.meta["parts"]["map"]["done"] = False
+    md._save()
+    pipeline.build_map(cfg, semloc.api.components(cfg))
+    assert calls == []
