@@ -8,8 +8,8 @@ defaults:
   - map: depth
   - solver: weighted_ransac       # the final pose
   - solver@temp_solver: poselib   # the temporary pose per retrieved image (for its semantic score)
-  - pipeline: default
   - _self_
+  - pipeline: default             # last: a pipeline file overrides any key above (semantic, localize, ...)
 
 seed: 0                   # every random choice (RANSAC, codebooks) derives from it
 semantic: true            # false = the paper's "without semantic" ablation (uniform RANSAC sampling)

@@ -1,7 +1,8 @@
-# semloc compare pipelines=[default,...] dataset.path=DATASET out=RESULTS
+# semloc compare pipeline=[hybrid,hybrid_no_semantic,sift,...] dataset.path=DATASET out=RESULTS
+# Every other override applies to every pipeline. Stages with the same config are built once.
 defaults:
   - common
   - _self_
 pipelines: [default]
-map_dir: ???
+threshold_sets: [benchmark]      # add aachen_night for Aachen's night thresholds
 out: ???

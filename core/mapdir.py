@@ -143,6 +143,36 @@ class MapDir:
         self.meta["parts"][part].update({"done": True, **(info or {})})
         self._save()
 
+    #: the files each part owns (features/<label> owns a group of features.h5)
+    PART_FILES = {"retrieval": ("retrieval.npz",), "semantics": ("semantics.h5",),
+                  "map": ("depth.h5", "points.ply", "visibility.h5", "mvs_raw.h5")}
+
+    def adopt_part(self, other: "MapDir", part: str) -> bool:
+        """Copy a finished part from another map directory when it was built with the same config hash
+        (how `semloc compare` shares stages between pipelines). Returns True when copied."""
+        import shutil
+
+        mine, theirs = self.meta["parts"].get(part), other.meta["parts"].get(part)
+        if not theirs or not theirs.get("done") or (mine and mine.get("done") and mine["hash"] == theirs["hash"]):
+            return False
+        if part.startswith("features/"):
+            label = part.split("/", 1)[1]
+            with h5py.File(other.path / "features.h5", "r") as src, h5py.File(self.path / "features.h5", "a") as dst:
+                if label in dst:
+                    del dst[label]
+                src.copy(src[label], dst, name=label)
+        else:
+            for name in self.PART_FILES[part]:
+                if (other.path / name).exists():
+                    tmp = self.path / (name + ".adopt")
+                    shutil.copyfile(other.path / name, tmp)
+                    os.replace(tmp, self.path / name)
+            if part == "map" and (other.path / "sfm").is_dir():
+                shutil.copytree(other.path / "sfm", self.path / "sfm", dirs_exist_ok=True)
+        self.meta["parts"][part] = dict(theirs)
+        self._save()
+        return True
+
     def require(self, part: str) -> dict:
         p = self.meta["parts"].get(part)
         if not p or not p.get("done"):

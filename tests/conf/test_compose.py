@@ -10,7 +10,7 @@ from semloc.core.errors import MissingWeightsError
 from semloc.core.interfaces import KINDS
 
 GROUPS = ["features", "matcher", "retrieval", "segmentation", "map", "solver", "dataset", "pipeline"]
-COMMANDS = ["demo", "synth", "build-map", "localize", "evaluate", "compare"]
+COMMANDS = ["demo", "synth", "build-map", "localize", "evaluate", "compare", "train-segmenter"]
 
 
 def yaml_options(group: str) -> list[str]:
@@ -40,7 +40,7 @@ def test_option_composes_and_builds(group, option):
     try:
         built = semloc.build_components(cfg)
     except MissingWeightsError as exc:  # learned components without weights must say what to set
-        assert ".weights=" in str(exc) and "features." in str(exc)
+        assert ".weights=" in str(exc) and ("features." in str(exc) or "segmentation." in str(exc))
         return
     if group == "features":
         assert option in built["features"]
@@ -52,7 +52,7 @@ def test_option_composes_and_builds(group, option):
 def test_every_command_config_composes(command):
     cfg = semloc.compose(command)
     assert cfg is not None
-    if command not in ("synth", "evaluate"):
+    if command not in ("synth", "evaluate", "train-segmenter"):
         assert "sift" in cfg.features and cfg.solver.name
 
 
@@ -72,3 +72,19 @@ def test_no_target_paths_in_yaml():
 def test_seed_propagates_to_solver():
     cfg = semloc.compose("localize", ["seed=7"])
     assert semloc.build("solver", cfg.solver).conf.seed == 7
+
+
+PAPER_PIPELINES = ["hybrid", "sift", "r2d2", "superpoint", "d2net", "hybrid_no_semantic", "vocab_tree",
+                   "hybrid_retrieval", "sparse_semantic", "netvlad_d2net", "densevlad_d2net"]
+
+
+@pytest.mark.parametrize("name", PAPER_PIPELINES)
+def test_paper_pipelines_say_what_they_are_and_override_only_what_differs(name):
+    cfg = semloc.compose("localize", [f"pipeline={name}", "dataset.path=/tmp/ds", "map_dir=/tmp/m", "out=/tmp/o"])
+    assert cfg.method.name == name and cfg.method.description and cfg.method.reference
+    base = semloc.compose("localize", ["dataset.path=/tmp/ds", "map_dir=/tmp/m", "out=/tmp/o"])
+    assert cfg.solver == base.solver and cfg.segmentation == base.segmentation   # never changed by a pipeline
+    if name.endswith("no_semantic") or "d2net_" in name or name.startswith(("netvlad_", "densevlad_")):
+        assert cfg.semantic is False
+    else:
+        assert cfg.semantic is True

@@ -1,0 +1,9 @@
+# @package _global_
+# Table 1: one feature (d2net) on the same dense semantic map, NetVLAD retrieval, semantic weighting.
+defaults:
+  - override /features: [d2net]
+  - override /retrieval: netvlad
+method:
+  name: d2net
+  description: "NetVLAD + d2net only, dense semantic map, semantic-score-weighted RANSAC"
+  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

@@ -1,0 +1,40 @@
+"""`semloc compare`: several pipelines, shared stages, skipped rows with reasons, the tables."""
+from __future__ import annotations
+
+import csv
+
+import semloc
+from semloc.core import study
+from semloc.core.mapdir import MapDir
+
+
+def _cfg(name):
+    return semloc.compose("localize", [f"pipeline={name}", "dataset.path=/d", "map_dir=/m", "out=/o"])
+
+
+def test_pipelines_that_differ_only_in_semantics_share_one_localization_run():
+    assert study._share_key(_cfg("hybrid")) == study._share_key(_cfg("hybrid_no_semantic"))
+    assert study._share_key(_cfg("hybrid")) != study._share_key(_cfg("sift"))
+
+
+def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
+    from semloc.cli import main
+
+    monkeypatch.delenv("SEMLOC_SUPERPOINT_WEIGHTS", raising=False)
+    rc = main(["compare", "pipeline=[default,sift,superpoint]", f"dataset.path={tiny_world}", f"out={tmp_path}",
+               "localize.top_k=5", "localize.top_k_by_condition={}"])
+    assert rc == 0
+    out = capsys.readouterr().out
+    assert "skipped: MissingWeightsError" in out and "random-weight retrieval" in out
+    rows = list(csv.reader((tmp_path / "comparison.csv").open()))
+    assert [r[0] for r in rows[1:]] == ["default", "sift", "superpoint"]
+    header = rows[0]
+    assert header[1] == "all" and "med. pos (m)" in header and "s/query" in header
+    default = rows[1]
+    recalls = [float(x) for x in default[1].split(" / ")]
+    assert recalls == sorted(recalls) and recalls[-1] > 50   # recall grows with the threshold; most localize
+    # the SIFT features were extracted once: the second map adopted the first map's part
+    a, b = MapDir.open_existing(tmp_path / "maps" / "default"), MapDir.open_existing(tmp_path / "maps" / "sift")
+    assert a.meta["parts"]["features/sift"] == b.meta["parts"]["features/sift"]
+    assert (tmp_path / "comparison.md").read_text().startswith("| method |")
+    assert (tmp_path / "results" / "sift" / "poses.txt").exists()
