@@ -254,6 +254,7 @@ class Localizer:
             parts.append(Correspondences2D3D(p2, p3, np.ones(len(p2)), kid, np.zeros(len(p2)), tuple(feats_q), (db_name,)))
         corr = Correspondences2D3D.concatenate(parts)
         image_scores = np.array(scores, np.float64)
+        clusters = self._clusters([d["name"] for d in diag]) if self.lc.get("clustering", "none") == "covisibility" else None
         shared = time.perf_counter() - t0
         out = {}
         for variant, semantic in variants.items():
@@ -261,21 +262,49 @@ class Localizer:
             if len(corr) < 4:
                 res.reason = "no 2D-3D matches" if len(corr) == 0 else f"only {len(corr)} 2D-3D matches"
             else:
-                weights = None
-                if semantic and image_scores.sum() > 0:
-                    weights = image_scores[corr.db_ids] / image_scores[corr.db_ids].sum()
                 t = time.perf_counter()
-                est = self.c.solver.solve(corr.points2d, corr.points3d, q.camera, weights)
+                est, used = None, corr
+                for members in clusters or [None]:
+                    sub = corr if members is None else corr.subset(np.isin(corr.db_ids, members))
+                    if len(sub) < 4:
+                        continue
+                    weights = None
+                    if semantic and image_scores[sub.db_ids].sum() > 0:
+                        weights = image_scores[sub.db_ids] / image_scores[sub.db_ids].sum()
+                    e = self.c.solver.solve(sub.points2d, sub.points3d, q.camera, weights)
+                    if e is not None and (est is None or e.num_inliers > est.num_inliers):
+                        est, used = e, sub
                 res.timings["final_pose"] = time.perf_counter() - t
                 if est is None:
                     res.reason = "no pose supported by enough inliers (or degenerate correspondences)"
                 else:
                     res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
-                    res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (corr.kind_ids == i))) for i, k in enumerate(corr.kinds)}
-                    res.inlier_hull_area = hull_area(corr.points2d[est.inlier_mask])
+                    res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (used.kind_ids == i))) for i, k in enumerate(used.kinds)}
+                    res.inlier_hull_area = hull_area(used.points2d[est.inlier_mask])
             res.timings["total"] = shared + res.timings.get("final_pose", 0.0)
             out[variant] = res
         return out
+
+    def _clusters(self, names: list[str]) -> list[list[int]]:
+        """hloc-style covisibility clusters of the retrieved images (indices into `names`): two images are
+        connected when they see a common map point; clusters in order of their best-ranked member."""
+        seen = [set(self._db_data(n)[2].tolist()) for n in names]
+        parent = list(range(len(names)))
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                if find(i) != find(j) and not seen[i].isdisjoint(seen[j]):
+                    parent[find(j)] = find(i)
+        groups: dict[int, list[int]] = {}
+        for i in range(len(names)):
+            groups.setdefault(find(i), []).append(i)
+        return sorted(groups.values(), key=min)
 
 
 def hull_area(points: np.ndarray) -> float:

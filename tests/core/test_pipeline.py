@@ -11,7 +11,7 @@ import pytest
 from semloc.cli import main
 from semloc.commands import evaluate_results
 from semloc.core import pipeline
-from semloc.core.dataset import read_poses
+from semloc.core.dataset import Dataset, read_poses
 
 
 @pytest.fixture(scope="module")
@@ -101,3 +101,21 @@ def test_localize_needs_a_map_built_with_the_same_config(tiny_map, tmp_path, cap
     assert "built with another config" in capsys.readouterr().err
     assert main(["localize", f"dataset.path={cfg.dataset.path}", f"map_dir={tmp_path / 'nomap'}", f"out={tmp_path}"]) == 2
     assert "not a semloc map" in capsys.readouterr().err
+
+
+def test_covisibility_clustering_partitions_the_retrieved_images_and_localizes(tiny_map):
+    cfg, comps = tiny_map
+    cfg = cfg.copy()
+    cfg.localize.clustering = "covisibility"
+    cfg.localize.max_queries = 4            # the day queries
+    loc = pipeline.Localizer(cfg, comps)
+    res = loc.run({"run": False})["run"]
+    names = [d["name"] for d in res[0].retrieved]
+    with loc.md.h5("features.h5") as ff, loc.md.h5("depth.h5") as fd, loc.md.h5("visibility.h5") as fv:
+        loc._stores = (ff, fd, fv)
+        clusters = loc._clusters(names)
+    assert sorted(i for c in clusters for i in c) == list(range(len(names)))
+    assert [min(c) for c in clusters] == sorted(min(c) for c in clusters)
+    gt = Dataset.open(cfg.dataset.path).query_ground_truth()
+    ok = [r for r in res if r.localized and r.cam_from_world.errors_to(gt[r.name])[0] < 0.25]
+    assert len(ok) >= 2   # without semantic weighting; one cluster's matches only

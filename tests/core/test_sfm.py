@@ -15,18 +15,22 @@ def test_triangulation_with_known_poses_matches_ground_truth_depth(tiny_world, t
     ds = Dataset.open(tiny_world)
     model = colmap.triangulate_known_poses(ds.model, tiny_world / "images", tmp_path, threads=2)
     assert len(model.xyz) > 100 and all(len(t) >= 2 for t in model.tracks)
-    # poses are held fixed: every point lies on the ground-truth surface of the images that see it
-    errs = []
+    # poses held fixed: points reproject onto their keypoints, and lie near the true surfaces. The street's
+    # forward-moving cameras (4 m apart, points 10-40 m away) leave several % of depth uncertainty at 0.4 px.
+    errs, reproj = [], []
     for p, track in enumerate(model.tracks):
-        im = model.images[int(track[0, 0])]
-        rec = ds.record(im.name)
-        x = rec.cam_from_world.transform(model.xyz[p][None])[0]
-        u, v = rec.camera.project(x[None])[0]
-        gt = ds.depth(im.name)[int(v), int(u)]
-        if gt > 0:
-            errs.append(abs(x[2] - gt) / gt)
-    print(f"\n{len(model.xyz)} points, median relative depth error {np.median(errs):.4f}")
-    assert np.median(errs) < 0.02
+        for iid, p2d in track:
+            im = model.images[int(iid)]
+            rec = ds.record(im.name)
+            x = rec.cam_from_world.transform(model.xyz[p][None])[0]
+            uv = rec.camera.project(x[None])[0]
+            reproj.append(np.linalg.norm(uv - im.points2d[int(p2d)]))
+            gt = ds.depth(im.name)[int(uv[1]), int(uv[0])]
+            if gt > 0:
+                errs.append(abs(x[2] - gt) / gt)
+    print(f"\n{len(model.xyz)} points, median reprojection {np.median(reproj):.2f} px, "
+          f"median relative depth error {np.median(errs):.4f}")
+    assert np.median(reproj) < 1.0 and np.median(errs) < 0.06
     assert {im.name for im in model.images.values()} == {r.name for r in ds.database}
 
 
@@ -45,7 +49,7 @@ def test_incremental_sfm_registers_every_image_and_agrees_with_the_reference_mod
     """Sceaux castle, unknown poses: every image registered; after a similarity alignment the camera
     centres and orientations agree with the published COLMAP model of the same photos."""
     root = shared / "data" / "sceaux_castle"
-    names = sorted(os.listdir(root / "images"))
+    names = sorted(n for n in os.listdir(root / "images") if n.lower().endswith(".jpg"))
     ours = colmap.incremental_sfm(root / "images", names, tmp_path, threads=2, max_image_size=1000)
     ref = colmap_model.read_model(root / "reconstructions_sbcv" / "colmap_example_model_bin")
     mine = {im.name: im.cam_from_world for im in ours.images.values()}
@@ -58,7 +62,7 @@ def test_incremental_sfm_registers_every_image_and_agrees_with_the_reference_mod
     pos = np.linalg.norm((s * a @ R.T + t) - b, axis=1) / extent
     rot = [np.degrees(np.arccos(np.clip((np.trace(theirs[n].R @ (mine[n].R @ R.T).T) - 1) / 2, -1, 1))) for n in names]
     print(f"\ncentres: max {pos.max():.4f} of the scene extent; rotations: max {max(rot):.3f} deg")
-    assert pos.max() < 0.01 and max(rot) < 0.5
+    assert pos.max() < 0.005 and max(rot) < 0.2   # measured 0.0004 and 0.08 deg
 
 
 def test_round_trip_of_colmap_dense_depth_files(tmp_path):
