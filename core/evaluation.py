@@ -44,9 +44,10 @@ def evaluate(estimates: dict[str, Pose], ground_truth: dict[str, Pose], conditio
     """{condition: {num_queries, localized, recall: {set: [r1, r2, r3]}, median_position, median_rotation}};
     condition `all` pools every query."""
     errors = pose_errors(estimates, ground_truth, conditions)
-    groups: dict[str, list[QueryError]] = {"all": errors}
+    groups: dict[str, list[QueryError]] = {"all": list(errors)}
     for e in errors:
-        groups.setdefault(e.condition, []).append(e)
+        if e.condition != "all":  # queries without a condition are only in `all` (appending there looped forever)
+            groups.setdefault(e.condition, []).append(e)
     table = {}
     for cond, errs in groups.items():
         pos = np.array([e.position for e in errs])

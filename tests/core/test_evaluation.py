@@ -34,3 +34,13 @@ def test_retrieval_recall_counts_images_that_see_the_same_scene():
     res = retrieval_recall({"q": ["far", "back", "near"]}, {"near": near, "far": far, "back": back}, {"q": q}, {"q": "night"},
                            ks=(1, 2, 3))
     assert res["night"] == {"@1": 0.0, "@2": 0.0, "@3": 1.0} and res["all"]["@3"] == 1.0
+
+
+def test_queries_without_conditions_are_counted_once_in_all():
+    from semloc.core.evaluation import evaluate
+    from semloc.core.types import Pose
+
+    gt = {"a.jpg": Pose.identity(), "b.jpg": Pose.identity()}
+    res = evaluate({"a.jpg": Pose.identity()}, gt, {"a.jpg": "all", "b.jpg": "all"})
+    assert list(res["conditions"]) == ["all"] and res["conditions"]["all"]["num_queries"] == 2
+    assert res["conditions"]["all"]["recall"]["benchmark"] == [0.5, 0.5, 0.5]
