@@ -1,6 +1,7 @@
 # semloc demo [preset=tiny|default] [out=RESULTS] [pipeline=NAME]
 defaults:
   - common
+  - override segmentation: synth   # the shipped segmenter, not the ground-truth label files
   - _self_
 preset: default
 out: semloc_demo          # world, map and results go under this folder

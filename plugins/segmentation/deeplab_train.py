@@ -41,7 +41,7 @@ DB_CONDITION = "db"   # condition of database images (conditions.txt covers quer
 class TrainConf:
     data: list[str] = field(default_factory=list)             # benchmark-layout dataset folders
     out: str = "segmenter"
-    select: dict[str, int | None] = field(default_factory=lambda: {"db": None, "day": None})  # condition -> max train images
+    select: dict[str, int | None] = field(default_factory=dict)   # condition -> max train images (None = all); required
     val_fraction: float = 0.15      # held out per condition (at least one image when a condition has two or more)
     init: str | None = None         # checkpoint to fine-tune (None = train from scratch)
     arch: dict = field(default_factory=dict)                  # Arch options (ignored when init is given)
@@ -64,6 +64,8 @@ class TrainConf:
     def __post_init__(self) -> None:
         if not self.data:
             raise ValueError("data=[DATASET,...] is required: folders with images/ and semantics/")
+        if not self.select:
+            raise ValueError("select={condition: max images or null} is required, e.g. {db: null, day: null}")
         if not 0 <= self.val_fraction < 1:
             raise ValueError("val_fraction must be in [0, 1)")
         if self.epochs < 1 or self.batch_size < 1 or len(self.crop) != 2 or min(self.crop) < 32:

@@ -98,10 +98,22 @@ def test_rare_class_crops_centre_on_rare_pixels():
     lab = np.zeros((200, 300), np.uint8)
     lab[150:152, 280:283] = 7                      # a tiny traffic sign in a corner
     s = T.Sample("a", "db", np.zeros((200, 300, 3), np.uint8), lab)
-    conf = T.TrainConf(data=["x"], crop=[64, 64], scale_range=[1.0, 1.0], rare_crop=1.0, color_aug=0, night_aug=0)
+    conf = T.TrainConf(data=["x"], select={"db": None}, crop=[64, 64], scale_range=[1.0, 1.0], rare_crop=1.0, color_aug=0, night_aug=0)
     w = T.class_weights([s], 19).numpy() ** 4
     rng = np.random.default_rng(0)
     hits = sum(7 in T.augment(s, conf, rng, w)[1] for _ in range(20))
-    plain = T.TrainConf(data=["x"], crop=[64, 64], scale_range=[1.0, 1.0], color_aug=0, night_aug=0)
+    plain = T.TrainConf(data=["x"], select={"db": None}, crop=[64, 64], scale_range=[1.0, 1.0], color_aug=0, night_aug=0)
     base = sum(7 in T.augment(s, plain, rng, w)[1] for _ in range(200)) / 10
     assert hits >= 18 and base < 10    # random crops rarely contain it
+
+
+def test_the_night_recipe_is_30_night_images_and_30_day_replays():
+    import semloc
+    from semloc.core.config import conf_from_options
+    from omegaconf import OmegaConf
+
+    cfg = semloc.compose("train-segmenter", ["recipe=night_finetune", "data=[w]", "out=o", "init=day.pt"])
+    opts = OmegaConf.to_container(cfg, resolve=True)
+    opts.pop("num_threads")
+    conf = conf_from_options(T.TrainConf, opts, "train-segmenter")
+    assert conf.select == {"night": 30, "db": 30} and conf.init == "day.pt"   # the recipe's, not merged with defaults

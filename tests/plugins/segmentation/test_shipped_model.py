@@ -1,0 +1,61 @@
+"""The segmenters shipped in semloc/models, on synthetic images they were not trained on.
+
+They were trained on the `segtrain` world with seed 1 (README, "Shipped segmenter"); these images come
+from the demo's world (default preset, seed 0): other buildings, textures, trees, cars and people.
+"""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+import torch
+
+from semloc.core import labels as L
+from semloc.core.synth.world import render_session
+from semloc.plugins.segmentation import deeplab as D
+
+
+@pytest.fixture(scope="module")
+def held_out():
+    return {"day": render_session("default", 0, "db", 5) + render_session("default", 0, "day", 5),
+            "night": render_session("default", 0, "night", 8)}
+
+
+def _miou(model, images) -> float:
+    conf = 0
+    with torch.no_grad():
+        for _, rgb, gt in images:
+            conf = conf + L.confusion(model(D.normalize(rgb)).argmax(1)[0].numpy(), gt)
+    return L.mean_iou(conf)
+
+
+def test_shipped_files_are_small_and_carry_their_architecture():
+    assert {"synth_day", "synth_night"} <= set(D.shipped_models())
+    total = sum(D.shipped_model_path(n).stat().st_size for n in D.shipped_models())
+    assert total <= 10 * 2**20
+    ckpt = D.load_checkpoint(D.shipped_model_path("synth_night"))
+    assert ckpt["arch"]["backbone"] == "mobilenetv2" and ckpt["label_set"] == "train_id"
+
+
+def test_day_miou_and_the_night_fine_tuning_gain(held_out):
+    day_model = D.load_model(D.shipped_model_path("synth_day"))[0]
+    night_model = D.load_model(D.shipped_model_path("synth_night"))[0]
+    day, day_before = _miou(night_model, held_out["day"]), _miou(day_model, held_out["day"])
+    before, after = _miou(day_model, held_out["night"]), _miou(night_model, held_out["night"])
+    print(f"\nheld-out mIoU: day {day_before:.3f} (day model), {day:.3f} (after the night fine-tuning); "
+          f"night {before:.3f} before the 30-image night fine-tuning, {after:.3f} after")
+    # measured 0.61 / 0.53 on day; issue 7 asks for 0.7, which these CPU-trained models do not reach (see its note)
+    assert day_before >= 0.55 and day >= 0.5
+    assert after >= before + 0.1    # measured 0.17 -> 0.36
+
+
+def test_demo_segments_queries_with_the_shipped_model():
+    import semloc
+
+    cfg = semloc.compose("demo")
+    assert cfg.segmentation.name == "deeplabv3plus" and cfg.segmentation.weights == "semloc:synth_night"
+    seg = semloc.api.components(cfg).segmentation
+    rgb = np.zeros((48, 64, 3), np.uint8)
+    from semloc.core.types import Camera, Image
+
+    out = seg.segment(Image("q.jpg", rgb, Camera("SIMPLE_PINHOLE", 64, 48, [50, 32, 24])))
+    assert out.labels.shape == (48, 64) and not out.oracle

@@ -1,0 +1,46 @@
+"""Real data end to end: the NAVER Virtual Gallery tutorial (kapture, a 2-camera rig, 4 queries with
+ground truth). Import -> map=mvs from the 12 mapping images (SfM points by triangulation with the
+known poses, PatchMatch at 1/8 resolution) -> localize -> evaluate.
+
+Bound: every query within 10 cm / 2 degrees (SIFT measured 1.5-4.2 cm, 0.3-0.9 degrees). The depth
+maps are 240x135 (1/8 of the images): one depth pixel spans ~1.3 cm per metre of depth in a gallery
+2-6 m deep, so 3D points carry errors of a few centimetres; hundreds of inliers average them down."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import semloc
+from semloc.commands import evaluate_results
+from semloc.core import importers, pipeline
+
+
+@pytest.mark.parametrize("features", [["sift"], ["sift", "r2d2"]])
+def test_virtual_gallery_localizes_its_queries(shared, tmp_path_factory, features, monkeypatch):
+    root = shared / "data" / "virtual_gallery_tutorial"
+    work = tmp_path_factory.mktemp("gallery")
+    data = importers.import_kapture(root / "mapping", work / "data", root / "query", prefix=("mapping/", "query/"))
+    monkeypatch.setenv("SEMLOC_R2D2_WEIGHTS", str(shared / "reference" / "official_weights" / "r2d2_WASF_N16.pt"))
+    cfg = semloc.compose("localize", [
+        f"dataset.path={data}", f"map_dir={work / 'map'}", f"out={work / 'out'}", f"features=[{','.join(features)}]",
+        "semantic=false", "segmentation=label_files", "map=mvs", "map.patchmatch.scale=0.125", "map.patchmatch.levels=2",
+        "map.patchmatch.num_sources=4", "map.sfm=triangulate", "map.voxel_size=0.05", "localize.top_k=6",
+        "localize.top_k_by_condition={}"])
+    comps = semloc.api.components(cfg)
+    comps.segmentation = _NoLabels()
+    pipeline.build_map(cfg, comps)
+    res = pipeline.Localizer(cfg, comps).run({"run": False})["run"]
+    pipeline.write_results(cfg.out, res, {})
+    ev = evaluate_results(data, cfg.out)
+    errs = ev["errors"]
+    print(f"\n{features}: " + ", ".join(f"{n.split('/')[-1]}: {p:.3f} m {r:.2f} deg" for n, (p, r) in errs.items()))
+    assert len(errs) == 4 and all(p <= 0.10 and r <= 2.0 for p, r in errs.values())
+
+
+class _NoLabels:
+    """The gallery has no label maps: every pixel is 'building' (semantics are off in this test)."""
+
+    def segment(self, image):
+        from semloc.core.types import LabelMap
+
+        return LabelMap(np.full(image.pixels.shape[:2], 2, np.uint8), source="constant", oracle=False)
