@@ -36,13 +36,7 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     conf = P.PatchMatchConf(**overrides)
     dev = torch.device(conf.device)
     pm = P.PatchMatch(conf, dev)
-    idx = {iid: k for k, (iid, _) in enumerate(sorted(model.images.items()))}
-    tracks = [set() for _ in db]
-    for p, tr in enumerate(model.tracks):
-        for iid, _ in tr:
-            tracks[idx[int(iid)]].add(p)
-    centers = np.array([r.cam_from_world.center for r in db])
-    axes = np.array([r.cam_from_world.R[2] for r in db])
+    _, tracks, centers, axes = P.sparse_neighbourhood(model)   # dataset order = image-id order
     views = [P.undistorted(ds.image(r.name).pixels, r.camera) + (r.cam_from_world.R, r.cam_from_world.tvec) for r in db]
     start = max(0, len(db) // 2 - num_refs // 2)
     refs = list(range(start, min(len(db), start + num_refs)))

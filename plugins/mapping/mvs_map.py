@@ -70,24 +70,9 @@ class MVSSemanticMap(DepthSemanticMap):
         return colmap.triangulate_known_poses(dataset.model, dataset.root / "images", md.path / "sfm",
                                               max_features=c.sfm_max_features)
 
-    def _neighbourhood(self):
-        """Per database image (in dataset order): source views and depth range from the sparse model."""
-        m = self._model
-        items = sorted(m.images.items())
-        index = {iid: k for k, (iid, _) in enumerate(items)}
-        tracks = [set() for _ in items]
-        for p, tr in enumerate(m.tracks):
-            for iid, _ in tr:
-                if int(iid) in index:
-                    tracks[index[int(iid)]].add(p)
-        centers = np.array([im.cam_from_world.center for _, im in items])
-        axes = np.array([im.cam_from_world.R[2] for _, im in items])
-        names = [im.name for _, im in items]
-        return names, tracks, centers, axes
-
     def _compute_raw(self, dataset, md: MapDir) -> None:
         c, pc = self.conf, self.conf.patchmatch
-        names, tracks, centers, axes = self._neighbourhood()
+        names, tracks, centers, axes = P.sparse_neighbourhood(self._model)
         recs = {r.name: r for r in dataset.database}
         missing = [n for n in names if n not in recs]
         if missing:

@@ -79,13 +79,7 @@ def make_view(gray: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, dev
     g = gray.astype(np.float32) / (255.0 if gray.dtype == np.uint8 else 1.0)
     if blur > 0:
         g = cv2.GaussianBlur(g, (0, 0), blur)
-    K = np.array(K, np.float64)
-    if scale != 1.0:
-        h, w = g.shape
-        nw, nh = max(8, round(w * scale)), max(8, round(h * scale))
-        g = cv2.resize(g, (nw, nh), interpolation=cv2.INTER_AREA)
-        K[0] *= nw / w
-        K[1] *= nh / h
+    g, K = resized(g, np.array(K, np.float64), scale)
     f = lambda a: torch.tensor(np.asarray(a), dtype=torch.float32, device=device)  # noqa: E731
     return View(f(g), f(K), f(R), f(np.asarray(t).reshape(3)))
 
@@ -347,13 +341,36 @@ def undistorted(pixels: np.ndarray, camera, scale: float = 1.0) -> tuple[np.ndar
     K = camera.K.copy()
     if not camera.is_pinhole:
         gray = cv2.undistort(gray, K, camera.distortion)
-    if scale != 1.0:
-        h, w = gray.shape
-        nw, nh = max(8, round(w * scale)), max(8, round(h * scale))
-        gray = cv2.resize(gray, (nw, nh), interpolation=cv2.INTER_AREA)
-        K[0] *= nw / w
-        K[1] *= nh / h
-    return gray, K
+    return resized(gray, K, scale)
+
+
+def resized(gray: np.ndarray, K: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """An image and its calibration scaled by `scale` (sides rounded, at least 8 px)."""
+    import cv2
+
+    if scale == 1.0:
+        return gray, K
+    h, w = gray.shape
+    nw, nh = max(8, round(w * scale)), max(8, round(h * scale))
+    K = K.copy()
+    K[0] *= nw / w
+    K[1] *= nh / h
+    return cv2.resize(gray, (nw, nh), interpolation=cv2.INTER_AREA), K
+
+
+def sparse_neighbourhood(model) -> tuple[list[str], list[set[int]], np.ndarray, np.ndarray]:
+    """Per image of a sparse model (in image-id order): names, the indices of the 3D points it sees,
+    camera centres and viewing axes, the inputs of select_sources and depth_range."""
+    items = sorted(model.images.items())
+    index = {iid: k for k, (iid, _) in enumerate(items)}
+    tracks: list[set[int]] = [set() for _ in items]
+    for p, tr in enumerate(model.tracks):
+        for iid, _ in tr:
+            if int(iid) in index:
+                tracks[index[int(iid)]].add(p)
+    centers = np.array([im.cam_from_world.center for _, im in items]).reshape(-1, 3)
+    axes = np.array([im.cam_from_world.R[2] for _, im in items]).reshape(-1, 3)
+    return [im.name for _, im in items], tracks, centers, axes
 
 
 def depth_to_camera_grid(depth: np.ndarray, K: np.ndarray, camera) -> np.ndarray:

@@ -69,13 +69,7 @@ def test_real_images_agree_with_their_sfm_points(shared):
     root = shared / "data" / "sceaux_castle"
     m = colmap_model.read_model(root / "reconstructions_sbcv" / "colmap_example_model_bin")
     items = sorted(m.images.items())
-    index = {iid: k for k, (iid, _) in enumerate(items)}
-    tracks = [set() for _ in items]
-    for p, tr in enumerate(m.tracks):
-        for iid, _ in tr:
-            tracks[index[int(iid)]].add(p)
-    centers = np.array([im.cam_from_world.center for _, im in items])
-    axes = np.array([im.cam_from_world.R[2] for _, im in items])
+    _, tracks, centers, axes = P.sparse_neighbourhood(m)
     views = []
     for _, im in items:
         rgb = cv2.cvtColor(cv2.imread(str(root / "images" / im.name)), cv2.COLOR_BGR2RGB)
@@ -117,13 +111,7 @@ def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
 
     ds = Dataset.open(tiny_world)
     db, model = ds.database, ds.model
-    idx = {iid: k for k, (iid, _) in enumerate(sorted(model.images.items()))}
-    tracks = [set() for _ in db]
-    for p, tr in enumerate(model.tracks):
-        for iid, _ in tr:
-            tracks[idx[int(iid)]].add(p)
-    centers = np.array([r.cam_from_world.center for r in db])
-    axes = np.array([r.cam_from_world.R[2] for r in db])
+    _, tracks, centers, axes = P.sparse_neighbourhood(model)   # dataset order = image-id order
     views = [P.undistorted(ds.image(r.name).pixels, r.camera) + (r.cam_from_world.R, r.cam_from_world.tvec) for r in db]
     refs = [k for k in range(len(db)) if axes[k] @ axes[4] > 0.9][1:5]   # four views facing the same way
     pm = P.PatchMatch(P.PatchMatchConf(levels=2, iterations=3), torch.device("cpu"))
