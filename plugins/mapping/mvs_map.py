@@ -149,9 +149,9 @@ class MVSSemanticMap(DepthSemanticMap):
             neigh = []
             for other in self._sources.get(name, [])[: c.filter_neighbours]:
                 o = dataset.record(other)
-                _, Ko = P.undistorted(np.zeros((o.camera.height, o.camera.width), np.uint8), o.camera, pc.scale)
+                Ko = P.scaled_K(o.camera, pc.scale)
                 neigh.append((md.get_array(f, "", other + "|depth").astype(np.float32), Ko, o.cam_from_world.R, o.cam_from_world.tvec))
-        _, K = P.undistorted(np.zeros(shape, np.uint8), rec.camera, pc.scale)
+        K = P.scaled_K(rec.camera, pc.scale)
         depth = np.where(cost <= pc.max_cost, depth, 0)
         agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau)
         depth = np.where(agree >= pc.min_views, depth, 0).astype(np.float32)

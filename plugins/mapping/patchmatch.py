@@ -344,6 +344,15 @@ def undistorted(pixels: np.ndarray, camera, scale: float = 1.0) -> tuple[np.ndar
     return resized(gray, K, scale)
 
 
+def scaled_K(camera, scale: float) -> np.ndarray:
+    """The calibration `undistorted(..., camera, scale)` returns, without touching an image."""
+    K = camera.K.copy()
+    if scale != 1.0:
+        K[0] *= max(8, round(camera.width * scale)) / camera.width
+        K[1] *= max(8, round(camera.height * scale)) / camera.height
+    return K
+
+
 def resized(gray: np.ndarray, K: np.ndarray, scale: float) -> tuple[np.ndarray, np.ndarray]:
     """An image and its calibration scaled by `scale` (sides rounded, at least 8 px)."""
     import cv2

@@ -281,10 +281,11 @@ def state_dict_of(ckpt: dict) -> dict[str, torch.Tensor]:
     return state
 
 
-def load_model(path: str | Path, arch: Arch | None = None) -> tuple[DeepLabV3Plus, dict]:
+def load_model(path: str | Path, arch: Arch | None = None, ckpt: dict | None = None) -> tuple[DeepLabV3Plus, dict]:
     """The model in a checkpoint. A semloc checkpoint carries its `arch`; a VainF one needs `arch`
-    (default: MobileNetV2, output stride 16, 19 classes). Returns (model in eval mode, checkpoint)."""
-    ckpt = load_checkpoint(path)
+    (default: MobileNetV2, output stride 16, 19 classes). `ckpt` = the file's contents when already
+    loaded. Returns (model in eval mode, checkpoint)."""
+    ckpt = load_checkpoint(path) if ckpt is None else ckpt
     if arch is None:
         arch = Arch(**ckpt["arch"]) if isinstance(ckpt.get("arch"), dict) else Arch()
     model = DeepLabV3Plus(arch)
@@ -402,7 +403,7 @@ class DeepLab(Segmenter):
         if isinstance(ckpt.get("arch"), dict):
             ckpt_arch = Arch(**{**ckpt["arch"], "output_stride": c.output_stride})
         arch = ckpt_arch or Arch(c.backbone, c.num_classes, c.output_stride)
-        self.model, _ = load_model(self.path, arch)
+        self.model, _ = load_model(self.path, arch, ckpt)   # the file is read once
         self.label_set = str(ckpt.get("label_set", c.label_set)) if ckpt_arch else c.label_set
         self.device = resolve_device(c.device)
         self.model.to(self.device)

@@ -138,3 +138,12 @@ def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
         rows[n] = (float(np.median(e)), hit / total, len(e))
         print(f"\nN={n}: median relative error {rows[n][0]:.4f}, completeness {rows[n][1]:.3f}, kept {rows[n][2]} px")
     assert rows[2][0] < rows[1][0] and rows[2][1] <= rows[1][1] and 0 < rows[2][2] < rows[1][2]
+
+
+def test_scaled_K_equals_the_calibration_of_the_resampled_image():
+    from semloc.core.types import Camera
+
+    cam = Camera("SIMPLE_RADIAL", 331, 217, [300.0, 165.5, 108.5, -0.1])
+    for scale in (1.0, 0.5, 0.125):
+        _, K = P.undistorted(np.zeros((217, 331), np.uint8), cam, scale)
+        np.testing.assert_allclose(P.scaled_K(cam, scale), K)
