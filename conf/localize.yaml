@@ -4,3 +4,4 @@ defaults:
   - _self_
 map_dir: ???
 out: ???                  # RESULTS folder: poses.txt, results.json
+submission: null          # aachen | robotcar | cmu: also RESULTS/submission_<benchmark>.txt, named for its upload page

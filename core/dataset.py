@@ -87,6 +87,29 @@ def write_poses(path: Path, poses: Mapping[str, Pose]) -> None:
     _atomic_text(path, (f"{name} " + " ".join(repr(float(x)) for x in (*p.qvec, *p.tvec)) for name, p in poses.items()))
 
 
+#: How each benchmark of visuallocalization.net names a query in a submission (hloc and the benchmark's
+#: readmes): Aachen and Extended CMU Seasons by the file name alone, RobotCar Seasons by camera/file name.
+SUBMISSION_FORMATS = {"aachen": 1, "cmu": 1, "robotcar": 2}
+
+
+def submission_name(name: str, benchmark: str) -> str:
+    """The query's name as `benchmark`'s submission page expects it (the last 1 or 2 path components)."""
+    if benchmark not in SUBMISSION_FORMATS:
+        raise DatasetError(f"unknown benchmark {benchmark!r} for a submission; benchmarks: {sorted(SUBMISSION_FORMATS)}")
+    return "/".join(name.split("/")[-SUBMISSION_FORMATS[benchmark]:])
+
+
+def write_submission(path: Path, poses: Mapping[str, Pose], benchmark: str) -> None:
+    """A visuallocalization.net submission: `name qw qx qy qz tx ty tz` with the benchmark's names."""
+    named = {}
+    for name, p in poses.items():
+        short = submission_name(name, benchmark)
+        if short in named:
+            raise DatasetError(f"queries {named[short][0]!r} and {name!r} share the submission name {short!r}")
+        named[short] = (name, p)
+    write_poses(path, {short: p for short, (_, p) in named.items()})
+
+
 def write_conditions(path: Path, conditions: Mapping[str, str]) -> None:
     _atomic_text(path, (f"{n} {c}" for n, c in conditions.items()))
 

@@ -1,7 +1,13 @@
 """Importers from published dataset formats to the benchmark layout (shared/DESIGN.md, "Data layout").
 
-    kapture  (sensors.txt, rigs.txt, trajectories.txt, records_camera.txt; mapping/ and query/ parts)
-    colmap   (a sparse model + its image folder; optional query list)
+    kapture   (sensors.txt, rigs.txt, trajectories.txt, records_camera.txt; mapping/ and query/ parts)
+    colmap    (a sparse model + its image folder; optional query list)
+    aachen    Aachen Day-Night v1.0 (3D-models/aachen_cvpr2018_db.nvm) and v1.1 (3D-models/aachen_v_1_1/,
+              COLMAP), images_upright/, queries/*_time_queries_with_intrinsics.txt
+    robotcar  RobotCar Seasons (3D-models/all-merged/all.nvm, intrinsics/{left,right,rear}_intrinsics.txt,
+              images/<condition>/<camera>/*.jpg)
+    cmu       Extended CMU Seasons, one slice (intrinsics.txt, sliceN/ground-truth-database-images-sliceN.txt,
+              sliceN/test-images-sliceN.txt, sliceN/camera-poses/*.txt, sliceN/{database,query}/)
 
 Conventions: kapture trajectories and COLMAP images.txt both store world -> camera (cam_from_world,
 quaternion w x y z). A kapture rig entry is the rig -> sensor transform, so a camera's pose is
@@ -11,13 +17,14 @@ from __future__ import annotations
 
 import logging
 import os
+import re
 import shutil
 from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-from . import colmap_model, dataset
+from . import colmap_model, dataset, nvm
 from .errors import DatasetError
 from .types import Camera, ImageRecord, Pose
 
@@ -145,3 +152,179 @@ def import_colmap(model_dir: str | Path, images: str | Path, out: str | Path,
     db = [(im.name, Path(images) / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
     qs = [(q.name, Path(images) / q.name, q.camera, None) for q in (queries or [])]
     return write_layout(Path(out), db, qs, model=model)
+
+
+# -- the benchmarks of visuallocalization.net ---------------------------------------------------------------
+def _image_size(path: Path) -> tuple[int, int]:
+    import cv2
+
+    img = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
+    if img is None:
+        raise DatasetError(f"cannot read image {path} (needed for its size: give an intrinsics file instead)")
+    return img.shape[1], img.shape[0]
+
+
+def _condition_queries(lists: list[Path]) -> tuple[list[ImageRecord], dict[str, str]]:
+    """Queries of `<condition>_time_queries_with_intrinsics.txt` lists, with their condition."""
+    queries, conditions = [], {}
+    for lst in lists:
+        cond = lst.name.split("_time_queries")[0]
+        for q in dataset.read_queries(lst):
+            queries.append(q)
+            conditions[q.name] = cond
+    return queries, conditions
+
+
+def import_aachen(root: str | Path, out: str | Path, version: str = "auto", nvm_model: int = 0) -> Path:
+    """Aachen Day-Night as published: v1.0's NVM database model (intrinsics from
+    3D-models/database_intrinsics.txt when present, else the NVM's focal and distortion with the image's
+    size) or v1.1's COLMAP model; images from images_upright/; queries (with their intrinsics and their
+    condition, day or night) from queries/*_time_queries_with_intrinsics.txt. Names stay the dataset's
+    (db/1045.jpg, query/night/nexus5x/IMG_....jpg); `submission=aachen` writes the basenames the
+    benchmark wants."""
+    root = Path(root)
+    images = root / "images_upright"
+    v11, v10 = root / "3D-models" / "aachen_v_1_1", root / "3D-models" / "aachen_cvpr2018_db.nvm"
+    if version == "auto":
+        version = "1.1" if v11.is_dir() else "1.0"
+    if version == "1.1":
+        if not v11.is_dir():
+            raise DatasetError(f"{v11} is missing: Aachen v1.1 ships its COLMAP model there (aachen_v1_1.zip)")
+        model = colmap_model.read_model(v11)
+    elif version == "1.0":
+        models = nvm.read_nvm(v10)
+        if not 0 <= nvm_model < len(models):
+            raise DatasetError(f"{v10} holds {len(models)} model(s); nvm_model={nvm_model} does not exist")
+        if len(models) > 1:
+            logger.warning("%s holds %d models; importing model %d (%d images), the others are in other frames",
+                           v10, len(models), nvm_model, len(models[nvm_model].cameras))
+        m = models[nvm_model]
+        known = root / "3D-models" / "database_intrinsics.txt"
+        if known.is_file():
+            cams = {r.name: r.camera for r in dataset.read_queries(known)}
+        else:
+            cams = {c.name: nvm.nvm_camera(c, *_image_size(images / c.name)) for c in m.cameras}
+        model = nvm.to_colmap(m, cams)
+    else:
+        raise DatasetError(f"unknown Aachen version {version!r}; versions: 1.0, 1.1 (or auto)")
+    lists = sorted((root / "queries").glob("*_time_queries_with_intrinsics.txt"))
+    if not lists:
+        logger.warning("no queries/*_time_queries_with_intrinsics.txt in %s: importing the database only", root)
+    queries, conditions = _condition_queries(lists)
+    db = [(im.name, images / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
+    qs = [(q.name, images / q.name, q.camera, None) for q in queries]
+    logger.info("Aachen v%s: %d database images, %d points, %d queries", version, len(db), len(model.xyz), len(qs))
+    return write_layout(Path(out), db, qs, conditions, model=model)
+
+
+ROBOTCAR_CAMERAS = ("left", "right", "rear")
+ROBOTCAR_REFERENCE = "overcast-reference"
+
+
+def _robotcar_intrinsics(root: Path) -> dict[str, Camera]:
+    """intrinsics/<camera>_intrinsics.txt: `fx V`, `fy V`, `cx V`, `cy V` lines (undistorted 1024x1024)."""
+    cams = {}
+    for side in ROBOTCAR_CAMERAS:
+        path = root / "intrinsics" / f"{side}_intrinsics.txt"
+        vals = {}
+        for line in path.read_text().splitlines() if path.is_file() else []:
+            el = line.replace(":", " ").split()
+            if len(el) >= 2:
+                vals[el[0].lower()] = float(el[1])
+        if not {"fx", "fy", "cx", "cy"} <= set(vals):
+            raise DatasetError(f"{path}: expected fx, fy, cx, cy lines (RobotCar Seasons intrinsics/)")
+        cams[side] = Camera("PINHOLE", 1024, 1024, [vals["fx"], vals["fy"], vals["cx"], vals["cy"]])
+    return cams
+
+
+def import_robotcar(root: str | Path, out: str | Path) -> Path:
+    """RobotCar Seasons: the overcast-reference database from the merged NVM model (names ending .png
+    there are the .jpg files of images/), the three cameras' intrinsics, and every other folder of
+    images/ as a query condition (images/<condition>/<camera>/*.jpg). Query poses are not published."""
+    root = Path(root)
+    images = root / "images"
+    path = root / "3D-models" / "all-merged" / "all.nvm"
+    if not path.is_file() and (root / "3D-models" / "all.nvm").is_file():
+        path = root / "3D-models" / "all.nvm"
+    models = nvm.read_nvm(path)
+    cams = _robotcar_intrinsics(root)
+
+    def rename(name: str) -> str:
+        if not (images / name).is_file() and name.endswith(".png") and (images / name[:-4]).with_suffix(".jpg").is_file():
+            return name[:-4] + ".jpg"
+        return name
+
+    def camera_of(name: str) -> Camera:
+        side = Path(name).parent.name
+        if side not in cams:
+            raise DatasetError(f"{path}: image {name!r} is not under a {'/'.join(ROBOTCAR_CAMERAS)} folder")
+        return cams[side]
+
+    m = models[0]
+    model = nvm.to_colmap(m, {c.name: camera_of(c.name) for c in m.cameras}, rename)
+    qs, conditions = [], {}
+    for cond in sorted(p.name for p in images.iterdir() if p.is_dir() and p.name != ROBOTCAR_REFERENCE):
+        for f in sorted((images / cond).glob("*/*.jpg")):
+            name = f.relative_to(images).as_posix()
+            qs.append((name, f, camera_of(name), None))
+            conditions[name] = cond
+    db = [(im.name, images / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
+    logger.info("RobotCar Seasons: %d database images, %d points, %d queries in %d conditions",
+                len(db), len(model.xyz), len(qs), len(set(conditions.values())))
+    return write_layout(Path(out), db, qs, conditions, model=model)
+
+
+CMU_IMAGE = re.compile(r"img_(\d+)_(c\d+)_(\d+)us\.jpg$")
+
+
+def cmu_region(slice_n: int) -> str:
+    """The benchmark's split of Extended CMU Seasons: urban (slices 2-8), suburban (9-17), park (18-25)."""
+    return "urban" if slice_n <= 8 else "suburban" if slice_n <= 17 else "park"
+
+
+def _cmu_poses(path: Path) -> dict[str, Pose | None]:
+    """`name [qw qx qy qz cx cy cz]` lines: R rotates world to camera, c is the camera centre."""
+    out: dict[str, Pose | None] = {}
+    for line in path.read_text().splitlines():
+        el = line.split()
+        if not el or el[0].startswith("#"):
+            continue
+        if len(el) not in (1, 8):
+            raise DatasetError(f"{path}: expected `name [qw qx qy qz cx cy cz]`, got {line!r}")
+        if len(el) == 8:
+            q = np.array(el[1:5], float)
+            rot = Pose(q / np.linalg.norm(q), np.zeros(3))
+            out[el[0]] = Pose(rot.qvec, -rot.R @ np.array(el[5:8], float))
+        else:
+            out[el[0]] = None
+    return out
+
+
+def import_cmu(root: str | Path, slice_n: int, out: str | Path) -> Path:
+    """One slice of Extended CMU Seasons: database poses from the ground-truth list, the two cameras'
+    OPENCV intrinsics, the slice's query list, and query ground truth from camera-poses/ where the slice
+    publishes it. Every query's condition is the slice's region (urban, suburban, park)."""
+    root = Path(root)
+    sl = root / f"slice{slice_n}"
+    cams = {r.name: r.camera for r in dataset.read_queries(root / "intrinsics.txt")}
+
+    def camera_of(name: str) -> Camera:
+        m = CMU_IMAGE.search(name)
+        if not m or m.group(2) not in cams:
+            raise DatasetError(f"image {name!r} does not name a camera of {root / 'intrinsics.txt'} ({sorted(cams)})")
+        return cams[m.group(2)]
+
+    db = []
+    for name, pose in _cmu_poses(sl / f"ground-truth-database-images-slice{slice_n}.txt").items():
+        if pose is None:
+            raise DatasetError(f"database image {name!r} of slice {slice_n} has no pose")
+        db.append(("database/" + name, sl / "database" / name, camera_of(name), pose))
+    gt: dict[str, Pose | None] = {}
+    for f in sorted((sl / "camera-poses").glob("*.txt")) if (sl / "camera-poses").is_dir() else []:
+        gt.update(_cmu_poses(f))
+    qnames = list(_cmu_poses(sl / f"test-images-slice{slice_n}.txt"))
+    qs = [("query/" + n, sl / "query" / n, camera_of(n), gt.get(n)) for n in qnames]
+    conditions = {n: cmu_region(slice_n) for n, *_ in qs}
+    logger.info("Extended CMU Seasons slice %d: %d database images, %d queries (%d with ground truth)",
+                slice_n, len(db), len(qs), sum(p is not None for *_, p in qs))
+    return write_layout(Path(out), db, qs, conditions)

@@ -316,19 +316,24 @@ def hull_area(points: np.ndarray) -> float:
     return float(cv2.contourArea(cv2.convexHull(np.asarray(points, np.float32))))
 
 
-def write_results(out_dir, results: list[QueryResult], meta: dict) -> None:
-    """RESULTS/poses.txt (visuallocalization.net format, localized queries only) and results.json."""
+def write_results(out_dir, results: list[QueryResult], meta: dict, submission: str | None = None) -> None:
+    """RESULTS/poses.txt (visuallocalization.net format with the dataset's names, localized queries only),
+    results.json, and with `submission` (aachen | robotcar | cmu) submission_<benchmark>.txt, named as
+    that benchmark's submission page expects."""
     import json
     import os
     from pathlib import Path
 
-    from .dataset import write_poses
+    from .dataset import write_poses, write_submission
 
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
-    write_poses(out / "poses.txt", {r.name: r.cam_from_world for r in results if r.localized})
+    poses = {r.name: r.cam_from_world for r in results if r.localized}
+    write_poses(out / "poses.txt", poses)
     doc = {**meta, "num_queries": len(results), "num_localized": sum(r.localized for r in results),
            "queries": [r.to_json() for r in results]}
     tmp = out / "results.json.tmp"
     tmp.write_text(json.dumps(doc, indent=1))
     os.replace(tmp, out / "results.json")
+    if submission:   # last: a name clash (raised) leaves poses.txt and results.json written
+        write_submission(out / f"submission_{submission}.txt", poses, submission)

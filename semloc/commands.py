@@ -55,7 +55,7 @@ def localize(cfg: DictConfig) -> int:
 
     _threads(cfg)
     res = pipeline.Localizer(cfg, api.components(cfg)).run({"run": bool(cfg.semantic)})["run"]
-    pipeline.write_results(cfg.out, res, _meta(cfg, bool(cfg.semantic)))
+    pipeline.write_results(cfg.out, res, _meta(cfg, bool(cfg.semantic)), cfg.get("submission"))
     print(f"localized {sum(r.localized for r in res)}/{len(res)} queries; poses in {cfg.out}/poses.txt")
     return 0
 
@@ -114,8 +114,20 @@ def import_dataset(cfg: DictConfig) -> int:
         if not cfg.model or not cfg.images:
             raise SemlocError("format=colmap needs model=SPARSE_DIR and images=DIR")
         out = importers.import_colmap(cfg.model, cfg.images, cfg.out)
+    elif cfg.format in ("aachen", "robotcar", "cmu"):
+        if not cfg.root:
+            raise SemlocError(f"format={cfg.format} needs root=DIR, the dataset as downloaded")
+        if cfg.format == "aachen":
+            out = importers.import_aachen(cfg.root, cfg.out, str(cfg.version), int(cfg.nvm_model))
+        elif cfg.format == "robotcar":
+            out = importers.import_robotcar(cfg.root, cfg.out)
+        else:
+            if cfg.slice is None:
+                raise SemlocError("format=cmu needs slice=N (2-25)")
+            out = importers.import_cmu(cfg.root, int(cfg.slice), cfg.out)
+        print(f"(localize with submission={cfg.format} to also write the benchmark's submission file)")
     else:
-        raise SemlocError(f"unknown format {cfg.format!r}; formats: kapture, colmap")
+        raise SemlocError(f"unknown format {cfg.format!r}; formats: kapture, colmap, aachen, robotcar, cmu")
     print(f"dataset written to {out}")
     return 0
 

@@ -83,8 +83,11 @@ def test_bad_queries_are_recorded_and_the_run_goes_on(tiny_map, tmp_path):
     night = res["query/night/0000.jpg"]
     assert not night.localized or night.num_inliers < 12
     assert sum(r.localized for r in res.values()) >= 4  # the untouched day queries still localize
-    pipeline.write_results(tmp_path / "out", list(res.values()), {})
+    pipeline.write_results(tmp_path / "out", list(res.values()), {}, submission="robotcar")
     assert len(json.loads((tmp_path / "out" / "results.json").read_text())["queries"]) == 12
+    full = [l.split()[0] for l in (tmp_path / "out" / "poses.txt").read_text().splitlines()]
+    short = [l.split()[0] for l in (tmp_path / "out" / "submission_robotcar.txt").read_text().splitlines()]
+    assert full and all(n.startswith("query/") for n in full) and short == [n.split("/", 1)[1] for n in full]
 
 
 def test_commands_exit_nonzero_with_one_line_on_unusable_inputs(tmp_path, capsys):
