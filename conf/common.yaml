@@ -8,6 +8,7 @@ defaults:
   - map: depth
   - solver: weighted_ransac       # the final pose
   - solver@temp_solver: poselib   # the temporary pose per retrieved image (for its semantic score)
+  - scorer: image_consistency     # semantic weights of the matches: per retrieved image (the paper) or per match
   - _self_
   - pipeline: default             # last: a pipeline file overrides any key above (semantic, localize, ...)
 

@@ -54,3 +54,8 @@ def semloc_register_map(register: Register) -> None:
 @hookspec
 def semloc_register_solver(register: Register) -> None:
     """Register absolute pose solvers (subclasses of `PoseSolver`), config group `solver`."""
+
+
+@hookspec
+def semloc_register_scorer(register: Register) -> None:
+    """Register semantic match scorers (subclasses of `SemanticScorer`), config group `scorer`."""

@@ -13,7 +13,7 @@ from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
-from .types import Camera, Image, LabelMap, LocalFeatures, MapHandle, Matches, PoseEstimate
+from .types import Camera, Correspondences2D3D, Image, LabelMap, LocalFeatures, MapHandle, Matches, Pose, PoseEstimate
 
 
 @dataclass(frozen=True)
@@ -146,6 +146,38 @@ class PoseSolver(Component):
         """
 
 
+@dataclass(frozen=True)
+class RetrievedImage:
+    """What the localizer knows of one retrieved database image when the matches are scored."""
+
+    name: str
+    points: Any                      # core.mapdir.SemanticPoints: the map points this database image sees
+    temp_pose: Pose | None           # the temporary query pose from this image's matches (None: too weak)
+    temp_inliers: int
+    score: int                       # the paper's image score: label agreements from the temporary pose
+
+
+@dataclass(frozen=True)
+class ScoringInput:
+    """A query's 2D-3D matches and what a semantic scorer may use; corr.db_ids index `images`."""
+
+    corr: Correspondences2D3D
+    camera: Camera                   # the query's intrinsics
+    labels: np.ndarray               # (H, W) the query's segmentation, train ids (255 = void)
+    images: Sequence[RetrievedImage]
+    up: np.ndarray                   # (3,) the map's up direction (unit), from its database cameras
+    distance_margin: float = 0.0     # eq. (1)-(2) margins (localize.distance_margin, cone_margin_deg)
+    cone_margin: float = 0.0         # radians
+
+
+class SemanticScorer(Component):
+    """Semantic weights of a query's 2D-3D matches for the final weighted RANSAC."""
+
+    @abc.abstractmethod
+    def score(self, inp: ScoringInput) -> np.ndarray:
+        """(N,) non-negative weight per match of inp.corr (all zero: no semantic information)."""
+
+
 #: The config group of each kind and the interface its components implement.
 KINDS: dict[str, type[Component]] = {
     "features": FeatureExtractor,
@@ -154,4 +186,5 @@ KINDS: dict[str, type[Component]] = {
     "segmentation": Segmenter,
     "map": MapBuilder,
     "solver": PoseSolver,
+    "scorer": SemanticScorer,
 }

@@ -23,7 +23,8 @@ from tqdm import tqdm
 from . import lift
 from .dataset import Dataset
 from .errors import SemlocError
-from .interfaces import FeatureExtractor, MapBuilder, Matcher, PoseSolver, Retriever, Segmenter
+from .interfaces import (FeatureExtractor, MapBuilder, Matcher, PoseSolver, RetrievedImage, Retriever, ScoringInput,
+                         Segmenter, SemanticScorer)
 from .mapdir import MapDir, config_hash, read_points_ply
 from .semantic import semantic_score
 from .types import Correspondences2D3D, ImageRecord, Pose
@@ -42,6 +43,7 @@ class Components:
     map: MapBuilder
     solver: PoseSolver
     temp_solver: PoseSolver
+    scorer: SemanticScorer
 
 
 def part_hashes(cfg: DictConfig) -> dict[str, str]:
@@ -161,6 +163,7 @@ class Localizer:
         self.points = read_points_ply(self.md.path / "points.ply")
         self.db = {r.name: r for r in self.ds.database}
         self.lc = cfg.localize
+        self.up = map_up(self.ds.database)
         self._cache: collections.OrderedDict[str, tuple] = collections.OrderedDict()
 
     def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray]:
@@ -217,7 +220,7 @@ class Localizer:
         if need_semantic:
             with timer("segmentation"):
                 labels_q = self.c.segmentation.segment(image).labels
-        parts, diag, scores = [], [], []
+        parts, diag, retrieved_images = [], [], []
         for db_name, sim in retrieved:
             rec = self.db[db_name]
             with timer("matching"):
@@ -234,7 +237,7 @@ class Localizer:
                 p2, p3, kid = np.concatenate(p2s), np.concatenate(p3s), np.concatenate(kinds)
             entry = {"name": db_name, "similarity": round(float(sim), 5), "matches": int(len(p2)),
                      "temp_inliers": 0, "semantic_score": 0, "projected": 0}
-            score = 0
+            score, temp, points = 0, None, None
             if need_semantic and len(p2) >= int(self.lc.min_matches):
                 with timer("temporary_poses"):
                     temp = self.c.temp_solver.solve(p2, p3, q.camera)
@@ -244,16 +247,28 @@ class Localizer:
                 if temp is not None:
                     entry["temp_inliers"] = temp.num_inliers
                     entry["temp_pose"] = [*temp.cam_from_world.qvec.tolist(), *temp.cam_from_world.tvec.tolist()]
+                    points = self.points.subset(visible)
                     with timer("semantic_scoring"):
-                        s = semantic_score(self.points.subset(visible), temp.cam_from_world, q.camera, labels_q,
+                        s = semantic_score(points, temp.cam_from_world, q.camera, labels_q,
                                            float(self.lc.distance_margin), np.radians(float(self.lc.cone_margin_deg)))
                     score = s.score
                     entry["semantic_score"], entry["projected"] = s.score, s.projected
             diag.append(entry)
-            scores.append(score)
+            if need_semantic:
+                retrieved_images.append(RetrievedImage(
+                    db_name, points if points is not None else self.points.subset(visible),
+                    temp.cam_from_world if temp is not None else None, temp.num_inliers if temp is not None else 0, score))
             parts.append(Correspondences2D3D(p2, p3, np.ones(len(p2)), kid, np.zeros(len(p2)), tuple(feats_q), (db_name,)))
         corr = Correspondences2D3D.concatenate(parts)
-        image_scores = np.array(scores, np.float64)
+        match_weights = None
+        if need_semantic and len(corr):
+            with timer("semantic_weights"):
+                match_weights = np.asarray(self.c.scorer.score(ScoringInput(
+                    corr, q.camera, labels_q, retrieved_images, self.up, float(self.lc.distance_margin),
+                    np.radians(float(self.lc.cone_margin_deg)))), np.float64)
+            if match_weights.shape != (len(corr),) or not np.all(np.isfinite(match_weights)) or (match_weights < 0).any():
+                raise SemlocError(f"scorer {type(self.c.scorer).__name__} returned weights of shape {match_weights.shape}; "
+                                  f"expected {len(corr)} finite non-negative values, one per match")
         clusters = self._clusters([d["name"] for d in diag]) if self.lc.get("clustering", "none") == "covisibility" else None
         shared = time.perf_counter() - t0
         out = {}
@@ -269,8 +284,9 @@ class Localizer:
                     if len(sub) < 4:
                         continue
                     weights = None
-                    if semantic and image_scores[sub.db_ids].sum() > 0:
-                        weights = image_scores[sub.db_ids] / image_scores[sub.db_ids].sum()
+                    if semantic and match_weights is not None:
+                        w = match_weights if members is None else match_weights[np.isin(corr.db_ids, members)]
+                        weights = w / w.sum() if w.sum() > 0 else None
                     e = self.c.solver.solve(sub.points2d, sub.points3d, q.camera, weights)
                     if e is not None and (est is None or e.num_inliers > est.num_inliers):
                         est, used = e, sub
@@ -305,6 +321,16 @@ class Localizer:
         for i in range(len(names)):
             groups.setdefault(find(i), []).append(i)
         return sorted(groups.values(), key=min)
+
+
+def map_up(database) -> np.ndarray:
+    """The map's up direction: the mean of the database cameras' up axes (-y of a COLMAP camera) — the
+    cameras of a mapping run are held upright, whatever the world frame's convention."""
+    ups = [-r.cam_from_world.R[1] for r in database if r.cam_from_world is not None]
+    if not ups:
+        return np.array([0.0, 0.0, 1.0])
+    m = np.mean(ups, axis=0)
+    return m / np.linalg.norm(m) if np.linalg.norm(m) > 1e-9 else np.array([0.0, 0.0, 1.0])
 
 
 def hull_area(points: np.ndarray) -> float:

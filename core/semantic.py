@@ -85,19 +85,39 @@ def semantic_score(
     map's per-image visibility index), which bounds the work per retrieved image by what one database
     view sees.
     """
-    if len(points) == 0:
-        return SemanticScore(0, 0)
-    vis = visible_from(points, cam_from_world.center, distance_margin, cone_margin)
-    if not vis.any():
-        return SemanticScore(0, 0)
-    cam = cam_from_world.transform(points.xyz[vis])
-    front = cam[:, 2] > 1e-6
-    uv = camera.project(cam[front])
+    score, projected = semantic_scores(points, cam_from_world.R[None], cam_from_world.center[None], camera,
+                                       query_labels, distance_margin, cone_margin)
+    return SemanticScore(int(score[0]), int(projected[0]))
+
+
+def semantic_scores(
+    points: SemanticPoints,
+    R: np.ndarray,
+    centers: np.ndarray,
+    camera: Camera,
+    query_labels: np.ndarray,
+    distance_margin: float = 0.0,
+    cone_margin: float = 0.0,
+) -> tuple[np.ndarray, np.ndarray]:
+    """(agreements, projected) (P,) of P poses at once: rotations R (P, 3, 3) (cam_from_world) and camera
+    centres (P, 3). A point counts when it is visible from the pose's centre (eq. 1-2), in front of the
+    camera, inside the image and on a non-void query label; it agrees when its label is the query's there."""
+    R, centers = np.asarray(R, np.float64).reshape(-1, 3, 3), np.asarray(centers, np.float64).reshape(-1, 3)
+    n_poses = len(R)
+    if len(points) == 0 or n_poses == 0:
+        return np.zeros(n_poses, np.int64), np.zeros(n_poses, np.int64)
+    rel = points.xyz[None] - centers[:, None]                       # (P, M, 3) camera centre -> point
+    dist = np.linalg.norm(rel, axis=2)
+    ok = (dist > points.d_min * (1 - distance_margin)) & (dist < points.d_max * (1 + distance_margin))
+    ok &= np.einsum("pmk,mk->pm", rel, points.view) > np.cos(np.minimum(points.theta + cone_margin, np.pi)) * dist
+    cam = rel @ R.transpose(0, 2, 1)                                # (P, M, 3); matmul, not einsum: 10x faster
+    ok &= cam[..., 2] > 1e-6
+    cam[..., 2] = np.where(ok, cam[..., 2], 1.0)                    # project everything; masked below
+    uv = camera.project(cam.reshape(-1, 3)).reshape(n_poses, -1, 2)
     h, w = query_labels.shape
-    col = np.floor(uv[:, 0]).astype(np.int64)  # COLMAP pixel convention: pixel j spans [j, j+1)
-    row = np.floor(uv[:, 1]).astype(np.int64)
-    inside = (col >= 0) & (row >= 0) & (col < w) & (row < h)
-    q = query_labels[row[inside], col[inside]]
-    m = points.labels[vis][front][inside]
+    col = np.floor(uv[..., 0]).astype(np.int64)  # COLMAP pixel convention: pixel j spans [j, j+1)
+    row = np.floor(uv[..., 1]).astype(np.int64)
+    ok &= (col >= 0) & (row >= 0) & (col < w) & (row < h)
+    q = np.where(ok, query_labels[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], VOID)
     known = q != VOID
-    return SemanticScore(int(np.sum(q[known] == m[known])), int(known.sum()))
+    return np.sum(known & (q == points.labels[None]), axis=1), np.sum(known, axis=1)

@@ -18,4 +18,5 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "semloc.plugins.mapping.depth_map",
     "semloc.plugins.mapping.sparse_map",
     "semloc.plugins.mapping.mvs_map",
+    "semloc.plugins.scoring.consistency",
 )

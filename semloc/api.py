@@ -132,4 +132,5 @@ def components(cfg: DictConfig):
         map=build("map", cfg.map),
         solver=build("solver", cfg.solver),
         temp_solver=build("solver", cfg.temp_solver),
+        scorer=build("scorer", cfg.scorer),
     )

@@ -9,7 +9,7 @@ import semloc
 from semloc.core.errors import MissingWeightsError
 from semloc.core.interfaces import KINDS
 
-GROUPS = ["features", "matcher", "retrieval", "segmentation", "map", "solver", "dataset", "pipeline"]
+GROUPS = ["features", "matcher", "retrieval", "segmentation", "map", "solver", "scorer", "dataset", "pipeline"]
 COMMANDS = ["demo", "synth", "build-map", "localize", "evaluate", "compare", "train-segmenter"]
 
 
@@ -75,7 +75,7 @@ def test_seed_propagates_to_solver():
 
 
 PAPER_PIPELINES = ["hybrid", "sift", "r2d2", "superpoint", "d2net", "hybrid_no_semantic", "vocab_tree",
-                   "hybrid_retrieval", "sparse_semantic", "netvlad_d2net", "densevlad_d2net"]
+                   "hybrid_retrieval", "sparse_semantic", "netvlad_d2net", "densevlad_d2net", "semantic_match_consistency"]
 
 
 @pytest.mark.parametrize("name", PAPER_PIPELINES)
@@ -88,3 +88,9 @@ def test_paper_pipelines_say_what_they_are_and_override_only_what_differs(name):
         assert cfg.semantic is False
     else:
         assert cfg.semantic is True
+
+
+def test_semantic_match_consistency_scores_per_match_on_the_sparse_map():
+    cfg = semloc.compose("localize", ["pipeline=semantic_match_consistency", "dataset.path=/d", "map_dir=/m", "out=/o"])
+    assert cfg.scorer.name == "match_consistency" and cfg.map.name == "sparse" and list(cfg.features) == ["sift"]
+    assert semloc.compose("localize", ["pipeline=hybrid"]).scorer.name == "image_consistency"

@@ -122,3 +122,28 @@ def test_covisibility_clustering_partitions_the_retrieved_images_and_localizes(t
     gt = Dataset.open(cfg.dataset.path).query_ground_truth()
     ok = [r for r in res if r.localized and r.cam_from_world.errors_to(gt[r.name])[0] < 0.25]
     assert len(ok) >= 2   # without semantic weighting; one cluster's matches only
+
+
+def test_per_match_semantic_weights_from_a_scorer_plugin(tiny_map, localized):
+    """scorer=match_consistency (Toft et al.) weights each match on its own; on the tiny world it
+    localizes the day queries and, at night and dusk, at least as many as plain RANSAC does."""
+    import semloc
+
+    cfg, comps = tiny_map
+    _, _, runs = localized
+    mcfg = cfg.copy()
+    mcfg.scorer = semloc.compose("localize", ["scorer=match_consistency"]).scorer
+    mcomps = semloc.api.components(mcfg)
+    assert type(mcomps.scorer).__name__ == "MatchConsistency"
+    res = pipeline.Localizer(mcfg, mcomps).run({"run": True})["run"]
+    gt = Dataset.open(cfg.dataset.path).query_ground_truth()
+
+    def hits(results, conds):
+        return sum(1 for r in results if r.condition in conds and r.localized
+                   and r.cam_from_world.errors_to(gt[r.name])[0] < 0.25 and r.cam_from_world.errors_to(gt[r.name])[1] < 2)
+
+    print(f"\nwithin 0.25 m / 2 deg: match consistency day {hits(res, {'day'})}, night+dusk {hits(res, {'night', 'dusk'})}; "
+          f"plain RANSAC night+dusk {hits(runs['no_semantic'], {'night', 'dusk'})}, image scores {hits(runs['semantic'], {'night', 'dusk'})}")
+    assert hits(res, {"day"}) >= 3
+    assert hits(res, {"night", "dusk"}) >= hits(runs["no_semantic"], {"night", "dusk"})
+    assert all("semantic_weights" in r.timings for r in res if r.num_matches)
