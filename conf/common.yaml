@@ -27,4 +27,5 @@ localize:
   cone_margin_deg: 0.0            # widen eq. (2) by this many degrees
   max_queries: null               # localize only the first N queries (quick looks)
   cache_images: 64                # database images (features, depth, visibility) kept in memory
+  query_cache: null               # DIR: keep query features there, by feature config (`compare` sets it)
   clustering: none                # covisibility: one pose per covisibility cluster of the retrieved images, most inliers wins (hloc)

@@ -104,7 +104,7 @@ def _atomic_bytes(path: Path, data: bytes) -> None:
     os.replace(tmp, path)
 
 
-def _key(name: str) -> str:
+def h5_key(name: str) -> str:
     # HDF5 paths use '/' as separator already; keep names readable but unambiguous
     return name.replace("/", "|")
 
@@ -196,41 +196,41 @@ class MapDir:
 
     @staticmethod
     def has(f: h5py.File, group: str, name: str) -> bool:
-        return f"{group}/{_key(name)}" in f if group else _key(name) in f
+        return f"{group}/{h5_key(name)}" in f if group else h5_key(name) in f
 
     @staticmethod
     def put_array(f: h5py.File, group: str, name: str, arr: np.ndarray, compress: bool = True) -> None:
-        key = f"{group}/{_key(name)}" if group else _key(name)
+        key = f"{group}/{h5_key(name)}" if group else h5_key(name)
         if key in f:
             del f[key]
         f.create_dataset(key, data=arr, compression="gzip" if compress else None, compression_opts=1 if compress else None)
 
     @staticmethod
     def get_array(f: h5py.File, group: str, name: str) -> np.ndarray:
-        key = f"{group}/{_key(name)}" if group else _key(name)
+        key = f"{group}/{h5_key(name)}" if group else h5_key(name)
         if key not in f:
             raise SemlocError(f"{f.filename} has no entry for {name!r}; rebuild the map")
         return f[key][()]
 
     @staticmethod
-    def put_features(f: h5py.File, kind: str, name: str, feats: LocalFeatures) -> None:
-        key = f"{kind}/{_key(name)}"
+    def put_features(f: h5py.File, kind: str, name: str, feats: LocalFeatures, half: bool = True) -> None:
+        key = f"{kind}/{h5_key(name)}"
         if key in f:
             del f[key]
         g = f.create_group(key)
         g.create_dataset("keypoints", data=feats.keypoints)
         g.create_dataset("scores", data=feats.scores)
-        g.create_dataset("descriptors", data=feats.descriptors.astype(np.float16))  # half the size; matching in float32
+        g.create_dataset("descriptors", data=feats.descriptors.astype(np.float16 if half else np.float32))  # half: half the size
         g.attrs["complete"] = True  # written last: an interrupted write is redone on resume
 
     @staticmethod
     def has_features(f: h5py.File, kind: str, name: str) -> bool:
-        key = f"{kind}/{_key(name)}"
+        key = f"{kind}/{h5_key(name)}"
         return key in f and bool(f[key].attrs.get("complete", False))
 
     @staticmethod
     def get_features(f: h5py.File, kind: str, name: str) -> LocalFeatures:
-        key = f"{kind}/{_key(name)}"
+        key = f"{kind}/{h5_key(name)}"
         if key not in f:
             raise SemlocError(f"{f.filename} has no {kind} features of {name!r}; rebuild the map")
         g = f[key]

@@ -14,6 +14,7 @@ import collections
 import logging
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any
 
 import numpy as np
@@ -25,7 +26,7 @@ from .dataset import Dataset
 from .errors import SemlocError
 from .interfaces import (FeatureExtractor, MapBuilder, Matcher, PoseSolver, RetrievedImage, Retriever, ScoringInput,
                          Segmenter, SemanticScorer)
-from .mapdir import MapDir, config_hash, read_points_ply
+from .mapdir import MapDir, config_hash, h5_key, read_points_ply
 from .semantic import semantic_score
 from .types import Correspondences2D3D, ImageRecord, Pose
 
@@ -212,7 +213,8 @@ class Localizer:
         with timer("load"):
             image = self.ds.image(q.name, q.camera)
         with timer("features"):
-            feats_q = {label: ext.extract(image) for label, ext in self.c.features.items()}
+            feats_q, cached_seconds = self._query_features(q.name, image)
+        timings["features"] += cached_seconds   # a cache hit still reports what the extraction cost
         with timer("retrieval"):
             retrieved = self.c.retrieval.query_image(image, self.top_k(q.condition))
         need_semantic = any(variants.values())
@@ -300,6 +302,33 @@ class Localizer:
             res.timings["total"] = shared + res.timings.get("final_pose", 0.0)
             out[variant] = res
         return out
+
+    def _query_features(self, name: str, image) -> tuple[dict, float]:
+        """({kind: features} of a query, seconds of the cached extractions). With localize.query_cache=DIR
+        the features are kept in DIR/<feature config hash>.h5 (keyed by the query and its file's size and
+        mtime), so pipelines of a study that share a feature config extract each query once."""
+        import h5py
+
+        cache = self.lc.get("query_cache")
+        if not cache:
+            return {label: ext.extract(image) for label, ext in self.c.features.items()}, 0.0
+        path = self.ds.root / "images" / name
+        stamp = f"{path.stat().st_size}:{path.stat().st_mtime_ns}" if path.exists() else ""
+        digests = part_hashes(self.cfg)
+        out, cached = {}, 0.0
+        for label, ext in self.c.features.items():
+            file = Path(cache) / f"{digests[f'features/{label}']}.h5"
+            file.parent.mkdir(parents=True, exist_ok=True)
+            with h5py.File(file, "a") as f:
+                if MapDir.has_features(f, label, name) and f[label][h5_key(name)].attrs.get("stamp") == stamp:
+                    out[label] = MapDir.get_features(f, label, name)
+                    cached += float(f[label][h5_key(name)].attrs.get("seconds", 0.0))
+                    continue
+                t = time.perf_counter()
+                out[label] = ext.extract(image)
+                MapDir.put_features(f, label, name, out[label], half=False)   # a hit gives the same result
+                f[label][h5_key(name)].attrs.update({"stamp": stamp, "seconds": time.perf_counter() - t})
+        return out, cached
 
     def _clusters(self, names: list[str]) -> list[list[int]]:
         """hloc-style covisibility clusters of the retrieved images (indices into `names`): two images are

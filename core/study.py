@@ -82,6 +82,8 @@ def run(configs: dict[str, DictConfig], dataset_path: str, out: str | Path,
         row = rows[name] = Row(name, str(cfg.method.get("description", "")))
         cfg = cfg.copy()
         OmegaConf.update(cfg, "map_dir", str(out / "maps" / name), force_add=True)
+        if not cfg.localize.get("query_cache"):   # pipelines with the same feature config extract each query once
+            OmegaConf.update(cfg, "localize.query_cache", str(out / "query_features"), force_add=True)
         try:
             comps = components(cfg)
             md = MapDir(cfg.map_dir)

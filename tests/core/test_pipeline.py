@@ -147,3 +147,35 @@ def test_per_match_semantic_weights_from_a_scorer_plugin(tiny_map, localized):
     assert hits(res, {"day"}) >= 3
     assert hits(res, {"night", "dusk"}) >= hits(runs["no_semantic"], {"night", "dusk"})
     assert all("semantic_weights" in r.timings for r in res if r.num_matches)
+
+
+def test_query_feature_cache_is_reused_and_invalidated_by_the_image_file(tiny_map, tmp_path):
+    cfg, comps = tiny_map
+    c = cfg.copy()
+    c.localize.max_queries = 2
+    c.localize.query_cache = str(tmp_path / "qc")
+    first = pipeline.Localizer(c, comps).run({"run": False})["run"]
+    assert len(list((tmp_path / "qc").glob("*.h5"))) == 1
+    sift = comps.features["sift"]
+
+    def boom(image):
+        raise RuntimeError("extracted again")
+
+    orig, sift.extract = sift.extract, boom
+    try:
+        again = pipeline.Localizer(c, comps).run({"run": False})["run"]
+        assert [r.localized for r in again] == [r.localized for r in first]
+        assert all(np.allclose(a.cam_from_world.matrix, b.cam_from_world.matrix) for a, b in zip(first, again) if a.localized)
+        print([(a.timings["features"], b.timings["features"]) for a, b in zip(first, again)])
+        assert all(b.timings["features"] >= 0.5 * a.timings["features"] for a, b in zip(first, again))   # the cost is still reported
+        img = Dataset.open(cfg.dataset.path).root / "images" / first[0].name
+        import os
+        st = img.stat()
+        os.utime(img, ns=(st.st_atime_ns, st.st_mtime_ns + 10**9))   # the file changed: extract again
+        try:
+            changed = pipeline.Localizer(c, comps).run({"run": False})["run"]
+        finally:
+            os.utime(img, ns=(st.st_atime_ns, st.st_mtime_ns))
+        assert "extracted again" in changed[0].reason and changed[1].localized == first[1].localized
+    finally:
+        sift.extract = orig

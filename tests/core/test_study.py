@@ -36,5 +36,7 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
     # the SIFT features were extracted once: the second map adopted the first map's part
     a, b = MapDir.open_existing(tmp_path / "maps" / "default"), MapDir.open_existing(tmp_path / "maps" / "sift")
     assert a.meta["parts"]["features/sift"] == b.meta["parts"]["features/sift"]
+    # and the queries' SIFT features too: one cache file serves both pipelines
+    assert len(list((tmp_path / "query_features").glob("*.h5"))) == 1
     assert (tmp_path / "comparison.md").read_text().startswith("| method |")
     assert (tmp_path / "results" / "sift" / "poses.txt").exists()
