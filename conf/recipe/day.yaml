@@ -12,7 +12,9 @@ scale_range: [0.6, 1.25]
 lr: 0.004
 weight_decay: 0.0001
 class_balanced: true
+class_weight_max: 3.0       # higher buys recall of signs and people with false positives (lower IoU)
 night_aug: 0.3
 color_aug: 0.8
 rare_crop: 0.5
+rare_crop_power: 2.0
 eval_every: 5

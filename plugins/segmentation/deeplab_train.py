@@ -51,11 +51,13 @@ class TrainConf:
     scale_range: list[float] = field(default_factory=lambda: [0.5, 1.0])
     lr: float = 3e-3
     weight_decay: float = 1e-4
-    class_balanced: bool = True     # square-root median-frequency class weights (clipped to [0.5, 5])
+    class_balanced: bool = True     # square-root median-frequency class weights, clipped to [0.5, class_weight_max]
+    class_weight_max: float = 5.0
     night_aug: float = 0.3          # probability of the night-like photometric change per crop
     color_aug: float = 0.8          # probability of brightness/contrast/saturation jitter
     rare_crop: float = 0.0          # probability that a crop is centred on a pixel of a rare class
-                                    # (classes drawn by their class weight: poles, signs, people get seen)
+    rare_crop_power: float = 4.0    # the crop's class is drawn with probability ~ class weight ** power
+                                    # (poles, signs, people get seen)
     seed: int = 0
     resume: bool = True
     eval_every: int = 1
@@ -72,6 +74,8 @@ class TrainConf:
             raise ValueError("epochs >= 1, batch_size >= 1 and crop=[H, W] with sides >= 32 are required")
         if not (0 < self.scale_range[0] <= self.scale_range[1]):
             raise ValueError("scale_range=[lo, hi] with 0 < lo <= hi is required")
+        if self.class_weight_max < 0.5 or self.rare_crop_power < 0:
+            raise ValueError("class_weight_max >= 0.5 and rare_crop_power >= 0 are required")
 
 
 @dataclass
@@ -183,17 +187,18 @@ def augment(s: Sample, conf: TrainConf, rng: np.random.Generator,
     return np.ascontiguousarray(out_rgb), np.ascontiguousarray(out_lab)
 
 
-def class_weights(samples: list[Sample], num_classes: int) -> torch.Tensor:
+def class_weights(samples: list[Sample], num_classes: int, max_weight: float = 5.0) -> torch.Tensor:
     """Softened median frequency balancing (Eigen & Fergus 2015): w_c = sqrt(median(f) / f_c) over
-    present classes, clipped to [0.5, 5]; absent classes get weight 1. The square root keeps the large
-    classes (road, building, sky) from being given up for the rare ones; rare_crop shows those more often."""
+    present classes, clipped to [0.5, max_weight]; absent classes get weight 1. The square root keeps the
+    large classes (road, building, sky) from being given up for the rare ones; rare_crop shows those more
+    often. A large max_weight buys recall of the rare classes with false positives (lower IoU)."""
     counts = np.zeros(num_classes, np.float64)
     for s in samples:
         counts += np.bincount(s.labels.ravel(), minlength=256)[:num_classes]
     freq = counts / max(counts.sum(), 1)
     w = np.ones(num_classes)
     present = freq > 0
-    w[present] = np.clip(np.sqrt(np.median(freq[present]) / freq[present]), 0.5, 5.0)
+    w[present] = np.clip(np.sqrt(np.median(freq[present]) / freq[present]), 0.5, max_weight)
     return torch.tensor(w, dtype=torch.float32)
 
 
@@ -260,9 +265,9 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     opt = torch.optim.AdamW(model.parameters(), lr=conf.lr, weight_decay=conf.weight_decay)
     iters_per_epoch = math.ceil(len(train_set) / conf.batch_size)
     total = conf.epochs * iters_per_epoch
-    balanced = class_weights(train_set, model.arch.num_classes)
+    balanced = class_weights(train_set, model.arch.num_classes, conf.class_weight_max)
     weights = balanced.to(device) if conf.class_balanced else None
-    crop_weights = balanced.numpy() ** 4 if conf.rare_crop > 0 else None   # rare classes dominate the draw
+    crop_weights = balanced.numpy() ** conf.rare_crop_power if conf.rare_crop > 0 else None
     start, history, best = 0, [], -1.0
     last = out / "last.pt"
     if conf.resume and last.exists():

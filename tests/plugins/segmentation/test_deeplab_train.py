@@ -107,7 +107,7 @@ def test_rare_class_crops_centre_on_rare_pixels():
     assert hits >= 18 and base < 10    # random crops rarely contain it
 
 
-def test_the_night_recipe_is_30_night_images_and_30_day_replays():
+def test_the_night_recipe_is_30_night_images_and_120_day_replays():
     import semloc
     from semloc.core.config import conf_from_options
     from omegaconf import OmegaConf
@@ -116,4 +116,17 @@ def test_the_night_recipe_is_30_night_images_and_30_day_replays():
     opts = OmegaConf.to_container(cfg, resolve=True)
     opts.pop("num_threads")
     conf = conf_from_options(T.TrainConf, opts, "train-segmenter")
-    assert conf.select == {"night": 30, "db": 30} and conf.init == "day.pt"   # the recipe's, not merged with defaults
+    assert conf.select == {"night": 30, "db": 90, "day": 30} and conf.init == "day.pt"   # the recipe's, not merged with defaults
+    assert conf.lr < T.TrainConf.lr and conf.class_weight_max == 3.0
+
+
+def test_class_weight_cap_and_rare_crop_power_are_options():
+    rng = np.random.default_rng(0)
+    lab = np.zeros((40, 40), np.uint8)
+    lab[:2, :2] = 5                     # a rare class: 0.25 % of the pixels
+    lab[20:] = 2
+    s = T.Sample("a", "db", rng.integers(0, 255, (40, 40, 3), dtype=np.uint8), lab)
+    w5, w3 = T.class_weights([s], 19, 5.0).numpy(), T.class_weights([s], 19, 3.0).numpy()
+    assert w5[5] == 5.0 and w3[5] == 3.0 and w5[0] == w3[0]
+    with pytest.raises(ValueError, match="class_weight_max"):
+        T.TrainConf(data=["x"], select={"db": None}, class_weight_max=0.1)

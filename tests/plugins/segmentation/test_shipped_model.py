@@ -1,6 +1,6 @@
 """The segmenters shipped in semloc/models, on synthetic images they were not trained on.
 
-They were trained on the `segtrain` world with seed 1 (README, "Shipped segmenter"); these images come
+They were trained on the `segtrain` worlds with seeds 1 and 2 (README, "Shipped segmenter"); these images come
 from the demo's world (default preset, seed 0): other buildings, textures, trees, cars and people.
 """
 from __future__ import annotations
@@ -43,9 +43,9 @@ def test_day_miou_and_the_night_fine_tuning_gain(held_out):
     before, after = _miou(day_model, held_out["night"]), _miou(night_model, held_out["night"])
     print(f"\nheld-out mIoU: day {day_before:.3f} (day model), {day:.3f} (after the night fine-tuning); "
           f"night {before:.3f} before the 30-image night fine-tuning, {after:.3f} after")
-    # measured 0.61 / 0.53 on day; issue 7 asks for 0.7, which these CPU-trained models do not reach (see its note)
-    assert day_before >= 0.55 and day >= 0.5
-    assert after >= before + 0.1    # measured 0.17 -> 0.36
+    # measured: day 0.704 (day model), 0.688 (night model); night 0.20 -> 0.40
+    assert day_before >= 0.7 and day >= 0.65
+    assert after >= before + 0.15
 
 
 def test_demo_segments_queries_with_the_shipped_model():
