@@ -119,7 +119,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     try:
         from . import api
 
-        cfg = api.compose(name, overrides)
+        if name == "compare":   # feature options for the pipelines' features, not the base config's
+            from .commands import _for_features
+
+            cfg = api.compose(name, _for_features(overrides, None))
+        else:
+            cfg = api.compose(name, overrides)
         if show_help or show_cfg:
             if show_help:
                 print(f"semloc {name}: {cmd.summary}\n\nusage: {cmd.usage}\n\nconfig (with the overrides given):")

@@ -160,12 +160,31 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     base = [o for o in (overrides or []) if not o.startswith(("out=", "map_dir="))]
     configs = {}
     for name in cfg.pipelines:
-        configs[str(name)] = api.compose("localize", [f"pipeline={name}", *base, f"out={cfg.out}", f"map_dir={cfg.out}/maps/{name}"])
+        configs[str(name)] = api.compose("localize", [f"pipeline={name}", *_for_features(base, name), f"out={cfg.out}",
+                                                      f"map_dir={cfg.out}/maps/{name}"])
     rows = study.run(configs, cfg.dataset.path, cfg.out, api.components)
     sets = tuple(cfg.get("threshold_sets") or ["benchmark"])
     print(study.write_tables(rows, cfg.out, sets))
     print(f"\ntables in {cfg.out}/comparison.md, comparison.csv, comparison.json")
     return 0
+
+
+def _for_features(overrides: list[str], pipeline: str | None) -> list[str]:
+    """The overrides that apply to `pipeline` (None: the base config): `features.LABEL.option=...` only
+    where it uses LABEL (features.r2d2_paper.top_k=5000 tunes the pipelines with R2D2 and leaves the
+    SIFT-only ones alone)."""
+    from . import api
+
+    used = set(api.compose("localize", [f"pipeline={pipeline}"] if pipeline else []).features)
+    out = []
+    for o in overrides:
+        key = o.lstrip("+~").split("=", 1)[0]
+        parts = key.split(".")
+        if len(parts) > 2 and parts[0] == "features" and parts[1] not in used:
+            logger.info("compare: %s does not use features %r; %s not applied to it", pipeline, parts[1], o)
+            continue
+        out.append(o)
+    return out
 
 
 def _without_missing_weights(cfg: DictConfig) -> DictConfig:

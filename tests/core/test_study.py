@@ -40,3 +40,14 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
     assert len(list((tmp_path / "query_features").glob("*.h5"))) == 1
     assert (tmp_path / "comparison.md").read_text().startswith("| method |")
     assert (tmp_path / "results" / "sift" / "poses.txt").exists()
+
+
+def test_feature_options_apply_only_to_the_pipelines_with_that_feature():
+    from semloc.commands import _for_features
+
+    ov = ["features.r2d2_paper.top_k=5000", "++features.r2d2_paper.min_scale=1.0", "localize.top_k=5"]
+    assert _for_features(ov, "hybrid") == ov
+    assert _for_features(ov, "sift") == ["localize.top_k=5"]
+    assert _for_features(ov, None) == ["localize.top_k=5"]       # the compare config itself: features [sift]
+    cfg = semloc.compose("localize", ["pipeline=hybrid", *_for_features(ov, "hybrid")])
+    assert cfg.features.r2d2_paper.top_k == 5000 and cfg.features.r2d2_paper.min_scale == 1.0
