@@ -56,6 +56,9 @@ def test_built_wheel_carries_configs_and_imports(tmp_path):
     assert "semloc/conf/features/sift.yaml" in names and "semloc/conf/localize.yaml" in names
     assert "semloc/core/registry.py" in names and "semloc/plugins/solvers/baselines.py" in names
     assert not any(n.startswith(("core/", "plugins/", "tests/", "conf/")) for n in names)
+    # every built-in plugin package is in the wheel (a package missing from pyproject's list is not)
+    for init in sorted((REPO / "plugins").glob("*/__init__.py")):
+        assert f"semloc/plugins/{init.parent.name}/__init__.py" in names, init.parent.name
     target = tmp_path / "site"
     zipfile.ZipFile(wheel).extractall(target)
     pkg_file, core_file = run_check(tmp_path, str(target))
