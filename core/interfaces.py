@@ -151,7 +151,7 @@ class RetrievedImage:
     """What the localizer knows of one retrieved database image when the matches are scored."""
 
     name: str
-    points: Any                      # core.mapdir.SemanticPoints: the map points this database image sees
+    visible: np.ndarray              # indices into ScoringInput.points of the map points this image sees
     temp_pose: Pose | None           # the temporary query pose from this image's matches (None: too weak)
     temp_inliers: int
     score: int                       # the paper's image score: label agreements from the temporary pose
@@ -164,6 +164,7 @@ class ScoringInput:
     corr: Correspondences2D3D
     camera: Camera                   # the query's intrinsics
     labels: np.ndarray               # (H, W) the query's segmentation, train ids (255 = void)
+    points: Any                      # core.mapdir.SemanticPoints: the whole map (images index it)
     images: Sequence[RetrievedImage]
     up: np.ndarray                   # (3,) the map's up direction (unit), from its database cameras
     distance_margin: float = 0.0     # eq. (1)-(2) margins (localize.distance_margin, cone_margin_deg)

@@ -165,6 +165,7 @@ class Localizer:
         self.db = {r.name: r for r in self.ds.database}
         self.lc = cfg.localize
         self.up = map_up(self.ds.database)
+        self._feature_digests = part_hashes(cfg)
         self._cache: collections.OrderedDict[str, tuple] = collections.OrderedDict()
 
     def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray]:
@@ -239,7 +240,7 @@ class Localizer:
                 p2, p3, kid = np.concatenate(p2s), np.concatenate(p3s), np.concatenate(kinds)
             entry = {"name": db_name, "similarity": round(float(sim), 5), "matches": int(len(p2)),
                      "temp_inliers": 0, "semantic_score": 0, "projected": 0}
-            score, temp, points = 0, None, None
+            score, temp = 0, None
             if need_semantic and len(p2) >= int(self.lc.min_matches):
                 with timer("temporary_poses"):
                     temp = self.c.temp_solver.solve(p2, p3, q.camera)
@@ -249,24 +250,22 @@ class Localizer:
                 if temp is not None:
                     entry["temp_inliers"] = temp.num_inliers
                     entry["temp_pose"] = [*temp.cam_from_world.qvec.tolist(), *temp.cam_from_world.tvec.tolist()]
-                    points = self.points.subset(visible)
                     with timer("semantic_scoring"):
-                        s = semantic_score(points, temp.cam_from_world, q.camera, labels_q,
+                        s = semantic_score(self.points.subset(visible), temp.cam_from_world, q.camera, labels_q,
                                            float(self.lc.distance_margin), np.radians(float(self.lc.cone_margin_deg)))
                     score = s.score
                     entry["semantic_score"], entry["projected"] = s.score, s.projected
             diag.append(entry)
             if need_semantic:
-                retrieved_images.append(RetrievedImage(
-                    db_name, points if points is not None else self.points.subset(visible),
-                    temp.cam_from_world if temp is not None else None, temp.num_inliers if temp is not None else 0, score))
+                retrieved_images.append(RetrievedImage(db_name, visible, temp.cam_from_world if temp is not None else None,
+                                                       temp.num_inliers if temp is not None else 0, score))
             parts.append(Correspondences2D3D(p2, p3, np.ones(len(p2)), kid, np.zeros(len(p2)), tuple(feats_q), (db_name,)))
         corr = Correspondences2D3D.concatenate(parts)
         match_weights = None
         if need_semantic and len(corr):
             with timer("semantic_weights"):
                 match_weights = np.asarray(self.c.scorer.score(ScoringInput(
-                    corr, q.camera, labels_q, retrieved_images, self.up, float(self.lc.distance_margin),
+                    corr, q.camera, labels_q, self.points, retrieved_images, self.up, float(self.lc.distance_margin),
                     np.radians(float(self.lc.cone_margin_deg)))), np.float64)
             if match_weights.shape != (len(corr),) or not np.all(np.isfinite(match_weights)) or (match_weights < 0).any():
                 raise SemlocError(f"scorer {type(self.c.scorer).__name__} returned weights of shape {match_weights.shape}; "
@@ -314,10 +313,9 @@ class Localizer:
             return {label: ext.extract(image) for label, ext in self.c.features.items()}, 0.0
         path = self.ds.root / "images" / name
         stamp = f"{path.stat().st_size}:{path.stat().st_mtime_ns}" if path.exists() else ""
-        digests = part_hashes(self.cfg)
         out, cached = {}, 0.0
         for label, ext in self.c.features.items():
-            file = Path(cache) / f"{digests[f'features/{label}']}.h5"
+            file = Path(cache) / f"{self._feature_digests[f'features/{label}']}.h5"
             file.parent.mkdir(parents=True, exist_ok=True)
             with h5py.File(file, "a") as f:
                 if MapDir.has_features(f, label, name) and f[label][h5_key(name)].attrs.get("stamp") == stamp:

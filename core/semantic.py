@@ -51,11 +51,14 @@ def visibility_statistics(xyz: np.ndarray, point_idx: np.ndarray, centers: np.nd
 def visible_from(points: SemanticPoints, center: np.ndarray, distance_margin: float = 0.0, cone_margin: float = 0.0) -> np.ndarray:
     """Mask (N,) of points passing eq. (1)-(2) for a camera at `center`; margins widen the tests
     (relative distance margin, extra cone angle in radians). Zero margins = the paper's tests."""
-    rel = points.xyz - np.asarray(center, np.float64)
-    dist = np.linalg.norm(rel, axis=1)
+    return _visible(points, points.xyz - np.asarray(center, np.float64), distance_margin, cone_margin)
+
+
+def _visible(points: SemanticPoints, rel: np.ndarray, distance_margin: float, cone_margin: float) -> np.ndarray:
+    """Eq. (1)-(2) for camera-centre-to-point vectors rel (..., N, 3): the mask (..., N)."""
+    dist = np.linalg.norm(rel, axis=-1)
     in_range = (dist > points.d_min * (1 - distance_margin)) & (dist < points.d_max * (1 + distance_margin))
-    cosang = np.sum(rel * points.view, 1) / np.maximum(dist, 1e-12)
-    in_cone = cosang > np.cos(np.minimum(points.theta + cone_margin, np.pi))
+    in_cone = np.einsum("...k,...k->...", rel, points.view) > np.cos(np.minimum(points.theta + cone_margin, np.pi)) * dist
     return in_range & in_cone
 
 
@@ -107,9 +110,7 @@ def semantic_scores(
     if len(points) == 0 or n_poses == 0:
         return np.zeros(n_poses, np.int64), np.zeros(n_poses, np.int64)
     rel = points.xyz[None] - centers[:, None]                       # (P, M, 3) camera centre -> point
-    dist = np.linalg.norm(rel, axis=2)
-    ok = (dist > points.d_min * (1 - distance_margin)) & (dist < points.d_max * (1 + distance_margin))
-    ok &= np.einsum("pmk,mk->pm", rel, points.view) > np.cos(np.minimum(points.theta + cone_margin, np.pi)) * dist
+    ok = _visible(points, rel, distance_margin, cone_margin)
     cam = rel @ R.transpose(0, 2, 1)                                # (P, M, 3); matmul, not einsum: 10x faster
     ok &= cam[..., 2] > 1e-6
     cam[..., 2] = np.where(ok, cam[..., 2], 1.0)                    # project everything; masked below

@@ -16,7 +16,6 @@ temporary pose gets no semantic weights (uniform RANSAC), as in the paper's pipe
 """
 from __future__ import annotations
 
-import logging
 from dataclasses import dataclass
 
 import numpy as np
@@ -24,8 +23,6 @@ import numpy as np
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import ScoringInput, SemanticScorer
 from semloc.core.semantic import semantic_scores
-
-logger = logging.getLogger(__name__)
 
 
 class ImageConsistency(SemanticScorer):
@@ -76,17 +73,17 @@ class MatchConsistency(SemanticScorer):
         yaws = np.radians(np.linspace(-c.yaw_range_deg, c.yaw_range_deg, c.yaw_steps))
         R = prior.R[None] @ rotation_about(up, yaws)                                    # (Y, 3, 3)
         heights = prior.center @ up + np.linspace(-c.height_range, c.height_range, c.height_steps)
+        R_family = np.repeat(R, len(heights), axis=0)                                   # (Y * H, 3, 3)
         prior_dist = np.linalg.norm(corr.points3d - prior.center, axis=1)
         rays = np.c_[inp.camera.pixel_rays(corr.points2d), np.ones(len(corr))]
         rays /= np.linalg.norm(rays, axis=1, keepdims=True)
         rng = np.random.default_rng(c.seed)
         for j, im in enumerate(inp.images):
             members = np.flatnonzero(corr.db_ids == j)
-            if not len(members) or not len(im.points):
+            if not len(members) or not len(im.visible):
                 continue
-            pts = im.points
-            if len(pts) > c.max_points:
-                pts = pts.subset(np.sort(rng.choice(len(pts), c.max_points, replace=False)))
+            idx = im.visible if len(im.visible) <= c.max_points else np.sort(rng.choice(im.visible, c.max_points, replace=False))
+            pts = inp.points.subset(idx)
             scored = members if len(members) <= c.max_matches_per_image else \
                 np.sort(rng.choice(members, c.max_matches_per_image, replace=False))
             for i in scored:
@@ -97,7 +94,7 @@ class MatchConsistency(SemanticScorer):
                 bad = ~np.isfinite(s) | (s < 0.2 * prior_dist[i]) | (s > 5 * prior_dist[i])
                 s = np.where(bad, prior_dist[i], s)                                      # (Y, H)
                 C = corr.points3d[i][None, None] - s[..., None] * d[:, None]             # (Y, H, 3)
-                agree, _ = semantic_scores(pts, np.repeat(R, len(heights), axis=0), C.reshape(-1, 3), inp.camera,
+                agree, _ = semantic_scores(pts, R_family, C.reshape(-1, 3), inp.camera,
                                            inp.labels, inp.distance_margin, inp.cone_margin)
                 out[i] = agree.max()
             rest = np.setdiff1d(members, scored)

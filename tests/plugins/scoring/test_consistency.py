@@ -50,8 +50,8 @@ def _input(points, prior):
     p3 = np.r_[points.xyz[good], points.xyz[bad3d]]
     n = len(p2)
     corr = Correspondences2D3D(p2, p3, np.ones(n), np.zeros(n, int), np.zeros(n, int), ("sift",), ("db.jpg",))
-    im = RetrievedImage("db.jpg", points, prior, 40, 123)
-    return ScoringInput(corr, CAM, labels, [im], np.array([0, 0, 1.0]))
+    im = RetrievedImage("db.jpg", np.arange(len(points)), prior, 40, 123)
+    return ScoringInput(corr, CAM, labels, points, [im], np.array([0, 0, 1.0]))
 
 
 def test_rotation_about_the_vertical_keeps_gravity():
