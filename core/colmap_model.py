@@ -50,6 +50,17 @@ class ColmapModel:
         return {im.name: iid for iid, im in self.images.items()}
 
 
+def shared_cameras(cams: list[Camera]) -> tuple[list[int], dict[int, Camera]]:
+    """COLMAP camera ids (1-based) for a list of cameras, equal cameras sharing one id: (ids, {id: camera})."""
+    ids: dict[tuple, int] = {}
+    out, by_id = [], {}
+    for c in cams:
+        cid = ids.setdefault((c.model, c.width, c.height, tuple(c.params)), len(ids) + 1)
+        by_id.setdefault(cid, c)
+        out.append(cid)
+    return out, by_id
+
+
 def _camera(cid: int, model: str, width: int, height: int, params, where: str) -> Camera:
     if model not in CAMERA_MODELS:
         raise DatasetError(

@@ -108,13 +108,8 @@ def write_layout(out: Path, database: list[tuple[str, Path, Camera, Pose]], quer
             raise DatasetError(f"image {src} is missing")
         _link(Path(src), out / "images" / name)
     if model is None:
-        cam_ids: dict[tuple, int] = {}
-        cameras, images = {}, {}
-        for k, (name, _, cam, pose) in enumerate(database, 1):
-            key = (cam.model, cam.width, cam.height, tuple(cam.params))
-            cid = cam_ids.setdefault(key, len(cam_ids) + 1)
-            cameras[cid] = cam
-            images[k] = colmap_model.ColmapImage(name, cid, pose)
+        cids, cameras = colmap_model.shared_cameras([cam for _, _, cam, _ in database])
+        images = {k: colmap_model.ColmapImage(name, cid, pose) for k, ((name, _, _, pose), cid) in enumerate(zip(database, cids), 1)}
         model = colmap_model.ColmapModel(cameras, images)
     colmap_model.write_text(model, out / "sparse")
     dataset.write_queries(out / dataset.QUERIES, [ImageRecord(n, c) for n, _, c, _ in queries])

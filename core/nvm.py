@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .colmap_model import ColmapImage, ColmapModel
+from .colmap_model import ColmapImage, ColmapModel, shared_cameras
 from .errors import DatasetError
 from .types import Camera, Pose
 
@@ -95,41 +95,25 @@ def to_colmap(model: NvmModel, cameras: dict[str, Camera], rename=None) -> Colma
     `nvm_camera` for the NVM's own). Each image's 2D points are its observed features, in feature-index
     order; `rename(name)` maps NVM image names to the names used in the dataset."""
     rename = rename or (lambda n: n)
-    cam_ids: dict[tuple, int] = {}
-    col_cams, images = {}, {}
-    per_image: list[dict[int, int]] = [{} for _ in model.cameras]
-    pts2d: list[list] = [[] for _ in model.cameras]
-    for k, cam in enumerate(model.cameras):
-        if cam.name not in cameras:
-            raise DatasetError(f"no intrinsics for NVM image {cam.name!r}")
-        c = cameras[cam.name]
-        key = (c.model, c.width, c.height, tuple(c.params))
-        cid = cam_ids.setdefault(key, len(cam_ids) + 1)
-        col_cams[cid] = c
-    # 2D points: one per (image, feature index), in order of the feature index
+    missing = [c.name for c in model.cameras if c.name not in cameras]
+    if missing:
+        raise DatasetError(f"no intrinsics for NVM image(s) {missing[:5]}")
+    cids, col_cams = shared_cameras([cameras[c.name] for c in model.cameras])
+    feats: list[dict[int, np.ndarray]] = [{} for _ in model.cameras]     # per image: feature index -> pixel
     for track, meas in zip(model.tracks, model.measurements):
         for (img, feat), uv in zip(track, meas):
-            if feat not in per_image[img]:
-                per_image[img][feat] = -1
-                pts2d[img].append((feat, uv))
-    index: list[dict[int, int]] = []
-    for img in range(len(model.cameras)):
-        pts2d[img].sort(key=lambda e: e[0])
-        index.append({feat: j for j, (feat, _) in enumerate(pts2d[img])})
-    point3d_ids = [np.full(len(p), -1, np.int64) for p in pts2d]
+            feats[img].setdefault(int(feat), uv)
+    index = [{f: j for j, f in enumerate(sorted(d))} for d in feats]    # 2D point order = feature index order
+    point3d_ids = [np.full(len(d), -1, np.int64) for d in feats]
     col_tracks = []
     for pid, track in enumerate(model.tracks):
-        rows = []
-        for img, feat in track:
-            j = index[img][int(feat)]
-            point3d_ids[img][j] = pid + 1
-            rows.append((img + 1, j))
+        rows = [(img + 1, index[img][int(feat)]) for img, feat in track]
+        for img, j in rows:
+            point3d_ids[img - 1][j] = pid + 1
         col_tracks.append(np.array(rows, np.int64).reshape(-1, 2))
-    for k, cam in enumerate(model.cameras):
-        c = cameras[cam.name]
-        cid = cam_ids[(c.model, c.width, c.height, tuple(c.params))]
-        uv = np.array([e[1] for e in pts2d[k]], float).reshape(-1, 2)
-        images[k + 1] = ColmapImage(rename(cam.name), cid, cam.cam_from_world, uv, point3d_ids[k])
+    images = {k + 1: ColmapImage(rename(cam.name), cids[k], cam.cam_from_world,
+                                 np.array([feats[k][f] for f in sorted(feats[k])], float).reshape(-1, 2), point3d_ids[k])
+              for k, cam in enumerate(model.cameras)}
     out = ColmapModel(col_cams, images)
     out.point_ids = np.arange(1, len(model.xyz) + 1, dtype=np.int64)
     out.xyz, out.rgb = model.xyz.copy(), model.rgb.copy()

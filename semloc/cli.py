@@ -120,9 +120,9 @@ def main(argv: Sequence[str] | None = None) -> int:
         from . import api
 
         if name == "compare":   # feature options for the pipelines' features, not the base config's
-            from .commands import _for_features
+            from .commands import feature_overrides
 
-            cfg = api.compose(name, _for_features(overrides, None))
+            cfg = api.compose(name, feature_overrides(overrides, None))
         else:
             cfg = api.compose(name, overrides)
         if show_help or show_cfg:

@@ -160,7 +160,7 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     base = [o for o in (overrides or []) if not o.startswith(("out=", "map_dir="))]
     configs = {}
     for name in cfg.pipelines:
-        configs[str(name)] = api.compose("localize", [f"pipeline={name}", *_for_features(base, name), f"out={cfg.out}",
+        configs[str(name)] = api.compose("localize", [f"pipeline={name}", *feature_overrides(base, name), f"out={cfg.out}",
                                                       f"map_dir={cfg.out}/maps/{name}"])
     rows = study.run(configs, cfg.dataset.path, cfg.out, api.components)
     sets = tuple(cfg.get("threshold_sets") or ["benchmark"])
@@ -169,7 +169,7 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     return 0
 
 
-def _for_features(overrides: list[str], pipeline: str | None) -> list[str]:
+def feature_overrides(overrides: list[str], pipeline: str | None) -> list[str]:
     """The overrides that apply to `pipeline` (None: the base config): `features.LABEL.option=...` only
     where it uses LABEL (features.r2d2_paper.top_k=5000 tunes the pipelines with R2D2 and leaves the
     SIFT-only ones alone)."""

@@ -43,11 +43,11 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
 
 
 def test_feature_options_apply_only_to_the_pipelines_with_that_feature():
-    from semloc.commands import _for_features
+    from semloc.commands import feature_overrides
 
     ov = ["features.r2d2_paper.top_k=5000", "++features.r2d2_paper.min_scale=1.0", "localize.top_k=5"]
-    assert _for_features(ov, "hybrid") == ov
-    assert _for_features(ov, "sift") == ["localize.top_k=5"]
-    assert _for_features(ov, None) == ["localize.top_k=5"]       # the compare config itself: features [sift]
-    cfg = semloc.compose("localize", ["pipeline=hybrid", *_for_features(ov, "hybrid")])
+    assert feature_overrides(ov, "hybrid") == ov
+    assert feature_overrides(ov, "sift") == ["localize.top_k=5"]
+    assert feature_overrides(ov, None) == ["localize.top_k=5"]       # the compare config itself: features [sift]
+    cfg = semloc.compose("localize", ["pipeline=hybrid", *feature_overrides(ov, "hybrid")])
     assert cfg.features.r2d2_paper.top_k == 5000 and cfg.features.r2d2_paper.min_scale == 1.0
