@@ -5,7 +5,9 @@
 WORLD is a synthetic world (`semloc synth preset=tiny|default ...`): its database has ground-truth depth.
 Depth maps are computed for `num_refs` consecutive database images (default 8) and each is filtered
 against the others; accuracy = median relative error of kept pixels, completeness = share of textured
-static pixels (ground truth > 0, not sky/dynamic, local grey std > 0.02) kept AND within 1% of the truth.
+static pixels (ground truth > 0, not sky/dynamic, local grey std > 0.02) kept AND within 1% of the truth;
+"of observable" restricts that to pixels where a 1% depth change moves the projection by >= 0.5 px in some
+source view (P.depth_sensitivity), the ones where 1% is resolvable at all.
 """
 from __future__ import annotations
 
@@ -40,7 +42,7 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     views = [P.undistorted(ds.image(r.name).pixels, r.camera) + (r.cam_from_world.R, r.cam_from_world.tvec) for r in db]
     start = max(0, len(db) // 2 - num_refs // 2)
     refs = list(range(start, min(len(db), start + num_refs)))
-    depths, times = {}, []
+    depths, times, sens = {}, [], {}
     for k in refs:
         srcs = P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)
         r = db[k]
@@ -49,24 +51,34 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
         d, _, c = P.estimate(pm, views[k], [views[j] for j in srcs], P.depth_range(z, conf.depth_margin, (0.5, 200.0)))
         times.append(time.perf_counter() - t)
         depths[k] = np.where(c <= conf.max_cost, d, 0)
+        gt = ds.depth(r.name)
+        sens[k] = P.depth_sensitivity(gt, views[k][1], r.cam_from_world.R, r.cam_from_world.tvec,
+                                      [(views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec, views[j][0].shape) for j in srcs])
     out = {"seconds_per_map": float(np.median(times)), "size": views[refs[0]][0].shape[::-1], "rows": []}
+    masks = {k: textured_static(views[k][0], ds.depth(db[k].name), ds.semantics(db[k].name)) for k in refs}
+    s = np.concatenate([sens[k][masks[k]] for k in refs])
+    out["sensitivity"] = {"median_px": float(np.median(s)), "share_ge_0.5px": float(np.mean(s >= 0.5))}
     for n in (1, 2, 3):
-        errs, complete, total = [], 0, 0
+        errs, complete, total, complete_obs, total_obs = [], 0, 0, 0, 0
         for k in refs:
             r = db[k]
             neigh = [(depths[j], views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec) for j in refs if j != k]
             agree = P.consistent_views(depths[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec, neigh, conf.tau)
             kept = (agree >= n) & (depths[k] > 0)
             gt = ds.depth(r.name)
-            mask = textured_static(views[k][0], gt, ds.semantics(r.name))
+            mask = masks[k]
             rel = np.abs(depths[k] - gt) / np.maximum(gt, 1e-6)
             errs.append(rel[kept & (gt > 0)])
             complete += int(np.sum(kept & mask & (rel < 0.01)))
             total += int(mask.sum())
+            obs = mask & (sens[k] >= 0.5)
+            complete_obs += int(np.sum(kept & obs & (rel < 0.01)))
+            total_obs += int(obs.sum())
         e = np.concatenate(errs)
         out["rows"].append({"N": n, "median_rel_error": float(np.median(e)) if len(e) else float("nan"),
                             "kept_within_1pct": float(np.mean(e < 0.01)) if len(e) else float("nan"),
-                            "completeness": complete / max(total, 1)})
+                            "completeness": complete / max(total, 1),
+                            "completeness_observable": complete_obs / max(total_obs, 1)})
     return out
 
 
@@ -79,9 +91,13 @@ def main() -> None:
     res = run(sys.argv[1], num, over)
     print(f"PatchMatch on {sys.argv[1]}: {res['seconds_per_map']:.1f} s per {res['size'][0]}x{res['size'][1]} depth map "
           f"({torch.get_num_threads()} threads, {over or 'defaults'})")
-    print(f"{'N':>2} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13}")
+    sens = res["sensitivity"]
+    print(f"a 1% depth change moves a textured pixel by {sens['median_px']:.2f} px (median, in its best source view); "
+          f"{100 * sens['share_ge_0.5px']:.1f}% of them move >= 0.5 px ('observable')")
+    print(f"{'N':>2} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13} {'of observable':>14}")
     for r in res["rows"]:
-        print(f"{r['N']:>2} {100 * r['median_rel_error']:>14.2f}% {100 * r['kept_within_1pct']:>14.1f}% {100 * r['completeness']:>12.1f}%")
+        print(f"{r['N']:>2} {100 * r['median_rel_error']:>14.2f}% {100 * r['kept_within_1pct']:>14.1f}% {100 * r['completeness']:>12.1f}%"
+              f" {100 * r['completeness_observable']:>13.1f}%")
 
 
 if __name__ == "__main__":

@@ -121,7 +121,7 @@ class PatchMatch:
     # -- cost -----------------------------------------------------------------------------------------
     def _view_cost(self, ref: View, src: View, depth: torch.Tensor, normal: torch.Tensor,
                    src_depth: torch.Tensor | None) -> torch.Tensor:
-        """(H, W) cost of the planes (depth, normal) for one source view (2 where it does not see them)."""
+        """(H, W) cost of the planes (depth, normal) for one source view (inf where it does not see them)."""
         R = src.R @ ref.R.T
         t = src.t - R @ ref.t
         h, w = depth.shape
@@ -147,10 +147,9 @@ class PatchMatch:
         cost = 1 - ncc.clamp(-1, 1)
         k0 = len(self.offsets) // 2                                           # the centre sample
         inside = (z[k0] > 1e-3) & (us[k0] >= 0) & (us[k0] < ws) & (vs[k0] >= 0) & (vs[k0] < hs)
-        cost = torch.where(inside & (self.ref_var > 1e-6) & (var > 1e-6), cost, torch.full_like(cost, 2.0))
         if src_depth is not None:
             cost = cost + self.c.geom_weight * self._reprojection(ref, src, R, t, Y[k0], us[k0], vs[k0], src_depth) / self.c.geom_max_error
-        return cost
+        return torch.where(inside & (self.ref_var > 1e-6) & (var > 1e-6), cost, torch.full_like(cost, math.inf))
 
     def _reprojection(self, ref: View, src: View, R, t, Ys, us, vs, src_depth) -> torch.Tensor:
         """min(forward-backward reprojection error, max) through the source's depth map, in reference pixels."""
@@ -170,10 +169,16 @@ class PatchMatch:
         return torch.where(ds > 0, err.clamp(max=self.c.geom_max_error), torch.full_like(err, self.c.geom_max_error))
 
     def cost(self, ref: View, sources: list[View], depth, normal, src_depths=None) -> torch.Tensor:
+        """(H, W) aggregated cost: the mean of the best `best_views` source views among those that see the
+        plane (a pixel near the border that only one view sees keeps that view's cost); 2 where none does."""
         costs = torch.stack([self._view_cost(ref, s, depth, normal, None if src_depths is None else src_depths[i])
                              for i, s in enumerate(sources)])
-        k = self.c.best_views or math.ceil(len(sources) / 2)
-        return torch.topk(costs, min(k, len(sources)), dim=0, largest=False).values.mean(0)
+        k = min(self.c.best_views or math.ceil(len(sources) / 2), len(sources))
+        best = torch.topk(costs, k, dim=0, largest=False).values            # ascending, inf (unseen) last
+        seen = torch.isfinite(best)
+        n = seen.sum(0)
+        mean = torch.where(seen, best, torch.zeros_like(best)).sum(0) / n.clamp(min=1)
+        return torch.where(n > 0, mean, torch.full_like(mean, 2.0))
 
     # -- hypotheses -----------------------------------------------------------------------------------
     def _random_normal(self, shape, gen) -> torch.Tensor:
@@ -269,30 +274,50 @@ def _roll_fill(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
 
 
 # -- neighbours, ranges, filtering ------------------------------------------------------------------------
+# A shared point counts fully towards a source view from this triangulation angle on. Measured on the tiny
+# world (benchmarks/mvs.py, N = 1): 5 deg gave 1.20% / 10.8% (error / completeness), 2 deg 0.89% / 14.8%,
+# 1 deg 0.92% / 14.1%: a forward-moving street capture needs the low-parallax views behind the camera.
+FULL_PARALLAX_DEG = 2.0
 def select_sources(centers: np.ndarray, axes: np.ndarray, tracks_by_image: list[set[int]] | None, points: np.ndarray | None,
                    ref: int, count: int, min_angle_deg: float = 1.0) -> list[int]:
-    """Source views of `ref`: by shared sparse points weighted by triangulation angle (COLMAP's
-    criterion, points under less than min_angle count nothing); without points, the nearest cameras
-    looking the same way."""
+    """Source views of `ref` from the sparse points it shares with them. A shared point counts by its
+    triangulation angle (min(angle / FULL_PARALLAX_DEG, 1), nothing under min_angle), and views are
+    picked greedily by how much they add where the chosen ones do not already cover the reference's points
+    ceil(count / 2) times over (the views the cost aggregates per pixel). Plain score ranking picks views far
+    ahead of a forward-moving camera (large angles on the few central points they share) and leaves most of
+    the image unseen; coverage brings the views behind it in. Without points: the nearest cameras looking
+    the same way."""
     n = len(centers)
-    score = np.zeros(n)
     if tracks_by_image is not None and points is not None and len(tracks_by_image[ref]):
-        mine = tracks_by_image[ref]
+        mine = np.fromiter(tracks_by_image[ref], np.int64)
+        a = points[mine] - centers[ref]
+        a /= np.linalg.norm(a, axis=1, keepdims=True) + 1e-12
+        weights = np.zeros((n, len(mine)))
         for j in range(n):
-            if j == ref:
+            if j == ref or not tracks_by_image[j]:
                 continue
-            shared = np.fromiter(mine & tracks_by_image[j], np.int64)
-            if len(shared) == 0:
+            seen = np.isin(mine, np.fromiter(tracks_by_image[j], np.int64))
+            if not seen.any():
                 continue
-            a = points[shared] - centers[ref]
-            b = points[shared] - centers[j]
-            cos = (a * b).sum(1) / (np.linalg.norm(a, axis=1) * np.linalg.norm(b, axis=1) + 1e-12)
+            b = points[mine[seen]] - centers[j]
+            cos = (a[seen] * b).sum(1) / (np.linalg.norm(b, axis=1) + 1e-12)
             ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-            score[j] = np.sum(np.minimum(ang / 5.0, 1.0) * (ang >= min_angle_deg))
-    if not score.any():
-        d = np.linalg.norm(centers - centers[ref], axis=1)
-        same = axes @ axes[ref] > 0.5
-        score = np.where(same, 1.0 / (d + 1e-3), 0.0)
+            weights[j, seen] = np.minimum(ang / FULL_PARALLAX_DEG, 1.0) * (ang >= min_angle_deg)
+        if weights.any():
+            target = math.ceil(count / 2)
+            cover = np.zeros(len(mine))
+            chosen: list[int] = []
+            for _ in range(count):
+                gain = np.minimum(weights, np.maximum(target - cover, 0)).sum(1)
+                gain[chosen] = -1
+                j = int(np.argmax(gain))
+                if gain[j] <= 0:
+                    break
+                chosen.append(j)
+                cover += weights[j]
+            return chosen
+    d = np.linalg.norm(centers - centers[ref], axis=1)
+    score = np.where(axes @ axes[ref] > 0.5, 1.0 / (d + 1e-3), 0.0)
     score[ref] = 0
     order = np.argsort(-score, kind="stable")
     return [int(j) for j in order[:count] if score[j] > 0]
@@ -329,6 +354,28 @@ def consistent_views(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndar
         agree[inside] = (d_n > 0) & (np.abs(z[inside] - d_n) < tau * d_n)
         count[ok] += agree
     return count
+
+
+def depth_sensitivity(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
+                      sources: list[tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]], rel: float = 0.01) -> np.ndarray:
+    """(H, W) pixels by which a relative depth change `rel` moves each reference pixel's projection, in the
+    source view (K, R, t, (height, width)) where it moves most among those that see the point (0 where none does). Photometric
+    stereo cannot resolve `rel` where this is well under a pixel: near the epipole of a forward-moving
+    camera and far away, whatever the matcher."""
+    h, w = depth.shape
+    v, u = np.mgrid[0:h, 0:w]
+    rays = np.stack([u + 0.5, v + 0.5, np.ones((h, w))], -1) @ np.linalg.inv(K).T
+    best = np.zeros((h, w))
+    for Ks, Rs, ts, (hs, ws) in sources:
+        uv = []
+        for f in (1.0, 1.0 + rel):
+            Y = ((rays * (depth * f)[..., None]) - t) @ R @ Rs.T + ts
+            with np.errstate(divide="ignore", invalid="ignore"):
+                uv.append((np.stack([Ks[0, 0] * Y[..., 0] / Y[..., 2] + Ks[0, 2], Ks[1, 1] * Y[..., 1] / Y[..., 2] + Ks[1, 2]], -1), Y[..., 2]))
+        (a, za), (b, _) = uv
+        sees = (depth > 0) & (za > 0) & (a[..., 0] >= 0) & (a[..., 1] >= 0) & (a[..., 0] < ws) & (a[..., 1] < hs)
+        best = np.maximum(best, np.where(sees, np.linalg.norm(a - b, axis=-1), 0.0))
+    return best
 
 
 # -- real cameras: undistort for MVS, and bring depth back to the image's own pixel grid ------------------------

@@ -51,6 +51,45 @@ def test_recovers_a_textured_plane_and_its_normal():
     assert np.median(cost[inner]) < 0.3
 
 
+def test_a_pixel_seen_by_fewer_views_keeps_the_cost_of_those_that_see_it():
+    """Best-half aggregation over the views that see the plane: where only one source sees a pixel, its
+    cost is that view's cost, not a penalty for the views that cannot see it (forward-moving capture)."""
+    views, gt, normal = _plane_views()
+    pm = P.PatchMatch(P.PatchMatchConf(best_views=2), torch.device("cpu"))
+    ref = P.make_view(*views[0], torch.device("cpu"))
+    src = [P.make_view(*v, torch.device("cpu")) for v in views[1:]]
+    pm._prepare(ref)
+    d = torch.tensor(gt, dtype=torch.float32)
+    n = torch.tensor(np.broadcast_to(normal, (H, W, 3)).copy(), dtype=torch.float32)
+    per_view = torch.stack([pm._view_cost(ref, s, d, n, None) for s in src]).numpy()
+    agg = pm.cost(ref, src, d, n).numpy()
+    seen = np.isfinite(per_view)
+    one = seen.sum(0) == 1
+    assert one.any() and (seen.sum(0) >= 2).any()
+    np.testing.assert_allclose(agg[one], np.where(seen, per_view, 0).sum(0)[one], atol=1e-6)
+    two = seen.all(0)
+    np.testing.assert_allclose(agg[two], np.sort(per_view[:, two], 0)[:2].mean(0), atol=1e-6)
+    far = torch.full((H, W), 1e4)   # a plane behind every source's field of view: no view sees it
+    assert (pm.cost(ref, src, -far, n).numpy() == 2.0).all()
+
+
+def test_depth_sensitivity_is_the_pixel_shift_of_a_relative_depth_change():
+    """Lateral baseline b at depth Z: a 1% change moves the projection by f b / Z (1 - 1/1.01) px; a camera
+    moving straight forward cannot resolve depth at its principal point (shift 0)."""
+    depth = np.full((H, W), 5.0)
+    b = 0.4
+    lateral = (K, np.eye(3), np.array([-b, 0, 0]), (H, W))
+    s = P.depth_sensitivity(depth, K, np.eye(3), np.zeros(3), [lateral])
+    inner = (slice(None), slice(10, None))           # the 8 left columns project outside the shifted source
+    np.testing.assert_allclose(s[inner], 100.0 * b / 5.0 * (1 - 1 / 1.01), rtol=1e-6)
+    assert (s[:, :8] == 0).all()
+    forward = (K, np.eye(3), np.array([0, 0, -1.0]), (H, W))
+    s = P.depth_sensitivity(depth, K, np.eye(3), np.zeros(3), [forward])
+    assert s[48, 64] < 0.01 and 0.1 < s[48, 100] < 0.12 and s[0, 0] == 0   # at, 36 px from the epipole; leaves the view
+    outside = (K, np.eye(3), np.array([-100.0, 0, 0]), (H, W))   # sees none of the reference
+    assert (P.depth_sensitivity(depth, K, np.eye(3), np.zeros(3), [outside]) == 0).all()
+
+
 def test_consistency_filter_counts_agreeing_neighbours():
     d = np.full((20, 30), 4.0)
     pose = (np.eye(3), np.zeros(3))
@@ -106,7 +145,9 @@ def _textured_static(gray, gt, labels):
 def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
     """Accuracy and completeness against ground truth on four database images of the tiny world facing the
     same way; a stricter N keeps fewer but more accurate depths. Numbers are printed; the bounds are what
-    this implementation reaches on these renderings (issue 8 asks for 1% / 70%, see its note)."""
+    this implementation reaches on these renderings (measured N=1 1.4% / 7.7%, N=2 0.8%; before the
+    aggregation over seeing views and the coverage-aware view selection 161% / 0.9%). Issue 8 asks for 1% / 70%: the forward-moving capture
+    cannot give it, see the median depth sensitivity asserted below."""
     from semloc.core.dataset import Dataset
 
     ds = Dataset.open(tiny_world)
@@ -138,6 +179,14 @@ def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
         rows[n] = (float(np.median(e)), hit / total, len(e))
         print(f"\nN={n}: median relative error {rows[n][0]:.4f}, completeness {rows[n][1]:.3f}, kept {rows[n][2]} px")
     assert rows[2][0] < rows[1][0] and rows[2][1] <= rows[1][1] and 0 < rows[2][2] < rows[1][2]
+    assert rows[1][0] < 0.02 and rows[1][1] > 0.06 and rows[2][0] < 0.01
+    # most textured pixels move by less than half a pixel when their depth changes by 1%
+    k = refs[0]
+    srcs = [(views[j][1], views[j][2], views[j][3], views[j][0].shape) for j in P.select_sources(centers, axes, tracks, model.xyz, k, 4)]
+    gt = ds.depth(db[k].name)
+    sens = P.depth_sensitivity(gt, *views[k][1:], srcs)[_textured_static(views[k][0], gt, ds.semantics(db[k].name))]
+    print(f"1% depth moves a textured pixel by {np.median(sens):.2f} px (median); {np.mean(sens >= 0.5):.2f} of them by >= 0.5 px")
+    assert np.median(sens) < 0.5
 
 
 def test_scaled_K_equals_the_calibration_of_the_resampled_image():
