@@ -1,13 +1,20 @@
 # semloc import kapture mapping=DIR [query=DIR] out=DATASET
 # semloc import colmap model=SPARSE images=DIR out=DATASET
+# semloc import images images=DIR [query=DIR] [camera="PINHOLE W H fx fy cx cy"] out=DATASET   (SfM finds the poses)
 # semloc import aachen root=DIR [version=1.0|1.1] out=DATASET
 # semloc import robotcar root=DIR out=DATASET
 # semloc import cmu root=DIR slice=N out=DATASET
-format: ???               # kapture | colmap | aachen | robotcar | cmu
+format: ???               # kapture | colmap | images | aachen | robotcar | cmu
 mapping: null             # kapture: the folder holding sensors/ of the mapping (database) images
-query: null               # kapture: the folder holding sensors/ of the queries (their poses become ground truth)
+query: null               # kapture: the folder holding sensors/ of the queries (their poses become ground truth); images: a query image folder
 model: null               # colmap: sparse model folder (cameras/images/points3D .txt or .bin)
-images: null              # colmap: image folder
+images: null              # colmap: image folder; images: the database images, poses unknown
+camera: null              # images: intrinsics shared by all database images ("MODEL W H PARAMS...", COLMAP's order); null = estimated
+sfm:                      # images: COLMAP incremental SfM
+  max_features: 4096
+  max_image_size: 1600
+  threads: 2
+  mapper: {}              # COLMAP mapper options by name, e.g. {init_max_forward_motion: 1.0, init_min_tri_angle: 4}
 prefix: ["", ""]          # kapture: prepended to database and query image names
 root: null                # aachen | robotcar | cmu: the dataset as downloaded from visuallocalization.net
 version: auto             # aachen: 1.0 (NVM model) | 1.1 (COLMAP model) | auto (1.1 when 3D-models/aachen_v_1_1 exists)

@@ -3,11 +3,14 @@ releases (Rigid3d quaternions are x y z w, poses moved onto frames in 3.12), and
 """
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 
 import numpy as np
 
 from .types import Camera, Pose
+
+logger = logging.getLogger(__name__)
 
 
 def _pycolmap():
@@ -147,29 +150,44 @@ def triangulate_known_poses(model, image_dir: Path, work: Path, pairs: list[tupl
 
 
 def incremental_sfm(image_dir: Path, names: list[str], work: Path, camera: Camera | None = None,
-                    max_features: int = 4096, threads: int = 2, seed: int = 0, max_image_size: int = 1600):
+                    max_features: int = 4096, threads: int = 2, seed: int = 0, max_image_size: int = 1600,
+                    mapper: dict | None = None):
     """Poses and points from images alone: SIFT, exhaustive matching, COLMAP's incremental mapper.
-    `camera` (optional) fixes the intrinsics shared by all images. Returns the largest model as a
-    semloc ColmapModel (in COLMAP's arbitrary frame and scale)."""
+    `camera` (optional) fixes the intrinsics shared by all images. `mapper` sets options of COLMAP's
+    mapper by name (e.g. {"init_max_forward_motion": 1.0, "init_min_tri_angle": 4}: COLMAP's defaults
+    refuse to start from a pair of cameras moving forward, the usual case of a vehicle capture).
+    Returns the largest model as a semloc ColmapModel (in COLMAP's arbitrary frame and scale)."""
     from . import colmap_model
     from .errors import SemlocError
 
     pycolmap = _pycolmap()
-    work.mkdir(parents=True, exist_ok=True)
-    database = work / "database.db"
-    database.unlink(missing_ok=True)
-    _extract_and_match(database, image_dir, names, max_features, threads, None, camera, max_image_size)
     opts = pycolmap.IncrementalPipelineOptions()
+    for key, value in (mapper or {}).items():
+        if key.startswith("_") or not hasattr(opts.mapper, key):
+            known = sorted(k for k in dir(opts.mapper) if not k.startswith("_") and not callable(getattr(opts.mapper, k)))
+            raise SemlocError(f"unknown COLMAP mapper option {key!r}; options: {', '.join(known)}")
+        try:
+            setattr(opts.mapper, key, type(getattr(opts.mapper, key))(value))
+        except (TypeError, ValueError) as exc:
+            raise SemlocError(f"COLMAP mapper option {key}={value!r}: {exc}") from None
     opts.num_threads = int(threads)
     opts.random_seed = int(seed)
     if camera is not None:
         opts.ba_refine_focal_length = False
         opts.ba_refine_principal_point = False
         opts.ba_refine_extra_params = False
+    work.mkdir(parents=True, exist_ok=True)
+    database = work / "database.db"
+    database.unlink(missing_ok=True)
+    _extract_and_match(database, image_dir, names, max_features, threads, None, camera, max_image_size)
     (work / "sparse").mkdir(exist_ok=True)
     recs = pycolmap.incremental_mapping(database, image_dir, work / "sparse", options=opts)
     if not recs:
-        raise SemlocError(f"incremental SfM registered no model from {len(names)} images in {image_dir}")
+        raise SemlocError(f"incremental SfM registered no model from {len(names)} images in {image_dir}; a capture "
+                          "moving straight forward needs mapper options init_max_forward_motion=1.0 and a smaller "
+                          "init_min_tri_angle")
     best = max(recs.values(), key=lambda r: r.num_reg_images())
+    if best.num_reg_images() < len(names):
+        logger.warning("incremental SfM registered %d of %d images (largest of %d models)", best.num_reg_images(), len(names), len(recs))
     best.write_text(str(work / "sparse"))
     return colmap_model.read_text(work / "sparse")

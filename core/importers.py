@@ -2,6 +2,7 @@
 
     kapture   (sensors.txt, rigs.txt, trajectories.txt, records_camera.txt; mapping/ and query/ parts)
     colmap    (a sparse model + its image folder; optional query list)
+    images    (an image folder without poses: COLMAP's incremental SfM gives them)
     aachen    Aachen Day-Night v1.0 (3D-models/aachen_cvpr2018_db.nvm) and v1.1 (3D-models/aachen_v_1_1/,
               COLMAP), images_upright/, queries/*_time_queries_with_intrinsics.txt
     robotcar  RobotCar Seasons (3D-models/all-merged/all.nvm, intrinsics/{left,right,rear}_intrinsics.txt,
@@ -147,6 +148,63 @@ def import_colmap(model_dir: str | Path, images: str | Path, out: str | Path,
     db = [(im.name, Path(images) / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
     qs = [(q.name, Path(images) / q.name, q.camera, None) for q in (queries or [])]
     return write_layout(Path(out), db, qs, model=model)
+
+
+IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
+
+
+def _image_files(root: Path) -> list[str]:
+    if not root.is_dir():
+        raise DatasetError(f"image folder {root} is missing")
+    names = sorted(str(p.relative_to(root)) for p in root.rglob("*") if p.is_file() and p.suffix.lower() in IMAGE_SUFFIXES)
+    if not names:
+        raise DatasetError(f"{root} holds no images ({', '.join(IMAGE_SUFFIXES)})")
+    return names
+
+
+def parse_camera(text: str) -> Camera:
+    """A camera from COLMAP's cameras.txt line without the id: "MODEL WIDTH HEIGHT PARAMS..."."""
+    parts = str(text).replace(",", " ").split()
+    try:
+        return Camera(parts[0], int(parts[1]), int(parts[2]), [float(x) for x in parts[3:]])
+    except (IndexError, ValueError) as exc:
+        raise DatasetError(f"camera {text!r}: {exc}; write it as in COLMAP's cameras.txt without the id, "
+                           "e.g. 'PINHOLE 640 480 500 500 320 240'") from None
+
+
+def import_images(images: str | Path, out: str | Path, camera: Camera | None = None, query: str | Path | None = None,
+                  prefix: tuple[str, str] = ("", ""), work: str | Path | None = None, **sfm) -> Path:
+    """Database images with unknown poses: COLMAP's incremental SfM (core.colmap.incremental_sfm, `sfm`
+    are its options) gives poses and points, and the registered images become the database. Images it
+    cannot register are left out (logged). `query` images get the database camera when the model has one
+    camera of their size; otherwise write their intrinsics into queries_with_intrinsics.txt."""
+    from . import colmap
+
+    images, out = Path(images), Path(out)
+    names = _image_files(images)
+    work = Path(work) if work is not None else out.with_name(f".{out.name}.sfm")
+    model = colmap.incremental_sfm(images, names, work, camera=camera, **sfm)
+    left = sorted(set(names) - {im.name for im in model.images.values()})
+    if left:
+        logger.warning("SfM left %d of %d images unregistered (not in the database): %s", len(left), len(names), ", ".join(left[:10]))
+    renamed = {}
+    for iid, im in model.images.items():
+        renamed[iid] = colmap_model.ColmapImage(prefix[0] + im.name, im.camera_id, im.cam_from_world, im.points2d, im.point3d_ids)
+    model.images = renamed
+    qs = []
+    if query is not None:
+        query = Path(query)
+        for name in _image_files(query):
+            w, h = _image_size(query / name)
+            same = [c for c in model.cameras.values() if (c.width, c.height) == (w, h)]
+            if len(model.cameras) != 1 or not same:
+                raise DatasetError(f"query {name} ({w}x{h}): no single database camera of its size to lend it; import "
+                                   "without query= and write queries_with_intrinsics.txt yourself")
+            qs.append((prefix[1] + name, query / name, same[0], None))
+    db = [(im.name, images / im.name[len(prefix[0]):], model.cameras[im.camera_id], im.cam_from_world)
+          for _, im in sorted(model.images.items())]
+    logger.info("images: %d of %d registered by SfM, %d queries", len(db), len(names), len(qs))
+    return write_layout(out, db, qs, model=model)
 
 
 # -- the benchmarks of visuallocalization.net ---------------------------------------------------------------

@@ -114,6 +114,14 @@ def import_dataset(cfg: DictConfig) -> int:
         if not cfg.model or not cfg.images:
             raise SemlocError("format=colmap needs model=SPARSE_DIR and images=DIR")
         out = importers.import_colmap(cfg.model, cfg.images, cfg.out)
+    elif cfg.format == "images":
+        if not cfg.images:
+            raise SemlocError("format=images needs images=DIR (the database images; SfM finds their poses)")
+        from omegaconf import OmegaConf
+
+        camera = importers.parse_camera(cfg.camera) if cfg.camera else None
+        sfm = OmegaConf.to_container(cfg.sfm, resolve=True)
+        out = importers.import_images(cfg.images, cfg.out, camera, cfg.query, prefix, **sfm)
     elif cfg.format in ("aachen", "robotcar", "cmu"):
         if not cfg.root:
             raise SemlocError(f"format={cfg.format} needs root=DIR, the dataset as downloaded")
@@ -127,7 +135,7 @@ def import_dataset(cfg: DictConfig) -> int:
             out = importers.import_cmu(cfg.root, int(cfg.slice), cfg.out)
         print(f"(localize with submission={cfg.format} to also write the benchmark's submission file)")
     else:
-        raise SemlocError(f"unknown format {cfg.format!r}; formats: kapture, colmap, aachen, robotcar, cmu")
+        raise SemlocError(f"unknown format {cfg.format!r}; formats: kapture, colmap, images, aachen, robotcar, cmu")
     print(f"dataset written to {out}")
     return 0
 

@@ -45,24 +45,72 @@ def _similarity(src: np.ndarray, dst: np.ndarray):
     return s, R, md - s * R @ ms
 
 
-def test_incremental_sfm_registers_every_image_and_agrees_with_the_reference_model(shared, tmp_path):
-    """Sceaux castle, unknown poses: every image registered; after a similarity alignment the camera
-    centres and orientations agree with the published COLMAP model of the same photos."""
-    root = shared / "data" / "sceaux_castle"
-    names = sorted(n for n in os.listdir(root / "images") if n.lower().endswith(".jpg"))
-    ours = colmap.incremental_sfm(root / "images", names, tmp_path, threads=2, max_image_size=1000)
-    ref = colmap_model.read_model(root / "reconstructions_sbcv" / "colmap_example_model_bin")
-    mine = {im.name: im.cam_from_world for im in ours.images.values()}
-    theirs = {im.name: im.cam_from_world for im in ref.images.values()}
-    assert set(mine) == set(names) == set(theirs)
+def _errors(mine: dict, theirs: dict, names: list[str], by_rotation: bool = False):
+    """Camera centre errors (scene units) and rotation errors (degrees) after aligning `mine` onto `theirs`
+    by a similarity: from the centres (Umeyama), or, for cameras on a line (where centres leave the rotation
+    about the line free), the rotation from the camera orientations and scale and shift from the centres."""
     a = np.array([mine[n].center for n in names])
     b = np.array([theirs[n].center for n in names])
-    s, R, t = _similarity(a, b)
-    extent = np.linalg.norm(b - b.mean(0), axis=1).max()
-    pos = np.linalg.norm((s * a @ R.T + t) - b, axis=1) / extent
-    rot = [np.degrees(np.arccos(np.clip((np.trace(theirs[n].R @ (mine[n].R @ R.T).T) - 1) / 2, -1, 1))) for n in names]
-    print(f"\ncentres: max {pos.max():.4f} of the scene extent; rotations: max {max(rot):.3f} deg")
-    assert pos.max() < 0.005 and max(rot) < 0.2   # measured 0.0004 and 0.08 deg
+    if by_rotation:
+        U, _, Vt = np.linalg.svd(sum(mine[n].R.T @ theirs[n].R for n in names))
+        R = (U @ np.diag([1, 1, np.sign(np.linalg.det(U @ Vt))]) @ Vt).T
+        ar = a @ R.T
+        s = ((ar - ar.mean(0)) * (b - b.mean(0))).sum() / ((ar - ar.mean(0)) ** 2).sum()
+        t = b.mean(0) - s * ar.mean(0)
+    else:
+        s, R, t = _similarity(a, b)
+    pos = np.linalg.norm((s * a @ R.T + t) - b, axis=1)
+    rot = np.array([np.degrees(np.arccos(np.clip((np.trace(theirs[n].R @ (mine[n].R @ R.T).T) - 1) / 2, -1, 1))) for n in names])
+    return pos, rot
+
+
+def test_import_of_images_without_poses_agrees_with_the_reference_model(shared, tmp_path):
+    """Sceaux castle, unknown poses, through `semloc import images`: every image registered and in the
+    dataset; after a similarity alignment the camera centres and orientations agree with the published
+    COLMAP model of the same photos; the dataset keeps the SfM points."""
+    from semloc.core import importers
+    from semloc.core.dataset import Dataset
+
+    root = shared / "data" / "sceaux_castle"
+    names = sorted(n for n in os.listdir(root / "images") if n.lower().endswith(".jpg"))
+    out = importers.import_images(root / "images", tmp_path / "sceaux", threads=2, max_image_size=1000)
+    ds = Dataset.open(out)
+    ref = colmap_model.read_model(root / "reconstructions_sbcv" / "colmap_example_model_bin")
+    mine = {r.name: r.cam_from_world for r in ds.database}
+    theirs = {im.name: im.cam_from_world for im in ref.images.values()}
+    assert set(mine) == set(names) == set(theirs)
+    assert len(ds.model.xyz) > 1000 and all(len(t) >= 2 for t in ds.model.tracks)
+    assert ds.image(names[0]).pixels.shape[:2] == (ds.record(names[0]).camera.height, ds.record(names[0]).camera.width)
+    pos, rot = _errors(mine, theirs, names)
+    extent = np.linalg.norm(np.array([theirs[n].center for n in names]) - np.mean([theirs[n].center for n in names], 0), axis=1).max()
+    print(f"\ncentres: max {pos.max() / extent:.4f} of the scene extent; rotations: max {rot.max():.3f} deg")
+    assert pos.max() / extent < 0.005 and rot.max() < 0.2   # measured 0.0004 and 0.08 deg
+
+
+def test_forward_moving_capture_needs_the_forward_motion_mapper_options(tiny_world, tmp_path):
+    """The tiny world's database cameras facing +x move straight forward, 4 m apart: COLMAP's defaults
+    find no initial pair (init_max_forward_motion 0.95, init_min_tri_angle 16 deg) and the error says
+    which options to set; with them every such image registers. The poses stay far from the issue's
+    1 cm / 0.1 deg: 320x240 renders give 15-80 verified matches per pair (measured: rotation max 1.4-1.6 deg,
+    centres 0.35-0.65 m median over the 24 m stretch)."""
+    from semloc.core.dataset import Dataset
+    from semloc.core.errors import SemlocError
+
+    ds = Dataset.open(tiny_world)
+    names = [r.name for r in ds.database if r.cam_from_world.R[2] @ np.array([1.0, 0, 0]) > 0.9]
+    camera = ds.database[0].camera
+    with pytest.raises(SemlocError, match="init_max_forward_motion"):
+        colmap.incremental_sfm(tiny_world / "images", names, tmp_path / "defaults", camera=camera)
+    with pytest.raises(SemlocError, match="unknown COLMAP mapper option 'init_max_fwd'.*init_max_forward_motion"):
+        colmap.incremental_sfm(tiny_world / "images", names, tmp_path / "typo", camera=camera, mapper={"init_max_fwd": 1.0})
+    forward = {"init_max_forward_motion": 1.0, "init_min_tri_angle": 2, "filter_min_tri_angle": 0.5,
+               "init_min_num_inliers": 50, "abs_pose_min_num_inliers": 15, "ba_local_min_tri_angle": 2}
+    model = colmap.incremental_sfm(tiny_world / "images", names, tmp_path / "forward", camera=camera, mapper=forward)
+    mine = {im.name: im.cam_from_world for im in model.images.values()}
+    assert set(mine) == set(names) and len(names) >= 10
+    pos, rot = _errors(mine, {n: ds.record(n).cam_from_world for n in names}, names, by_rotation=True)
+    print(f"\ntiny, forward-facing database: rotations max {rot.max():.2f} deg, centres median {np.median(pos):.2f} m")
+    assert rot.max() < 3.0 and np.median(pos) < 2.0
 
 
 def test_round_trip_of_colmap_dense_depth_files(tmp_path):
