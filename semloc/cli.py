@@ -56,9 +56,10 @@ COMMANDS: dict[str, Command] = {
         "semloc evaluate dataset.path=DATASET out=RESULTS",
     ),
     "import": Command(
-        "Convert a published dataset (kapture, COLMAP model + images) to the benchmark layout.",
+        "Convert a published dataset (kapture, COLMAP model + images, benchmarks) or photos without poses (SfM) to the benchmark layout.",
         _lazy("semloc.commands", "import_dataset"),
-        "semloc import format=kapture mapping=DIR [query=DIR] out=DATASET | format=colmap model=DIR images=DIR out=DATASET",
+        "semloc import kapture mapping=DIR [query=DIR] out=DATASET | colmap model=DIR images=DIR out=DATASET | "
+        "images images=DIR [query=DIR] out=DATASET | aachen|robotcar|cmu root=DIR out=DATASET",
     ),
     "train-segmenter": Command(
         "Train or fine-tune DeepLabv3+ on a dataset's label maps; checkpoints per epoch, resumes, mIoU per condition.",
