@@ -45,6 +45,15 @@ class MVSMapConf(DepthMapConf):
             raise ValueError(f"sfm must be auto, triangulate or dataset, got {self.sfm!r}")
 
 
+FILTER_OPTIONS = ("max_cost", "min_views", "tau", "device")
+
+
+def raw_options(pc: P.PatchMatchConf) -> dict:
+    """The PatchMatch options the raw depth maps depend on: the filter's (N, tau, max cost) and the device
+    do not, so sweeping N (the paper's trade-off) or filtering on CPU what a GPU computed reuses mvs_raw.h5."""
+    return {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS}
+
+
 class MVSSemanticMap(DepthSemanticMap):
     Conf = MVSMapConf
 
@@ -90,7 +99,7 @@ class MVSSemanticMap(DepthSemanticMap):
             return cache[name]
 
         self._sources = {}
-        key = json.dumps({"patchmatch": asdict(pc), "sfm": c.sfm, "points": len(self._model.xyz)}, sort_keys=True)
+        key = json.dumps({"patchmatch": raw_options(pc), "sfm": c.sfm, "points": len(self._model.xyz)}, sort_keys=True)
         if (md.path / "mvs_raw.h5").exists():
             with md.h5("mvs_raw.h5") as f:
                 stale = f.attrs.get("conf") != key

@@ -3,6 +3,7 @@ close to the truth where kept, a semantic point cloud, and a resumable PatchMatc
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 import semloc
 from semloc.core import pipeline
@@ -32,13 +33,41 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
             errs.append(np.abs(d[ok] - gt[ok]) / gt[ok])
     e = np.concatenate(errs)
     print(f"\nmap=mvs (half resolution): {100 * np.mean(kept):.1f}% of pixels kept, median relative error {np.median(e):.4f}")
-    # half resolution, forward-moving street cameras: a few % (measured 4.1 %); full resolution is in benchmarks/mvs.py
+    # half resolution, forward-moving street cameras: a few % (measured 2.5 %); full resolution is in benchmarks/mvs.py
     assert np.mean(kept) > 0.05 and np.median(e) < 0.06
     assert len(read_points_ply(tmp_path / "points.ply")) > 1000
     # a second build with the same config runs no PatchMatch
     calls = []
-    monkeypatch.setattr(P, "estimate", lambda *a, **k: calls.append(1))
+
+    class Called(Exception):
+        pass
+
+    def estimate(*a, **k):
+        calls.append(1)
+        raise Called
+
+    monkeypatch.setattr(P, "estimate", estimate)
     md.meta["parts"]["map"]["done"] = False
     md._save()
     pipeline.build_map(cfg, semloc.api.components(cfg))
     assert calls == []
+    # a stricter filter (N = 2) reuses the raw depth maps and keeps fewer, more accurate depths
+    strict = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.min_views=2"])
+    pipeline.build_map(strict, semloc.api.components(strict))
+    assert calls == []
+    kept2, errs2 = [], []
+    with md.h5("depth.h5") as f:
+        for rec in ds.database:
+            d = md.get_array(f, "", rec.name).astype(np.float32)
+            gt = ds.depth(rec.name)
+            ok = (d > 0) & (gt > 0)
+            kept2.append(ok.mean())
+            errs2.append(np.abs(d[ok] - gt[ok]) / gt[ok])
+    e2 = np.concatenate(errs2)
+    print(f"N=2: {100 * np.mean(kept2):.1f}% kept, median relative error {np.median(e2):.4f}")
+    assert 0 < np.mean(kept2) < np.mean(kept) and np.median(e2) < np.median(e)
+    # other PatchMatch options redo the raw depth maps
+    other = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.num_sources=2"])
+    with pytest.raises(Called):
+        pipeline.build_map(other, semloc.api.components(other))
+    assert len(calls) == 1
