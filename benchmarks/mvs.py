@@ -3,8 +3,8 @@
     python benchmarks/mvs.py WORLD [num_refs] [key=value PatchMatchConf overrides ...]
 
 WORLD is a synthetic world (`semloc synth preset=tiny|default ...`): its database has ground-truth depth.
-Depth maps are computed for `num_refs` consecutive database images (default 8) and each is filtered
-against the others; accuracy = median relative error of kept pixels, completeness = share of textured
+Depth maps are computed for the `num_refs` database images (default 8) nearest the middle one and facing
+its way, and each is filtered against the others; accuracy = median relative error of kept pixels, completeness = share of textured
 static pixels (ground truth > 0, not sky/dynamic, local grey std > 0.02) kept AND within 1% of the truth;
 "of observable" restricts that to pixels where a 1% depth change moves the projection by >= 0.5 px in some
 source view (P.depth_sensitivity), the ones where 1% is resolvable at all.
@@ -40,8 +40,9 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     pm = P.PatchMatch(conf, dev)
     _, tracks, centers, axes = P.sparse_neighbourhood(model)   # dataset order = image-id order
     views = [P.undistorted(ds.image(r.name).pixels, r.camera) + (r.cam_from_world.R, r.cam_from_world.tvec) for r in db]
-    start = max(0, len(db) // 2 - num_refs // 2)
-    refs = list(range(start, min(len(db), start + num_refs)))
+    mid = len(db) // 2
+    same = [k for k in range(len(db)) if axes[k] @ axes[mid] > 0.9 and np.linalg.norm(centers[k] - centers[mid]) < 40]
+    refs = sorted(same, key=lambda k: np.linalg.norm(centers[k] - centers[mid]))[:num_refs]   # nearest, facing one way
     depths, times, sens = {}, [], {}
     for k in refs:
         srcs = P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)
