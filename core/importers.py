@@ -203,7 +203,8 @@ def import_images(images: str | Path, out: str | Path, camera: Camera | None = N
             qs.append((prefix[1] + name, query / name, same[0], None))
     db = [(im.name, images / im.name[len(prefix[0]):], model.cameras[im.camera_id], im.cam_from_world)
           for _, im in sorted(model.images.items())]
-    logger.info("images: %d of %d registered by SfM, %d queries", len(db), len(names), len(qs))
+    logger.info("images: %d of %d registered by SfM, %d queries; COLMAP database and model kept in %s", len(db), len(names),
+                len(qs), work)
     return write_layout(out, db, qs, model=model)
 
 

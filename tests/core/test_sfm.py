@@ -68,12 +68,13 @@ def test_import_of_images_without_poses_agrees_with_the_reference_model(shared, 
     """Sceaux castle, unknown poses, through `semloc import images`: every image registered and in the
     dataset; after a similarity alignment the camera centres and orientations agree with the published
     COLMAP model of the same photos; the dataset keeps the SfM points."""
-    from semloc.core import importers
+    from semloc.cli import main
     from semloc.core.dataset import Dataset
 
     root = shared / "data" / "sceaux_castle"
     names = sorted(n for n in os.listdir(root / "images") if n.lower().endswith(".jpg"))
-    out = importers.import_images(root / "images", tmp_path / "sceaux", threads=2, max_image_size=1000)
+    out = tmp_path / "sceaux"
+    assert main(["import", "images", f"images={root / 'images'}", "sfm.max_image_size=1000", f"out={out}"]) == 0
     ds = Dataset.open(out)
     ref = colmap_model.read_model(root / "reconstructions_sbcv" / "colmap_example_model_bin")
     mine = {r.name: r.cam_from_world for r in ds.database}
