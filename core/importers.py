@@ -187,10 +187,10 @@ def import_images(images: str | Path, out: str | Path, camera: Camera | None = N
     left = sorted(set(names) - {im.name for im in model.images.values()})
     if left:
         logger.warning("SfM left %d of %d images unregistered (not in the database): %s", len(left), len(names), ", ".join(left[:10]))
-    renamed = {}
-    for iid, im in model.images.items():
-        renamed[iid] = colmap_model.ColmapImage(prefix[0] + im.name, im.camera_id, im.cam_from_world, im.points2d, im.point3d_ids)
-    model.images = renamed
+    db = [(prefix[0] + im.name, images / im.name, model.cameras[im.camera_id], im.cam_from_world)
+          for _, im in sorted(model.images.items())]
+    for im in model.images.values():
+        im.name = prefix[0] + im.name
     qs = []
     if query is not None:
         query = Path(query)
@@ -201,8 +201,6 @@ def import_images(images: str | Path, out: str | Path, camera: Camera | None = N
                 raise DatasetError(f"query {name} ({w}x{h}): no single database camera of its size to lend it; import "
                                    "without query= and write queries_with_intrinsics.txt yourself")
             qs.append((prefix[1] + name, query / name, same[0], None))
-    db = [(im.name, images / im.name[len(prefix[0]):], model.cameras[im.camera_id], im.cam_from_world)
-          for _, im in sorted(model.images.items())]
     logger.info("images: %d of %d registered by SfM, %d queries; COLMAP database and model kept in %s", len(db), len(names),
                 len(qs), work)
     return write_layout(out, db, qs, model=model)

@@ -290,19 +290,19 @@ def select_sources(centers: np.ndarray, axes: np.ndarray, tracks_by_image: list[
     n = len(centers)
     if tracks_by_image is not None and points is not None and len(tracks_by_image[ref]):
         mine = np.fromiter(tracks_by_image[ref], np.int64)
+        column = {int(p): i for i, p in enumerate(mine)}
         a = points[mine] - centers[ref]
         a /= np.linalg.norm(a, axis=1, keepdims=True) + 1e-12
         weights = np.zeros((n, len(mine)))
         for j in range(n):
-            if j == ref or not tracks_by_image[j]:
+            shared = tracks_by_image[ref] & tracks_by_image[j] if j != ref else ()
+            if not shared:
                 continue
-            seen = np.isin(mine, np.fromiter(tracks_by_image[j], np.int64))
-            if not seen.any():
-                continue
-            b = points[mine[seen]] - centers[j]
-            cos = (a[seen] * b).sum(1) / (np.linalg.norm(b, axis=1) + 1e-12)
+            cols = np.fromiter((column[p] for p in shared), np.int64, len(shared))
+            b = points[mine[cols]] - centers[j]
+            cos = (a[cols] * b).sum(1) / (np.linalg.norm(b, axis=1) + 1e-12)
             ang = np.degrees(np.arccos(np.clip(cos, -1, 1)))
-            weights[j, seen] = np.minimum(ang / FULL_PARALLAX_DEG, 1.0) * (ang >= min_angle_deg)
+            weights[j, cols] = np.minimum(ang / FULL_PARALLAX_DEG, 1.0) * (ang >= min_angle_deg)
         if weights.any():
             target = math.ceil(count / 2)
             cover = np.zeros(len(mine))

@@ -15,13 +15,8 @@ FAST = ["map=mvs", "map.patchmatch.scale=0.5", "map.patchmatch.levels=2", "map.p
         "map.patchmatch.fine_iterations=1", "map.patchmatch.num_sources=3", "map.patchmatch.tau=0.02"]
 
 
-def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
-    cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST])
-    comps = semloc.api.components(cfg)
-    pipeline.build_map(cfg, comps)
-    ds = Dataset.open(tiny_world)
-    md = MapDir.open_existing(tmp_path)
-    assert md.meta["parts"]["map"]["builder"] == "mvs"
+def _filtered_depth_against_truth(md: MapDir, ds: Dataset) -> tuple[float, np.ndarray]:
+    """(mean share of pixels with a depth, relative errors of those depths) of the map's depth.h5."""
     kept, errs = [], []
     with md.h5("depth.h5") as f:
         for rec in ds.database:
@@ -31,10 +26,20 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
             ok = (d > 0) & (gt > 0)
             kept.append(ok.mean())
             errs.append(np.abs(d[ok] - gt[ok]) / gt[ok])
-    e = np.concatenate(errs)
-    print(f"\nmap=mvs (half resolution): {100 * np.mean(kept):.1f}% of pixels kept, median relative error {np.median(e):.4f}")
+    return float(np.mean(kept)), np.concatenate(errs)
+
+
+def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
+    cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST])
+    comps = semloc.api.components(cfg)
+    pipeline.build_map(cfg, comps)
+    ds = Dataset.open(tiny_world)
+    md = MapDir.open_existing(tmp_path)
+    assert md.meta["parts"]["map"]["builder"] == "mvs"
+    kept, e = _filtered_depth_against_truth(md, ds)
+    print(f"\nmap=mvs (half resolution): {100 * kept:.1f}% of pixels kept, median relative error {np.median(e):.4f}")
     # half resolution, forward-moving street cameras: a few % (measured 2.5 %); full resolution is in benchmarks/mvs.py
-    assert np.mean(kept) > 0.05 and np.median(e) < 0.06
+    assert kept > 0.05 and np.median(e) < 0.06
     assert len(read_points_ply(tmp_path / "points.ply")) > 1000
     # a second build with the same config runs no PatchMatch
     calls = []
@@ -55,17 +60,9 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     strict = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.min_views=2"])
     pipeline.build_map(strict, semloc.api.components(strict))
     assert calls == []
-    kept2, errs2 = [], []
-    with md.h5("depth.h5") as f:
-        for rec in ds.database:
-            d = md.get_array(f, "", rec.name).astype(np.float32)
-            gt = ds.depth(rec.name)
-            ok = (d > 0) & (gt > 0)
-            kept2.append(ok.mean())
-            errs2.append(np.abs(d[ok] - gt[ok]) / gt[ok])
-    e2 = np.concatenate(errs2)
-    print(f"N=2: {100 * np.mean(kept2):.1f}% kept, median relative error {np.median(e2):.4f}")
-    assert 0 < np.mean(kept2) < np.mean(kept) and np.median(e2) < np.median(e)
+    kept2, e2 = _filtered_depth_against_truth(md, ds)
+    print(f"N=2: {100 * kept2:.1f}% kept, median relative error {np.median(e2):.4f}")
+    assert 0 < kept2 < kept and np.median(e2) < np.median(e)
     # other PatchMatch options redo the raw depth maps
     other = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.num_sources=2"])
     with pytest.raises(Called):
