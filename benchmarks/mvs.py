@@ -43,6 +43,7 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     mid = len(db) // 2
     same = [k for k in range(len(db)) if axes[k] @ axes[mid] > 0.9 and np.linalg.norm(centers[k] - centers[mid]) < 40]
     refs = sorted(same, key=lambda k: np.linalg.norm(centers[k] - centers[mid]))[:num_refs]   # nearest, facing one way
+    gts = {k: ds.depth(db[k].name) for k in refs}
     depths, times, sens = {}, [], {}
     for k in refs:
         srcs = P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)
@@ -52,11 +53,10 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
         d, _, c = P.estimate(pm, views[k], [views[j] for j in srcs], P.depth_range(z, conf.depth_margin, (0.5, 200.0)))
         times.append(time.perf_counter() - t)
         depths[k] = np.where(c <= conf.max_cost, d, 0)
-        gt = ds.depth(r.name)
-        sens[k] = P.depth_sensitivity(gt, views[k][1], r.cam_from_world.R, r.cam_from_world.tvec,
+        sens[k] = P.depth_sensitivity(gts[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec,
                                       [(views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec, views[j][0].shape) for j in srcs])
     out = {"seconds_per_map": float(np.median(times)), "size": views[refs[0]][0].shape[::-1], "rows": []}
-    masks = {k: textured_static(views[k][0], ds.depth(db[k].name), ds.semantics(db[k].name)) for k in refs}
+    masks = {k: textured_static(views[k][0], gts[k], ds.semantics(db[k].name)) for k in refs}
     s = np.concatenate([sens[k][masks[k]] for k in refs])
     out["sensitivity"] = {"median_px": float(np.median(s)), "share_ge_0.5px": float(np.mean(s >= 0.5))}
     for n in (1, 2, 3):
@@ -66,7 +66,7 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
             neigh = [(depths[j], views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec) for j in refs if j != k]
             agree = P.consistent_views(depths[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec, neigh, conf.tau)
             kept = (agree >= n) & (depths[k] > 0)
-            gt = ds.depth(r.name)
+            gt = gts[k]
             mask = masks[k]
             rel = np.abs(depths[k] - gt) / np.maximum(gt, 1e-6)
             errs.append(rel[kept & (gt > 0)])

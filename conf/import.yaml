@@ -15,7 +15,7 @@ sfm:                      # images: COLMAP incremental SfM
   max_image_size: 1600
   threads: 2
   mapper: {}              # COLMAP mapper options by name: +sfm.mapper.init_max_forward_motion=1.0 (a forward-moving capture)
-prefix: ["", ""]          # kapture: prepended to database and query image names
+prefix: ["", ""]          # kapture, images: prepended to database and query image names
 root: null                # aachen | robotcar | cmu: the dataset as downloaded from visuallocalization.net
 version: auto             # aachen: 1.0 (NVM model) | 1.1 (COLMAP model) | auto (1.1 when 3D-models/aachen_v_1_1 exists)
 nvm_model: 0              # aachen 1.0: which model of a multi-model NVM file

@@ -275,9 +275,12 @@ def _roll_fill(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:
 
 # -- neighbours, ranges, filtering ------------------------------------------------------------------------
 # A shared point counts fully towards a source view from this triangulation angle on. Measured on the tiny
-# world (benchmarks/mvs.py, N = 1): 5 deg gave 1.20% / 10.8% (error / completeness), 2 deg 0.89% / 14.8%,
-# 1 deg 0.92% / 14.1%: a forward-moving street capture needs the low-parallax views behind the camera.
+# world (benchmarks/mvs.py, 8 consecutive references, N = 1): 5 deg gave 0.96% / 10.8% (error /
+# completeness), 2 deg 0.89% / 14.8%, 1 deg 0.92% / 14.1%: a forward-moving street capture needs the
+# low-parallax views behind the camera.
 FULL_PARALLAX_DEG = 2.0
+
+
 def select_sources(centers: np.ndarray, axes: np.ndarray, tracks_by_image: list[set[int]] | None, points: np.ndarray | None,
                    ref: int, count: int, min_angle_deg: float = 1.0) -> list[int]:
     """Source views of `ref` from the sparse points it shares with them. A shared point counts by its
@@ -331,26 +334,34 @@ def depth_range(points_cam_z: np.ndarray, margin: float, fallback: tuple[float, 
     return float(lo * (1 - margin)), float(hi * (1 + margin))
 
 
+def _world_points(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, mask: np.ndarray) -> np.ndarray:
+    """(M, 3) world points of the `mask` pixels of a z-depth map (pixel centres at +0.5)."""
+    v, u = np.nonzero(mask)
+    pix = np.stack([u + 0.5, v + 0.5, np.ones(len(u))], 1)
+    return ((pix @ np.linalg.inv(K).T) * depth[mask][:, None] - t) @ R
+
+
+def _project(X: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, shape: tuple[int, int]):
+    """(uv (M, 2) pixels, z (M,), inside (M,)) of world points in the view (K, R, t) of size `shape`."""
+    Y = X @ R.T + t
+    z = Y[:, 2]
+    with np.errstate(divide="ignore", invalid="ignore"):
+        uv = np.stack([K[0, 0] * Y[:, 0] / z + K[0, 2], K[1, 1] * Y[:, 1] / z + K[1, 2]], 1)
+    inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] < shape[0])
+    return uv, z, inside
+
+
 def consistent_views(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
                      neighbours: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], tau: float) -> np.ndarray:
     """(H, W) count of neighbour depth maps that agree with each depth: the reference pixel's 3D point
     projects into the neighbour at depth d_R, the neighbour's depth there is d_N, and |d_R - d_N| / d_N < tau."""
-    h, w = depth.shape
-    v, u = np.mgrid[0:h, 0:w]
     ok = depth > 0
-    pix = np.stack([u[ok] + 0.5, v[ok] + 0.5, np.ones(ok.sum())], 1)
-    Xc = (pix @ np.linalg.inv(K).T) * depth[ok][:, None]
-    Xw = (Xc - t) @ R                                            # world points
-    count = np.zeros((h, w), np.int32)
+    Xw = _world_points(depth, K, R, t, ok)
+    count = np.zeros(depth.shape, np.int32)
     for dn, Kn, Rn, tn in neighbours:
-        Y = Xw @ Rn.T + tn
-        z = Y[:, 2]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            un, vn = Kn[0, 0] * Y[:, 0] / z + Kn[0, 2], Kn[1, 1] * Y[:, 1] / z + Kn[1, 2]
-        hn, wn = dn.shape
-        inside = (z > 0) & (un >= 0) & (vn >= 0) & (un < wn) & (vn < hn)
+        uv, z, inside = _project(Xw, Kn, Rn, tn, dn.shape)
         agree = np.zeros(len(z), bool)
-        d_n = dn[vn[inside].astype(np.int64), un[inside].astype(np.int64)]
+        d_n = dn[uv[inside, 1].astype(np.int64), uv[inside, 0].astype(np.int64)]
         agree[inside] = (d_n > 0) & (np.abs(z[inside] - d_n) < tau * d_n)
         count[ok] += agree
     return count
@@ -359,23 +370,20 @@ def consistent_views(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndar
 def depth_sensitivity(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
                       sources: list[tuple[np.ndarray, np.ndarray, np.ndarray, tuple[int, int]]], rel: float = 0.01) -> np.ndarray:
     """(H, W) pixels by which a relative depth change `rel` moves each reference pixel's projection, in the
-    source view (K, R, t, (height, width)) where it moves most among those that see the point (0 where none does). Photometric
-    stereo cannot resolve `rel` where this is well under a pixel: near the epipole of a forward-moving
-    camera and far away, whatever the matcher."""
-    h, w = depth.shape
-    v, u = np.mgrid[0:h, 0:w]
-    rays = np.stack([u + 0.5, v + 0.5, np.ones((h, w))], -1) @ np.linalg.inv(K).T
-    best = np.zeros((h, w))
-    for Ks, Rs, ts, (hs, ws) in sources:
-        uv = []
-        for f in (1.0, 1.0 + rel):
-            Y = ((rays * (depth * f)[..., None]) - t) @ R @ Rs.T + ts
-            with np.errstate(divide="ignore", invalid="ignore"):
-                uv.append((np.stack([Ks[0, 0] * Y[..., 0] / Y[..., 2] + Ks[0, 2], Ks[1, 1] * Y[..., 1] / Y[..., 2] + Ks[1, 2]], -1), Y[..., 2]))
-        (a, za), (b, _) = uv
-        sees = (depth > 0) & (za > 0) & (a[..., 0] >= 0) & (a[..., 1] >= 0) & (a[..., 0] < ws) & (a[..., 1] < hs)
-        best = np.maximum(best, np.where(sees, np.linalg.norm(a - b, axis=-1), 0.0))
-    return best
+    source view (K, R, t, (height, width)) where it moves most among those that see the point (0 where none
+    does). Photometric stereo cannot resolve `rel` where this is well under a pixel: near the epipole of a
+    forward-moving camera and far away, whatever the matcher."""
+    ok = depth > 0
+    X0 = _world_points(depth, K, R, t, ok)
+    X1 = _world_points(depth * (1.0 + rel), K, R, t, ok)
+    best = np.zeros(int(ok.sum()))
+    for Ks, Rs, ts, shape in sources:
+        a, _, sees = _project(X0, Ks, Rs, ts, shape)
+        b, _, _ = _project(X1, Ks, Rs, ts, shape)
+        best = np.maximum(best, np.where(sees, np.linalg.norm(a - b, axis=1), 0.0))
+    out = np.zeros(depth.shape)
+    out[ok] = best
+    return out
 
 
 # -- real cameras: undistort for MVS, and bring depth back to the image's own pixel grid ------------------------
