@@ -1,0 +1,325 @@
+"""Localize queries against a built map, one function per step of the paper (section 3):
+
+    retrieve            top-k database images by global descriptor (k per condition: 20 day, 30 night)
+    match_and_lift      per retrieved image and feature kind: match, lift the database keypoints to 3D
+                        through that image's depth map
+    temporary_pose      PnP on one retrieved image's 2D-3D matches
+    image_score         the map points visible from that pose (eq. 1-2) projected into the query's
+                        segmentation; the label agreements are the image's score (section 3.4)
+    match_weights       each match inherits its image's score (or a scorer plugin's per-match weight)
+    final_pose          weighted RANSAC PnP drawing matches with the normalized weights (section 3.5)
+
+`Localizer._localize` calls them in this order; each returns plain data (core.types) and fills the
+query's diagnostics on the way.
+"""
+from __future__ import annotations
+
+import collections
+import logging
+import time
+from pathlib import Path
+
+import numpy as np
+from omegaconf import DictConfig
+from tqdm import tqdm
+
+from . import lift
+from .components import Components, part_hashes
+from .dataset import Dataset
+from .errors import SemlocError
+from .interfaces import RetrievedImage, ScoringInput
+from .mapdir import MapDir, h5_key, read_points_ply
+from .results import QueryResult
+from .semantic import semantic_score
+from .types import Camera, Correspondences2D3D, ImageRecord, Pose, PoseEstimate
+
+logger = logging.getLogger(__name__)
+
+
+class _Timer:
+    """`with timer("stage"):` adds the block's wall time to timings["stage"]."""
+
+    def __init__(self, timings: dict[str, float]) -> None:
+        self.timings = timings
+
+    def __call__(self, stage: str):
+        timer = self
+
+        class _Ctx:
+            def __enter__(self):
+                self.t = time.perf_counter()
+
+            def __exit__(self, *exc):
+                timer.timings[stage] = timer.timings.get(stage, 0.0) + time.perf_counter() - self.t
+
+        return _Ctx()
+
+
+class Localizer:
+    """Localizes queries of a dataset against a built map."""
+
+    def __init__(self, cfg: DictConfig, comps: Components) -> None:
+        self.cfg, self.c = cfg, comps
+        self.ds = Dataset.open(cfg.dataset.path)
+        self.md = MapDir.open_existing(cfg.map_dir)
+        for part, digest in part_hashes(cfg).items():
+            info = self.md.require(part)
+            if info["hash"] != digest:
+                raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built with another config; "
+                                  "rerun `semloc build-map` with the same pipeline")
+        data = np.load(self.md.path / "retrieval.npz")
+        comps.retrieval.load_state({k[6:]: data[k] for k in data.files if k.startswith("state_")})
+        comps.retrieval.index([str(n) for n in data["names"]], data["descriptors"])
+        self.points = read_points_ply(self.md.path / "points.ply")
+        self.db = {r.name: r for r in self.ds.database}
+        self.lc = cfg.localize
+        self.up = map_up(self.ds.database)
+        self._feature_digests = part_hashes(cfg)
+        self._cache: collections.OrderedDict[str, tuple] = collections.OrderedDict()
+
+    # -- the run --------------------------------------------------------------------------------------
+    def run(self, variants: dict[str, bool]) -> dict[str, list[QueryResult]]:
+        """Localize every query once per variant ({name: semantic?}); matching and scoring are shared."""
+        results: dict[str, list[QueryResult]] = {v: [] for v in variants}
+        queries = list(self.ds.queries)
+        if self.lc.get("max_queries"):
+            queries = queries[: int(self.lc.max_queries)]
+        with self.md.h5("features.h5") as ff, self.md.h5("depth.h5") as fd, self.md.h5("visibility.h5") as fv:
+            self._stores = (ff, fd, fv)
+            for q in tqdm(queries, desc="localize", unit="query"):
+                for name, res in self._localize_safe(q, variants).items():
+                    results[name].append(res)
+        return results
+
+    def _localize_safe(self, q: ImageRecord, variants: dict[str, bool]) -> dict[str, QueryResult]:
+        try:
+            return self._localize(q, variants)
+        except Exception as exc:  # a failing query is recorded, the run goes on
+            logger.warning("query %s failed: %s: %s", q.name, type(exc).__name__, exc)
+            return {v: QueryResult(q.name, q.condition, reason=f"{type(exc).__name__}: {exc}") for v in variants}
+
+    def _localize(self, q: ImageRecord, variants: dict[str, bool]) -> dict[str, QueryResult]:
+        """The paper's steps for one query, shared by the variants ({name: semantic?}) up to the final pose."""
+        timings: dict[str, float] = {}
+        timer = _Timer(timings)
+        t0 = time.perf_counter()
+        with timer("load"):
+            image = self.ds.image(q.name, q.camera)
+        with timer("features"):
+            feats_q, cached_seconds = self._query_features(q.name, image)
+        timings["features"] += cached_seconds   # a cache hit still reports what the extraction cost
+        with timer("retrieval"):
+            retrieved = self.retrieve(image, q.condition)
+        need_semantic = any(variants.values())
+        labels_q = None
+        if need_semantic:
+            with timer("segmentation"):
+                labels_q = self.c.segmentation.segment(image).labels
+        parts, diag, images = [], [], []
+        for db_name, sim in retrieved:
+            with timer("matching"):
+                corr = self.match_and_lift(feats_q, db_name)
+            entry = {"name": db_name, "similarity": round(float(sim), 5), "matches": len(corr),
+                     "temp_inliers": 0, "semantic_score": 0, "projected": 0}
+            if need_semantic:
+                images.append(self.score_image(corr, q.camera, labels_q, db_name, entry, timer))
+            diag.append(entry)
+            parts.append(corr)
+        corr = Correspondences2D3D.concatenate(parts)
+        weights = None
+        if need_semantic and len(corr):
+            with timer("semantic_weights"):
+                weights = self.match_weights(corr, q.camera, labels_q, images)
+        clusters = self._clusters([d["name"] for d in diag]) if self.lc.get("clustering", "none") == "covisibility" else None
+        shared = time.perf_counter() - t0
+        out = {}
+        for variant, semantic in variants.items():
+            res = QueryResult(q.name, q.condition, retrieved=diag, timings=dict(timings), num_matches=len(corr))
+            if len(corr) < 4:
+                res.reason = "no 2D-3D matches" if len(corr) == 0 else f"only {len(corr)} 2D-3D matches"
+            else:
+                t = time.perf_counter()
+                est, used = self.final_pose(corr, q.camera, weights if semantic else None, clusters)
+                res.timings["final_pose"] = time.perf_counter() - t
+                if est is None:
+                    res.reason = "no pose supported by enough inliers (or degenerate correspondences)"
+                else:
+                    res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
+                    res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (used.kind_ids == i))) for i, k in enumerate(used.kinds)}
+                    res.inlier_hull_area = hull_area(used.points2d[est.inlier_mask])
+            res.timings["total"] = shared + res.timings.get("final_pose", 0.0)
+            out[variant] = res
+        return out
+
+    # -- the paper's steps ----------------------------------------------------------------------------
+    def top_k(self, condition: str | None) -> int:
+        by = self.lc.get("top_k_by_condition") or {}
+        return int(by.get(condition, self.lc.top_k)) if condition else int(self.lc.top_k)
+
+    def retrieve(self, image, condition: str | None) -> list[tuple[str, float]]:
+        """Step 1: the top-k database images [(name, similarity)], k by the query's condition."""
+        return self.c.retrieval.query_image(image, self.top_k(condition))
+
+    def match_and_lift(self, feats_q: dict, db_name: str) -> Correspondences2D3D:
+        """Step 2: the query's 2D-3D matches through one database image: per feature kind, match, then
+        lift the database keypoints by that image's depth map (keypoints without a depth are dropped)."""
+        rec = self.db[db_name]
+        depth, db_feats, _ = self._db_data(db_name)
+        p2s, p3s, kinds = [], [], []
+        for label, fq in feats_q.items():
+            fdb = db_feats[label]
+            m = self.c.matchers[label].match(fq, fdb)
+            X, valid = lift.lift(fdb.keypoints[m.indices[:, 1]], depth, rec.camera, rec.cam_from_world,
+                                 float(self.lc.depth_tolerance))
+            p2s.append(fq.keypoints[m.indices[valid, 0]])
+            p3s.append(X[valid])
+            kinds.append(np.full(int(valid.sum()), list(feats_q).index(label)))
+        p2, p3, kid = np.concatenate(p2s), np.concatenate(p3s), np.concatenate(kinds)
+        return Correspondences2D3D(p2, p3, np.ones(len(p2)), kid, np.zeros(len(p2)), tuple(feats_q), (db_name,))
+
+    def temporary_pose(self, corr: Correspondences2D3D, camera: Camera) -> PoseEstimate | None:
+        """Step 3a: the temporary pose of one retrieved image's matches (None: too few matches, or a pose
+        with fewer than localize.min_temp_inliers inliers, too weak to judge its semantics)."""
+        if len(corr) < int(self.lc.min_matches):
+            return None
+        return self.c.temp_solver.solve(corr.points2d, corr.points3d, camera)
+
+    def score_image(self, corr: Correspondences2D3D, camera: Camera, labels_q: np.ndarray, db_name: str,
+                    entry: dict, timer: _Timer) -> RetrievedImage:
+        """Steps 3a-3b for one retrieved image: its temporary pose and semantic score (0 without a
+        usable pose); the image's diagnostics go into `entry`."""
+        visible = self._db_data(db_name)[2]
+        temp, score = None, 0
+        if len(corr) >= int(self.lc.min_matches):
+            with timer("temporary_poses"):
+                temp = self.temporary_pose(corr, camera)
+        if temp is not None:
+            entry["temp_inliers"] = temp.num_inliers
+            if temp.num_inliers < int(self.lc.get("min_temp_inliers", 0)):
+                temp = None      # too weak a pose to judge its semantics: score 0
+        if temp is not None:
+            entry["temp_pose"] = [*temp.cam_from_world.qvec.tolist(), *temp.cam_from_world.tvec.tolist()]
+            with timer("semantic_scoring"):
+                s = self.image_score(temp.cam_from_world, camera, labels_q, visible)
+            score = s.score
+            entry["semantic_score"], entry["projected"] = s.score, s.projected
+        return RetrievedImage(db_name, visible, temp.cam_from_world if temp is not None else None,
+                              temp.num_inliers if temp is not None else 0, score)
+
+    def image_score(self, pose: Pose, camera: Camera, labels_q: np.ndarray, visible: np.ndarray):
+        """Step 3b: label agreements of the map points visible from `pose`, projected into the query's
+        segmentation (core.semantic.semantic_score)."""
+        return semantic_score(self.points.subset(visible), pose, camera, labels_q, float(self.lc.distance_margin),
+                              np.radians(float(self.lc.cone_margin_deg)))
+
+    def match_weights(self, corr: Correspondences2D3D, camera: Camera, labels_q: np.ndarray,
+                      images: list[RetrievedImage]) -> np.ndarray:
+        """Step 4: one non-negative weight per match from the scorer (the paper: its image's score)."""
+        w = np.asarray(self.c.scorer.score(ScoringInput(
+            corr, camera, labels_q, self.points, images, self.up, float(self.lc.distance_margin),
+            np.radians(float(self.lc.cone_margin_deg)))), np.float64)
+        if w.shape != (len(corr),) or not np.all(np.isfinite(w)) or (w < 0).any():
+            raise SemlocError(f"scorer {type(self.c.scorer).__name__} returned weights of shape {w.shape}; "
+                              f"expected {len(corr)} finite non-negative values, one per match")
+        return w
+
+    def final_pose(self, corr: Correspondences2D3D, camera: Camera, weights: np.ndarray | None,
+                   clusters: list[list[int]] | None) -> tuple[PoseEstimate | None, Correspondences2D3D]:
+        """Step 5: weighted RANSAC PnP on all matches (weights normalized to sampling probabilities;
+        None or all zero: uniform), or once per covisibility cluster keeping the most inliers.
+        Returns the estimate and the matches it was computed on."""
+        est, used = None, corr
+        for members in clusters or [None]:
+            sub = corr if members is None else corr.subset(np.isin(corr.db_ids, members))
+            if len(sub) < 4:
+                continue
+            w = None
+            if weights is not None:
+                w = weights if members is None else weights[np.isin(corr.db_ids, members)]
+                w = w / w.sum() if w.sum() > 0 else None
+            e = self.c.solver.solve(sub.points2d, sub.points3d, camera, w)
+            if e is not None and (est is None or e.num_inliers > est.num_inliers):
+                est, used = e, sub
+        return est, used
+
+    # -- data of the map and the queries --------------------------------------------------------------
+    def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray]:
+        """(depth, {kind: features}, visible point indices) of a database image, LRU-cached: retrieved
+        images repeat across queries of the same place."""
+        if name in self._cache:
+            self._cache.move_to_end(name)
+            return self._cache[name]
+        ff, fd, fv = self._stores
+        item = (self.md.get_array(fd, "", name).astype(np.float32),
+                {label: self.md.get_features(ff, label, name) for label in self.c.features},
+                self.md.get_array(fv, "", name))
+        self._cache[name] = item
+        if len(self._cache) > int(self.lc.get("cache_images", 64)):
+            self._cache.popitem(last=False)
+        return item
+
+    def _query_features(self, name: str, image) -> tuple[dict, float]:
+        """({kind: features} of a query, seconds of the cached extractions). With localize.query_cache=DIR
+        the features are kept in DIR/<feature config hash>.h5 (keyed by the query and its file's size and
+        mtime), so pipelines of a study that share a feature config extract each query once."""
+        import h5py
+
+        cache = self.lc.get("query_cache")
+        if not cache:
+            return {label: ext.extract(image) for label, ext in self.c.features.items()}, 0.0
+        path = self.ds.root / "images" / name
+        stamp = f"{path.stat().st_size}:{path.stat().st_mtime_ns}" if path.exists() else ""
+        out, cached = {}, 0.0
+        for label, ext in self.c.features.items():
+            file = Path(cache) / f"{self._feature_digests[f'features/{label}']}.h5"
+            file.parent.mkdir(parents=True, exist_ok=True)
+            with h5py.File(file, "a") as f:
+                if MapDir.has_features(f, label, name) and f[label][h5_key(name)].attrs.get("stamp") == stamp:
+                    out[label] = MapDir.get_features(f, label, name)
+                    cached += float(f[label][h5_key(name)].attrs.get("seconds", 0.0))
+                    continue
+                t = time.perf_counter()
+                out[label] = ext.extract(image)
+                MapDir.put_features(f, label, name, out[label], half=False)   # a hit gives the same result
+                f[label][h5_key(name)].attrs.update({"stamp": stamp, "seconds": time.perf_counter() - t})
+        return out, cached
+
+    def _clusters(self, names: list[str]) -> list[list[int]]:
+        """hloc-style covisibility clusters of the retrieved images (indices into `names`): two images are
+        connected when they see a common map point; clusters in order of their best-ranked member."""
+        seen = [set(self._db_data(n)[2].tolist()) for n in names]
+        parent = list(range(len(names)))
+
+        def find(i: int) -> int:
+            while parent[i] != i:
+                parent[i] = parent[parent[i]]
+                i = parent[i]
+            return i
+
+        for i in range(len(names)):
+            for j in range(i + 1, len(names)):
+                if find(i) != find(j) and not seen[i].isdisjoint(seen[j]):
+                    parent[find(j)] = find(i)
+        groups: dict[int, list[int]] = {}
+        for i in range(len(names)):
+            groups.setdefault(find(i), []).append(i)
+        return sorted(groups.values(), key=min)
+
+
+def map_up(database) -> np.ndarray:
+    """The map's up direction: the mean of the database cameras' up axes (-y of a COLMAP camera) — the
+    cameras of a mapping run are held upright, whatever the world frame's convention."""
+    ups = [-r.cam_from_world.R[1] for r in database if r.cam_from_world is not None]
+    if not ups:
+        return np.array([0.0, 0.0, 1.0])
+    m = np.mean(ups, axis=0)
+    return m / np.linalg.norm(m) if np.linalg.norm(m) > 1e-9 else np.array([0.0, 0.0, 1.0])
+
+
+def hull_area(points: np.ndarray) -> float:
+    """Area in px^2 of the convex hull of 2D points (0 for fewer than 3)."""
+    import cv2
+
+    if len(points) < 3:
+        return 0.0
+    return float(cv2.contourArea(cv2.convexHull(np.asarray(points, np.float32))))

@@ -1,0 +1,51 @@
+"""A localization run's results on disk: RESULTS/poses.txt (the benchmark's submission format),
+results.json (per-query diagnostics), and the benchmark's own submission file on request."""
+from __future__ import annotations
+
+import json
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+from .dataset import write_poses, write_submission
+from .types import Pose
+
+
+@dataclass
+class QueryResult:
+    name: str
+    condition: str | None
+    localized: bool = False
+    reason: str = ""
+    cam_from_world: Pose | None = None
+    num_matches: int = 0
+    num_inliers: int = 0
+    retrieved: list[dict] = field(default_factory=list)
+    timings: dict[str, float] = field(default_factory=dict)
+    inliers_by_kind: dict[str, int] = field(default_factory=dict)
+    inlier_hull_area: float = 0.0   # px^2: how much of the query image the inliers cover
+
+    def to_json(self) -> dict[str, Any]:
+        pose = None if self.cam_from_world is None else [*self.cam_from_world.qvec.tolist(), *self.cam_from_world.tvec.tolist()]
+        return {"name": self.name, "condition": self.condition, "localized": self.localized, "reason": self.reason,
+                "cam_from_world": pose, "num_matches": self.num_matches, "num_inliers": self.num_inliers,
+                "inliers_by_kind": self.inliers_by_kind, "inlier_hull_area": round(self.inlier_hull_area, 1),
+                "retrieved": self.retrieved, "timings": {k: round(v, 4) for k, v in self.timings.items()}}
+
+
+def write_results(out_dir, results: list[QueryResult], meta: dict, submission: str | None = None) -> None:
+    """RESULTS/poses.txt (visuallocalization.net format with the dataset's names, localized queries only),
+    results.json, and with `submission` (aachen | robotcar | cmu) submission_<benchmark>.txt, named as
+    that benchmark's submission page expects."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    poses = {r.name: r.cam_from_world for r in results if r.localized}
+    write_poses(out / "poses.txt", poses)
+    doc = {**meta, "num_queries": len(results), "num_localized": sum(r.localized for r in results),
+           "queries": [r.to_json() for r in results]}
+    tmp = out / "results.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, out / "results.json")
+    if submission:   # last: a name clash (raised) leaves poses.txt and results.json written
+        write_submission(out / f"submission_{submission}.txt", poses, submission)
