@@ -16,6 +16,7 @@ import torch
 import semloc
 from semloc.core import evaluation, pipeline
 from semloc.core.dataset import Dataset
+from semloc.core.results import run_provenance
 from semloc.core.synth.world import write_world
 
 
@@ -51,10 +52,12 @@ def main() -> None:
         kinds = feats.strip("[]").split(",")
         ov = [w for w in weights if w.split(".")[1] in kinds]
         cfg = semloc.compose("localize", [*base, f"features={feats}", *ov])
-        res = pipeline.Localizer(cfg, semloc.api.components(cfg)).run({"run": True})["run"]
-        ev = evaluation.evaluate({r.name: r.cam_from_world for r in res if r.localized}, gt, conds)
-        cells = [" / ".join(f"{100 * x:4.0f}" for x in ev["conditions"][c]["recall"]["benchmark"]) for c in order]
-        print(f"{name:<28} " + " ".join(f"{c:>17}" for c in cells))
+        loc = pipeline.Localizer(cfg, semloc.api.components(cfg))
+        res = loc.run({"run": True})["run"]
+        ev = evaluation.evaluate({r.name: r.cam_from_world for r in res if r.localized}, gt, conds, ds.benchmark)
+        cells = [" / ".join(f"{100 * x:4.0f}" for x in ev["conditions"][c]["official"]) for c in order]
+        flags = run_provenance(res, loc.provenance(True))["flags"]
+        print(f"{name:<28} " + " ".join(f"{c:>17}" for c in cells) + (f"  [{', '.join(flags)}]" if flags else ""))
 
 
 if __name__ == "__main__":

@@ -75,9 +75,11 @@ def localization(world: str, out: str) -> None:
         comps = semloc.api.components(cfg)
         pipeline.build_map(cfg, comps)
         variants = {"semantic": True, "no_semantic": False} if seg == "synth" else {"semantic": True}
-        for variant, res in pipeline.Localizer(cfg, comps).run(variants).items():
+        loc = pipeline.Localizer(cfg, comps)
+        for variant, res in loc.run(variants).items():
             key = "no semantics" if variant == "no_semantic" else ("oracle labels" if seg == "label_files" else "shipped model")
-            pipeline.write_results(root / key.replace(" ", "_"), res, {"segmentation": seg, "semantic": variant == "semantic"})
+            pipeline.write_results(root / key.replace(" ", "_"), res, {"segmentation": seg, "semantic": variant == "semantic",
+                                                                        "provenance": loc.provenance(variant == "semantic")})
             table[key] = evaluate_results(world, root / key.replace(" ", "_"))
     conds = list(next(iter(table.values()))["conditions"])
     print(f"recall (%) at (0.25 m, 2 deg) / (0.5 m, 5 deg) / (5 m, 10 deg), default pipeline, {world}")

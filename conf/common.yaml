@@ -19,13 +19,22 @@ num_threads: null         # torch threads; null = torch's default
 
 localize:
   top_k: 20                       # retrieved database images per query (paper: 20 day)
-  top_k_by_condition: {night: 30} # per-condition k where conditions.txt names the query's condition
+  top_k_by_condition: {night: 30} # per-condition k (conditions.txt): exact name, else the longest key that is a
+                                  # prefix up to - or _ (night-rain takes night's k), else top_k
   min_matches: 12                 # 2D-3D matches a retrieved image needs for its temporary pose
   min_temp_inliers: 10            # a temporary pose with fewer inliers is not scored (score 0)
   depth_tolerance: 0.1            # neighbours within this relative inverse depth are interpolated (else left out)
   distance_margin: 0.0            # widen eq. (1): d_min (1 - m) < |C_Q - X| < d_max (1 + m)
   cone_margin_deg: 0.0            # widen eq. (2) by this many degrees
+  visibility: paper               # eq. (2)'s cone: paper (bisector of the extreme lines of sight, half-angle = their
+                                  # angle) | mean_cone (mean direction, largest deviation, map.min_cone_deg floor)
+  projected_points: all           # semantic score projects: all visible map points (paper) | retrieved_image (its points)
+  drop_dynamic_matches: true      # no 2D-3D match on a dynamic class of the database segmentation (paper: none in the map)
   max_queries: null               # localize only the first N queries (quick looks)
   cache_images: 64                # database images (features, depth, visibility) kept in memory
   query_cache: null               # DIR: keep query features there, by feature config (`compare` sets it)
   clustering: none                # covisibility: one pose per covisibility cluster of the retrieved images, most inliers wins (hloc)
+  accept:                         # a pose is `accepted` (results.json; evaluate reports how often that is right) when
+    min_inliers: 12               #   it has at least this many final inliers,  (calibrated on the default world,
+    min_hull_fraction: 0.08       #   their convex hull covers at least this share of the image,   seed 1: docs/paper.md)
+    min_image_score: 1            #   and (semantic runs) the image giving most of them has this semantic score

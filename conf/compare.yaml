@@ -4,5 +4,5 @@ defaults:
   - common
   - _self_
 pipelines: [default]
-threshold_sets: [benchmark]      # add aachen_night for Aachen's night thresholds
+threshold_sets: [official]       # official: each condition at its benchmark's set (Aachen night: aachen_night); or benchmark, aachen_night
 out: ???

@@ -6,7 +6,7 @@ from dataclasses import dataclass
 from omegaconf import DictConfig, OmegaConf
 
 from .interfaces import FeatureExtractor, MapBuilder, Matcher, PoseSolver, Retriever, Segmenter, SemanticScorer
-from .mapdir import config_hash
+from .mapdir import POINTS_VERSION, config_hash
 
 
 @dataclass
@@ -31,6 +31,7 @@ def part_hashes(cfg: DictConfig) -> dict[str, str]:
     out = {f"features/{label}": h for label, h in feats.items()}
     out["retrieval"] = config_hash(cfg.retrieval)
     out["semantics"] = sem
-    out["map"] = config_hash({"map": OmegaConf.to_container(cfg.map, resolve=True), "semantics": sem})
+    out["map"] = config_hash({"map": OmegaConf.to_container(cfg.map, resolve=True), "semantics": sem,
+                              "points_version": POINTS_VERSION})
     return out
 

@@ -7,6 +7,8 @@
     DATASET/conditions.txt                    optional: name condition
     DATASET/depth/<name>.npy                  optional: float32 (H, W) z-depth in metres, 0 = unknown
     DATASET/semantics/<name>.png              optional: uint8 Cityscapes train ids, 255 = void
+    DATASET/benchmark.txt                     optional: the benchmark it was imported from (aachen | robotcar | cmu),
+                                              which picks the evaluation's thresholds per condition
 
 Ground truth of queries is only reachable through `query_ground_truth()`, which evaluation and named
 oracle plugins call; the localizer never does.
@@ -31,6 +33,7 @@ logger = logging.getLogger(__name__)
 QUERIES = "queries_with_intrinsics.txt"
 GROUND_TRUTH = "queries_gt.txt"
 CONDITIONS = "conditions.txt"
+BENCHMARK = "benchmark.txt"
 
 
 def _rows(path: Path) -> Iterable[tuple[int, list[str]]]:
@@ -112,6 +115,15 @@ def write_submission(path: Path, poses: Mapping[str, Pose], benchmark: str) -> N
 
 def write_conditions(path: Path, conditions: Mapping[str, str]) -> None:
     _atomic_text(path, (f"{n} {c}" for n, c in conditions.items()))
+
+
+def condition_matches(condition: str, key: str) -> bool:
+    """`condition` is `key` or one of its kinds (`night-rain`, `night_snow` are `night`s)."""
+    return condition == key or condition.startswith((f"{key}-", f"{key}_"))
+
+
+def write_benchmark(root: Path, benchmark: str) -> None:
+    _atomic_text(Path(root) / BENCHMARK, [benchmark])
 
 
 def per_image_path(root: Path, folder: str, name: str, suffix: str) -> Path:
@@ -220,6 +232,12 @@ class Dataset:
         if lab is None or lab.ndim != 2:
             raise DatasetError(f"{path}: not a single-channel label PNG")
         return lab
+
+    @property
+    def benchmark(self) -> str | None:
+        """The benchmark the dataset was imported from (DATASET/benchmark.txt), None for any other."""
+        path = self.root / BENCHMARK
+        return path.read_text().strip() or None if path.exists() else None
 
     def query_ground_truth(self) -> dict[str, Pose]:
         """Ground-truth poses of the queries (for evaluation and oracle plugins only)."""

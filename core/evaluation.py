@@ -1,11 +1,17 @@
 """Evaluation as in the Long-Term Visual Localization benchmark: recall at (position, rotation) thresholds
-per condition, plus median errors. Queries without a pose count as failures."""
+per condition, plus median errors. Queries without a pose count as failures.
+
+Each condition is reported at every threshold set and at the benchmark's own (`official_set`): Aachen
+Day-Night's night queries at (0.5 m, 2 deg) / (1 m, 5 deg) / (5 m, 10 deg), everything else at
+(0.25 m, 2 deg) / (0.5 m, 5 deg) / (5 m, 10 deg). Which benchmark a dataset is comes from
+DATASET/benchmark.txt, written by the importers."""
 from __future__ import annotations
 
 from dataclasses import dataclass
 
 import numpy as np
 
+from .dataset import condition_matches
 from .types import Pose
 
 #: Threshold sets (metres, degrees). Aachen day and RobotCar/CMU use the benchmark's standard set.
@@ -40,9 +46,18 @@ def recall(errors: list[QueryError], thresholds: tuple[tuple[float, float], ...]
     return [float(np.mean([e.position <= t and e.rotation <= r for e in errors])) for t, r in thresholds]
 
 
-def evaluate(estimates: dict[str, Pose], ground_truth: dict[str, Pose], conditions: dict[str, str]) -> dict:
-    """{condition: {num_queries, localized, recall: {set: [r1, r2, r3]}, median_position, median_rotation}};
-    condition `all` pools every query."""
+def official_set(condition: str, benchmark: str | None) -> str:
+    """The threshold set the benchmark scores `condition` with: Aachen's night (night, night-*, night_*)
+    at aachen_night, everything else at the standard set. `all` of Aachen mixes both: standard."""
+    if benchmark == "aachen" and condition_matches(condition, "night"):
+        return "aachen_night"
+    return "benchmark"
+
+
+def evaluate(estimates: dict[str, Pose], ground_truth: dict[str, Pose], conditions: dict[str, str],
+             benchmark: str | None = None) -> dict:
+    """{condition: {num_queries, localized, recall: {set: [r1, r2, r3]}, thresholds (the official set's
+    name), official (its recall), median_position, median_rotation}}; condition `all` pools every query."""
     errors = pose_errors(estimates, ground_truth, conditions)
     groups: dict[str, list[QueryError]] = {"all": list(errors)}
     for e in errors:
@@ -56,22 +71,64 @@ def evaluate(estimates: dict[str, Pose], ground_truth: dict[str, Pose], conditio
             "num_queries": len(errs),
             "localized": int(np.isfinite(pos).sum()),
             "recall": {name: recall(errs, th) for name, th in THRESHOLDS.items()},
+            "thresholds": official_set(cond, benchmark),
             "median_position": float(np.median(pos)) if len(pos) else float("nan"),
             "median_rotation": float(np.median(rot)) if len(rot) else float("nan"),
         }
-    return {"thresholds": {k: [list(t) for t in v] for k, v in THRESHOLDS.items()}, "conditions": table,
-            "errors": {e.name: [e.position, e.rotation] for e in errors}}
+    for v in table.values():
+        v["official"] = v["recall"][v["thresholds"]]
+    return {"benchmark": benchmark, "thresholds": {k: [list(t) for t in v] for k, v in THRESHOLDS.items()},
+            "conditions": table, "errors": {e.name: [e.position, e.rotation] for e in errors}}
 
 
-def format_table(result: dict, threshold_set: str = "benchmark", title: str = "") -> str:
-    """Recall table (percent) per condition, in the benchmark's style."""
-    th = THRESHOLDS[threshold_set]
-    head = " / ".join(f"{t:g}m,{r:g}°" for t, r in th)
+def format_table(result: dict, threshold_set: str | None = None, title: str = "") -> str:
+    """Recall table (percent) per condition, in the benchmark's style: each condition at `threshold_set`,
+    or (None) at the set its benchmark scores it with, named in the row."""
     rows = [title] if title else []
-    rows.append(f"{'condition':<10} {'queries':>7}  {head:<28} {'med. pos':>9} {'med. rot':>9}")
+    rows.append(f"{'condition':<10} {'queries':>7}  {'recall %':<21} {'thresholds':<24} {'med. pos':>9} {'med. rot':>9}")
     for cond, v in result["conditions"].items():
-        rec = " / ".join(f"{100 * x:5.1f}" for x in v["recall"][threshold_set])
-        rows.append(f"{cond:<10} {v['num_queries']:>7}  {rec:<28} {v['median_position']:>8.3f}m {v['median_rotation']:>8.2f}°")
+        name = threshold_set or v.get("thresholds", "benchmark")
+        rec = " / ".join(f"{100 * x:5.1f}" for x in v["recall"][name])
+        head = " / ".join(f"{t:g}m,{r:g}°" for t, r in THRESHOLDS[name])
+        rows.append(f"{cond:<10} {v['num_queries']:>7}  {rec:<21} {head:<24} {v['median_position']:>8.3f}m "
+                    f"{v['median_rotation']:>8.2f}°")
+    return "\n".join(rows)
+
+
+def acceptance(accepted: dict[str, bool], estimates: dict[str, Pose], ground_truth: dict[str, Pose],
+               conditions: dict[str, str], benchmark: str | None = None) -> dict:
+    """How well the run's acceptance flag predicts a right pose (within the finest threshold of the
+    condition's official set), per condition: precision = right among accepted, rejected_wrong = wrong
+    among rejected (a query without a pose counts as rejected and wrong), recall = accepted among right."""
+    groups: dict[str, list[tuple[bool, bool]]] = {}
+    for name, gt in ground_truth.items():
+        cond = conditions.get(name, "all")
+        t, r = THRESHOLDS[official_set(cond, benchmark)][0]
+        est = estimates.get(name)
+        right = est is not None and (lambda e: e[0] <= t and e[1] <= r)(est.errors_to(gt))
+        for key in ("all", cond) if cond != "all" else ("all",):
+            groups.setdefault(key, []).append((bool(accepted.get(name, False)), right))
+    out = {}
+    for cond, pairs in groups.items():
+        acc = [right for a, right in pairs if a]
+        rej = [right for a, right in pairs if not a]
+        rights = [a for a, right in pairs if right]
+        out[cond] = {"queries": len(pairs), "accepted": len(acc), "right": len(rights),
+                     "precision": float(np.mean(acc)) if acc else float("nan"),
+                     "rejected_wrong": float(1 - np.mean(rej)) if rej else float("nan"),
+                     "recall": float(np.mean(rights)) if rights else float("nan")}
+    return out
+
+
+def format_acceptance(acc: dict) -> str:
+    """The acceptance flag against the benchmark's finest threshold, per condition (percent)."""
+    rows = ["acceptance flag vs. the finest threshold: precision = right among accepted, "
+            "rejected wrong = wrong among rejected, recall = accepted among right",
+            f"{'condition':<10} {'queries':>7} {'accepted':>8} {'precision':>9} {'rej. wrong':>10} {'recall':>7}"]
+    pct = lambda x: "    -" if x != x else f"{100 * x:5.1f}"  # noqa: E731  (nan: no such query)
+    for cond, v in acc.items():
+        rows.append(f"{cond:<10} {v['queries']:>7} {v['accepted']:>8} {pct(v['precision']):>9} "
+                    f"{pct(v['rejected_wrong']):>10} {pct(v['recall']):>7}")
     return "\n".join(rows)
 
 

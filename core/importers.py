@@ -97,9 +97,11 @@ def _link(src: Path, dst: Path) -> None:
 
 
 def write_layout(out: Path, database: list[tuple[str, Path, Camera, Pose]], queries: list[tuple[str, Path, Camera, Pose | None]],
-                 conditions: dict[str, str] | None = None, model: colmap_model.ColmapModel | None = None) -> Path:
+                 conditions: dict[str, str] | None = None, model: colmap_model.ColmapModel | None = None,
+                 benchmark: str | None = None) -> Path:
     """The benchmark layout from (name, image file, camera, pose) lists; query poses (when given) become
-    the ground truth. An existing sparse model (with points) may replace the pose-only one."""
+    the ground truth. An existing sparse model (with points) may replace the pose-only one. `benchmark`
+    (aachen, robotcar, cmu) goes to DATASET/benchmark.txt: evaluation scores its conditions as it does."""
     out = Path(out)
     names = [n for n, *_ in database] + [n for n, *_ in queries]
     if len(set(names)) != len(names):
@@ -119,6 +121,8 @@ def write_layout(out: Path, database: list[tuple[str, Path, Camera, Pose]], quer
         dataset.write_poses(out / dataset.GROUND_TRUTH, gt)
     if conditions:
         dataset.write_conditions(out / dataset.CONDITIONS, conditions)
+    if benchmark:
+        dataset.write_benchmark(out, benchmark)
     return out
 
 
@@ -266,7 +270,7 @@ def import_aachen(root: str | Path, out: str | Path, version: str = "auto", nvm_
     db = [(im.name, images / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
     qs = [(q.name, images / q.name, q.camera, None) for q in queries]
     logger.info("Aachen v%s: %d database images, %d points, %d queries", version, len(db), len(model.xyz), len(qs))
-    return write_layout(Path(out), db, qs, conditions, model=model)
+    return write_layout(Path(out), db, qs, conditions, model=model, benchmark="aachen")
 
 
 ROBOTCAR_CAMERAS = ("left", "right", "rear")
@@ -323,7 +327,7 @@ def import_robotcar(root: str | Path, out: str | Path) -> Path:
     db = [(im.name, images / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
     logger.info("RobotCar Seasons: %d database images, %d points, %d queries in %d conditions",
                 len(db), len(model.xyz), len(qs), len(set(conditions.values())))
-    return write_layout(Path(out), db, qs, conditions, model=model)
+    return write_layout(Path(out), db, qs, conditions, model=model, benchmark="robotcar")
 
 
 CMU_IMAGE = re.compile(r"img_(\d+)_(c\d+)_(\d+)us\.jpg$")
@@ -379,4 +383,4 @@ def import_cmu(root: str | Path, slice_n: int, out: str | Path) -> Path:
     conditions = {n: cmu_region(slice_n) for n, *_ in qs}
     logger.info("Extended CMU Seasons slice %d: %d database images, %d queries (%d with ground truth)",
                 slice_n, len(db), len(qs), sum(p is not None for *_, p in qs))
-    return write_layout(Path(out), db, qs, conditions)
+    return write_layout(Path(out), db, qs, conditions, benchmark="cmu")

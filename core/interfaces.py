@@ -169,6 +169,7 @@ class ScoringInput:
     up: np.ndarray                   # (3,) the map's up direction (unit), from its database cameras
     distance_margin: float = 0.0     # eq. (1)-(2) margins (localize.distance_margin, cone_margin_deg)
     cone_margin: float = 0.0         # radians
+    visibility: str = "paper"        # the cone of eq. (2): paper | mean_cone (localize.visibility)
 
 
 class SemanticScorer(Component):

@@ -15,6 +15,7 @@ query's diagnostics on the way.
 from __future__ import annotations
 
 import collections
+import contextlib
 import logging
 import time
 from pathlib import Path
@@ -25,12 +26,13 @@ from tqdm import tqdm
 
 from . import lift
 from .components import Components, part_hashes
-from .dataset import Dataset
+from .dataset import Dataset, condition_matches
 from .errors import SemlocError
 from .interfaces import RetrievedImage, ScoringInput
+from .labels import DEFAULT_DYNAMIC, ids_of
 from .mapdir import MapDir, h5_key, read_points_ply
 from .results import QueryResult
-from .semantic import semantic_score
+from .semantic import VISIBILITY, semantic_score
 from .types import Camera, Correspondences2D3D, ImageRecord, Pose, PoseEstimate
 
 logger = logging.getLogger(__name__)
@@ -76,6 +78,13 @@ class Localizer:
         self.up = map_up(self.ds.database)
         self._feature_digests = part_hashes(cfg)
         self._cache: collections.OrderedDict[str, tuple] = collections.OrderedDict()
+        if self.lc.get("visibility", "paper") not in VISIBILITY:
+            raise SemlocError(f"localize.visibility must be one of {VISIBILITY}, got {self.lc.visibility!r}")
+        if self.lc.get("projected_points", "all") not in PROJECTED_POINTS:
+            raise SemlocError(f"localize.projected_points must be one of {PROJECTED_POINTS}, got {self.lc.projected_points!r}")
+        #: database pixels of these classes give no 2D-3D match (the paper removes them from the map)
+        self.dynamic = ids_of(list(cfg.map.get("dynamic_classes", DEFAULT_DYNAMIC))) \
+            if self.lc.get("drop_dynamic_matches", True) else np.zeros(0, np.uint8)
 
     # -- the run --------------------------------------------------------------------------------------
     def run(self, variants: dict[str, bool]) -> dict[str, list[QueryResult]]:
@@ -84,19 +93,29 @@ class Localizer:
         queries = list(self.ds.queries)
         if self.lc.get("max_queries"):
             queries = queries[: int(self.lc.max_queries)]
-        with self.md.h5("features.h5") as ff, self.md.h5("depth.h5") as fd, self.md.h5("visibility.h5") as fv:
-            self._stores = (ff, fd, fv)
+        with self.stores():
             for q in tqdm(queries, desc="localize", unit="query"):
                 for name, res in self._localize_safe(q, variants).items():
                     results[name].append(res)
         return results
+
+    @contextlib.contextmanager
+    def stores(self):
+        """The map's per-image stores (features, depth, visibility, database labels), open for reading."""
+        with self.md.h5("features.h5") as ff, self.md.h5("depth.h5") as fd, self.md.h5("visibility.h5") as fv, \
+                self.md.h5("semantics.h5") as fs:
+            self._stores = (ff, fd, fv, fs)
+            try:
+                yield self
+            finally:
+                del self._stores
 
     def _localize_safe(self, q: ImageRecord, variants: dict[str, bool]) -> dict[str, QueryResult]:
         try:
             return self._localize(q, variants)
         except Exception as exc:  # a failing query is recorded, the run goes on
             logger.warning("query %s failed: %s: %s", q.name, type(exc).__name__, exc)
-            return {v: QueryResult(q.name, q.condition, reason=f"{type(exc).__name__}: {exc}") for v in variants}
+            return {v: QueryResult(q.name, q.condition, reason=f"{type(exc).__name__}: {exc}", error=True) for v in variants}
 
     def _localize(self, q: ImageRecord, variants: dict[str, bool]) -> dict[str, QueryResult]:
         """The paper's steps for one query, shared by the variants ({name: semantic?}) up to the final pose."""
@@ -107,7 +126,7 @@ class Localizer:
             image = self.ds.image(q.name, q.camera)
         with timer("features"):
             feats_q, cached_seconds = self._query_features(q.name, image)
-        timings["features"] += cached_seconds   # a cache hit still reports what the extraction cost
+        timings["features"] += cached_seconds   # a cache hit still reports what the extraction cost (and so does total)
         with timer("retrieval"):
             retrieved = self.retrieve(image, q.condition)
         need_semantic = any(variants.values())
@@ -117,10 +136,11 @@ class Localizer:
                 labels_q = self.c.segmentation.segment(image).labels
         parts, diag, images = [], [], []
         for db_name, sim in retrieved:
-            with timer("matching"):
-                corr = self.match_and_lift(feats_q, db_name)
-            entry = {"name": db_name, "similarity": round(float(sim), 5), "matches": len(corr),
+            entry = {"name": db_name, "similarity": round(float(sim), 5), "matches": 0, "dynamic_dropped": 0,
                      "temp_inliers": 0, "semantic_score": 0, "projected": 0}
+            with timer("matching"):
+                corr = self.match_and_lift(feats_q, db_name, entry)
+            entry["matches"] = len(corr)
             if need_semantic:
                 images.append(self.score_image(corr, q.camera, labels_q, db_name, entry, timer))
             diag.append(entry)
@@ -131,46 +151,68 @@ class Localizer:
             with timer("semantic_weights"):
                 weights = self.match_weights(corr, q.camera, labels_q, images)
         clusters = self._clusters([d["name"] for d in diag]) if self.lc.get("clustering", "none") == "covisibility" else None
-        shared = time.perf_counter() - t0
-        out = {}
-        for variant, semantic in variants.items():
-            res = QueryResult(q.name, q.condition, retrieved=diag, timings=dict(timings), num_matches=len(corr))
-            if len(corr) < 4:
-                res.reason = "no 2D-3D matches" if len(corr) == 0 else f"only {len(corr)} 2D-3D matches"
+        shared = time.perf_counter() - t0 + cached_seconds
+        return {variant: self._result(q, semantic, corr, weights if semantic else None, clusters, diag, timings, shared)
+                for variant, semantic in variants.items()}
+
+    def _result(self, q: ImageRecord, semantic: bool, corr: Correspondences2D3D, weights: np.ndarray | None,
+                clusters, diag: list[dict], timings: dict[str, float], shared: float) -> QueryResult:
+        """Step 5 for one variant, and its result: the final pose with its confidence and acceptance."""
+        # a variant without semantics is timed without the semantic stages it did not need
+        own = dict(timings) if semantic else {k: v for k, v in timings.items() if k not in SEMANTIC_STAGES}
+        res = QueryResult(q.name, q.condition, retrieved=diag, timings=own, num_matches=len(corr))
+        if len(corr) < 4:
+            res.reason = "no 2D-3D matches" if len(corr) == 0 else f"only {len(corr)} 2D-3D matches"
+        else:
+            t = time.perf_counter()
+            est, used, uniform = self.final_pose(corr, q.camera, weights, clusters)
+            res.timings["final_pose"] = time.perf_counter() - t
+            if uniform:
+                res.fallback = "uniform sampling: every semantic weight was zero"
+            if est is None:
+                res.reason = "no pose supported by enough inliers (or degenerate correspondences)"
             else:
-                t = time.perf_counter()
-                est, used = self.final_pose(corr, q.camera, weights if semantic else None, clusters)
-                res.timings["final_pose"] = time.perf_counter() - t
-                if est is None:
-                    res.reason = "no pose supported by enough inliers (or degenerate correspondences)"
-                else:
-                    res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
-                    res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (used.kind_ids == i))) for i, k in enumerate(used.kinds)}
-                    res.inlier_hull_area = hull_area(used.points2d[est.inlier_mask])
-            res.timings["total"] = shared + res.timings.get("final_pose", 0.0)
-            out[variant] = res
-        return out
+                res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
+                res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (used.kind_ids == i))) for i, k in enumerate(used.kinds)}
+                res.inlier_hull_area = hull_area(used.points2d[est.inlier_mask])
+                res.confidence = confidence(est, used, q.camera, diag if semantic else None)
+                res.accepted = accepted(res.confidence, self.lc.accept)
+        skipped = 0.0 if semantic else sum(v for k, v in timings.items() if k in SEMANTIC_STAGES)
+        res.timings["total"] = shared - skipped + res.timings.get("final_pose", 0.0)
+        return res
 
     # -- the paper's steps ----------------------------------------------------------------------------
     def top_k(self, condition: str | None) -> int:
-        by = self.lc.get("top_k_by_condition") or {}
-        return int(by.get(condition, self.lc.top_k)) if condition else int(self.lc.top_k)
+        return k_for_condition(condition, int(self.lc.top_k), self.lc.get("top_k_by_condition") or {})
 
     def retrieve(self, image, condition: str | None) -> list[tuple[str, float]]:
         """Step 1: the top-k database images [(name, similarity)], k by the query's condition."""
         return self.c.retrieval.query_image(image, self.top_k(condition))
 
-    def match_and_lift(self, feats_q: dict, db_name: str) -> Correspondences2D3D:
+    def match_and_lift(self, feats_q: dict, db_name: str, entry: dict | None = None) -> Correspondences2D3D:
         """Step 2: the query's 2D-3D matches through one database image: per feature kind, match, then
-        lift the database keypoints by that image's depth map (keypoints without a depth are dropped)."""
+        lift the database keypoints by that image's depth map. Keypoints without a depth are dropped, and
+        (localize.drop_dynamic_matches) those on a dynamic class of the database image's segmentation:
+        the paper's map holds no dynamic object. entry["dynamic_dropped"] counts the latter."""
         rec = self.db[db_name]
-        depth, db_feats, _ = self._db_data(db_name)
+        depth, db_feats, _, db_labels = self._db_data(db_name)
         p2s, p3s, kinds = [], [], []
         for label, fq in feats_q.items():
             fdb = db_feats[label]
             m = self.c.matchers[label].match(fq, fdb)
-            X, valid = lift.lift(fdb.keypoints[m.indices[:, 1]], depth, rec.camera, rec.cam_from_world,
-                                 float(self.lc.depth_tolerance))
+            kp = fdb.keypoints[m.indices[:, 1]]
+            X, valid = lift.lift(kp, depth, rec.camera, rec.cam_from_world, float(self.lc.depth_tolerance))
+            if len(self.dynamic) and len(kp):
+                if db_labels.shape != depth.shape:
+                    raise SemlocError(f"the map's label map of {db_name!r} is {db_labels.shape[::-1]}, its depth map "
+                                      f"{depth.shape[::-1]}: rebuild the map's semantics part")
+                h, w = db_labels.shape
+                col = np.clip(np.floor(kp[:, 0]).astype(np.int64), 0, w - 1)   # COLMAP: pixel j spans [j, j+1)
+                row = np.clip(np.floor(kp[:, 1]).astype(np.int64), 0, h - 1)
+                dyn = valid & np.isin(db_labels[row, col], self.dynamic)
+                valid &= ~dyn
+                if entry is not None:
+                    entry["dynamic_dropped"] += int(dyn.sum())
             p2s.append(fq.keypoints[m.indices[valid, 0]])
             p3s.append(X[valid])
             kinds.append(np.full(int(valid.sum()), list(feats_q).index(label)))
@@ -178,16 +220,17 @@ class Localizer:
         return Correspondences2D3D(p2, p3, np.ones(len(p2)), kid, np.zeros(len(p2)), tuple(feats_q), (db_name,))
 
     def temporary_pose(self, corr: Correspondences2D3D, camera: Camera) -> PoseEstimate | None:
-        """Step 3a: the temporary pose of one retrieved image's matches (None: too few matches, or a pose
-        with fewer than localize.min_temp_inliers inliers, too weak to judge its semantics)."""
+        """Step 3a: the temporary pose of one retrieved image's matches (None: fewer than
+        localize.min_matches matches, or no pose found)."""
         if len(corr) < int(self.lc.min_matches):
             return None
         return self.c.temp_solver.solve(corr.points2d, corr.points3d, camera)
 
     def score_image(self, corr: Correspondences2D3D, camera: Camera, labels_q: np.ndarray, db_name: str,
                     entry: dict, timer: _Timer) -> RetrievedImage:
-        """Steps 3a-3b for one retrieved image: its temporary pose and semantic score (0 without a
-        usable pose); the image's diagnostics go into `entry`."""
+        """Steps 3a-3b for one retrieved image: its temporary pose and semantic score (0 without a pose,
+        or with one of fewer than localize.min_temp_inliers inliers, too weak to judge its semantics);
+        the image's diagnostics go into `entry`."""
         visible = self._db_data(db_name)[2]
         temp, score = None, 0
         if len(corr) >= int(self.lc.min_matches):
@@ -207,28 +250,31 @@ class Localizer:
                               temp.num_inliers if temp is not None else 0, score)
 
     def image_score(self, pose: Pose, camera: Camera, labels_q: np.ndarray, visible: np.ndarray):
-        """Step 3b: label agreements of the map points visible from `pose`, projected into the query's
-        segmentation (core.semantic.semantic_score)."""
-        return semantic_score(self.points.subset(visible), pose, camera, labels_q, float(self.lc.distance_margin),
-                              np.radians(float(self.lc.cone_margin_deg)))
+        """Step 3b: label agreements of the map points visible from `pose` (eq. 1-2 with
+        localize.visibility), projected into the query's segmentation (core.semantic.semantic_score).
+        localize.projected_points: `all` map points (the paper) or only those the retrieved image sees."""
+        points = self.points if self.lc.get("projected_points", "all") == "all" else self.points.subset(visible)
+        return semantic_score(points, pose, camera, labels_q, float(self.lc.distance_margin),
+                              np.radians(float(self.lc.cone_margin_deg)), str(self.lc.get("visibility", "paper")))
 
     def match_weights(self, corr: Correspondences2D3D, camera: Camera, labels_q: np.ndarray,
                       images: list[RetrievedImage]) -> np.ndarray:
         """Step 4: one non-negative weight per match from the scorer (the paper: its image's score)."""
         w = np.asarray(self.c.scorer.score(ScoringInput(
             corr, camera, labels_q, self.points, images, self.up, float(self.lc.distance_margin),
-            np.radians(float(self.lc.cone_margin_deg)))), np.float64)
+            np.radians(float(self.lc.cone_margin_deg)), str(self.lc.get("visibility", "paper")))), np.float64)
         if w.shape != (len(corr),) or not np.all(np.isfinite(w)) or (w < 0).any():
             raise SemlocError(f"scorer {type(self.c.scorer).__name__} returned weights of shape {w.shape}; "
                               f"expected {len(corr)} finite non-negative values, one per match")
         return w
 
     def final_pose(self, corr: Correspondences2D3D, camera: Camera, weights: np.ndarray | None,
-                   clusters: list[list[int]] | None) -> tuple[PoseEstimate | None, Correspondences2D3D]:
+                   clusters: list[list[int]] | None) -> tuple[PoseEstimate | None, Correspondences2D3D, bool]:
         """Step 5: weighted RANSAC PnP on all matches (weights normalized to sampling probabilities;
-        None or all zero: uniform), or once per covisibility cluster keeping the most inliers.
-        Returns the estimate and the matches it was computed on."""
-        est, used = None, corr
+        None: uniform), or once per covisibility cluster keeping the most inliers. Returns the estimate,
+        the matches it was computed on, and whether the winner's weights were given but all zero (then its
+        sampling was uniform: the fallback every output reports)."""
+        est, used, uniform = None, corr, False
         for members in clusters or [None]:
             sub = corr if members is None else corr.subset(np.isin(corr.db_ids, members))
             if len(sub) < 4:
@@ -237,22 +283,31 @@ class Localizer:
             if weights is not None:
                 w = weights if members is None else weights[np.isin(corr.db_ids, members)]
                 w = w / w.sum() if w.sum() > 0 else None
+            fell_back = weights is not None and w is None
             e = self.c.solver.solve(sub.points2d, sub.points3d, camera, w)
             if e is not None and (est is None or e.num_inliers > est.num_inliers):
-                est, used = e, sub
-        return est, used
+                est, used, uniform = e, sub, fell_back
+            elif est is None and members is None:
+                uniform = fell_back          # one run without a pose: its sampling was still uniform
+        return est, used, uniform
+
+    def provenance(self, semantic: bool) -> dict:
+        """The static provenance block of this run (core.provenance)."""
+        from . import provenance
+
+        return provenance.of_components(self.cfg, self.c, self.ds, semantic)
 
     # -- data of the map and the queries --------------------------------------------------------------
-    def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray]:
-        """(depth, {kind: features}, visible point indices) of a database image, LRU-cached: retrieved
-        images repeat across queries of the same place."""
+    def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray, np.ndarray]:
+        """(depth, {kind: features}, visible point indices, label map) of a database image, LRU-cached:
+        retrieved images repeat across queries of the same place."""
         if name in self._cache:
             self._cache.move_to_end(name)
             return self._cache[name]
-        ff, fd, fv = self._stores
+        ff, fd, fv, fs = self._stores
         item = (self.md.get_array(fd, "", name).astype(np.float32),
                 {label: self.md.get_features(ff, label, name) for label in self.c.features},
-                self.md.get_array(fv, "", name))
+                self.md.get_array(fv, "", name), self.md.get_array(fs, "", name))
         self._cache[name] = item
         if len(self._cache) > int(self.lc.get("cache_images", 64)):
             self._cache.popitem(last=False)
@@ -304,6 +359,44 @@ class Localizer:
         for i in range(len(names)):
             groups.setdefault(find(i), []).append(i)
         return sorted(groups.values(), key=min)
+
+
+PROJECTED_POINTS = ("all", "retrieved_image")
+#: stages only the semantic variant needs; a variant without semantics is timed without them
+SEMANTIC_STAGES = ("segmentation", "temporary_poses", "semantic_scoring", "semantic_weights")
+
+
+def confidence(est: PoseEstimate, used: Correspondences2D3D, camera: Camera, diag: list[dict] | None) -> dict[str, float]:
+    """What the run knows of a pose: its final inliers, their share of the matches, the share of the
+    query image their convex hull covers, and (semantic runs) the semantic score of the retrieved image
+    that gave the most inliers."""
+    inl = est.inlier_mask
+    out = {"inliers": int(inl.sum()), "inlier_ratio": round(float(inl.mean()), 4) if len(inl) else 0.0,
+           "hull_fraction": round(hull_area(used.points2d[inl]) / float(camera.width * camera.height), 4)}
+    if diag is not None and inl.any():
+        best = used.db_names[int(np.bincount(used.db_ids[inl]).argmax())]
+        out["image_score"] = int(next(d["semantic_score"] for d in diag if d["name"] == best))
+    return out
+
+
+def accepted(conf: dict[str, float], rule) -> bool:
+    """The acceptance rule (localize.accept): at least min_inliers final inliers spread over at least
+    min_hull_fraction of the image and, in a semantic run, a semantic score of at least min_image_score
+    for the retrieved image that gave most of them (a pose from images whose temporary poses all failed
+    the semantic check is not trusted). The share of inliers among the matches is reported, not used:
+    pooled over 20-30 retrieved images it is small for right poses too."""
+    return (conf.get("inliers", 0) >= int(rule["min_inliers"]) and conf.get("hull_fraction", 0.0) >= float(rule["min_hull_fraction"])
+            and conf.get("image_score", rule["min_image_score"]) >= int(rule["min_image_score"]))
+
+
+def k_for_condition(condition: str | None, default: int, by_condition) -> int:
+    """Retrieved images for a query of `condition` (localize.top_k_by_condition): the entry named exactly
+    as the condition, else the longest entry that is a prefix of it up to a `-` or `_` (RobotCar's
+    `night-rain` takes `night`'s k), else `default`."""
+    if not condition:
+        return default
+    keys = [k for k in by_condition if condition_matches(condition, k)]
+    return int(by_condition[max(keys, key=lambda k: (k == condition, len(k)))]) if keys else default
 
 
 def map_up(database) -> np.ndarray:

@@ -5,7 +5,7 @@
     MAP/retrieval/<label>.npz     global descriptors of the database (+ the retriever's fitted state)
     MAP/semantics.h5              /<image name> uint8 label map of each database image (segmenter output)
     MAP/depth.h5                  /<image name> z-depth (float16 or float32, 0 = unknown)
-    MAP/points.ply                fused semantic points: x y z label d_min d_max vx vy vz theta n_obs
+    MAP/points.ply                fused semantic points: x y z label d_min d_max vx vy vz theta n_obs bx by bz spread
     MAP/visibility.h5             /<image name> int32 indices of the points each database image sees
 
 A part is rebuilt only when its config hash changed; per-image parts resume where they stopped
@@ -32,7 +32,10 @@ FORMAT_VERSION = 1
 POINT_FIELDS = [
     ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("label", "u1"), ("d_min", "<f4"), ("d_max", "<f4"),
     ("vx", "<f4"), ("vy", "<f4"), ("vz", "<f4"), ("theta", "<f4"), ("n_obs", "<u2"),
+    ("bx", "<f4"), ("by", "<f4"), ("bz", "<f4"), ("spread", "<f4"),
 ]
+#: Version of the point file's fields; part of the map part's hash, so a map with older points is rebuilt.
+POINTS_VERSION = 2
 POINT_DTYPE = np.dtype(POINT_FIELDS)
 
 
@@ -47,9 +50,11 @@ def config_hash(node: Any) -> str:
 
 @dataclass
 class SemanticPoints:
-    """The fused map: xyz (N, 3) float64, labels (N,) uint8, visibility statistics of eq. (1)-(2):
-    d_min, d_max (N,) distances to the database cameras that see the point, view (N, 3) unit mean viewing
-    direction v_m (camera -> point), theta (N,) cone half-angle in radians, n_obs (N,) observation count."""
+    """The fused map: xyz (N, 3) float64, labels (N,) uint8, visibility statistics of eq. (1)-(2)
+    (core.semantic): d_min, d_max (N,) distances to the database cameras that see the point; the mean
+    cone: view (N, 3) unit mean viewing direction (camera -> point), theta (N,) its half-angle in radians;
+    n_obs (N,) observation count; the paper's cone: bisector (N, 3) v_m of the two extreme lines of sight,
+    spread (N,) the angle between them in radians (its half-angle in eq. 2)."""
 
     xyz: np.ndarray
     labels: np.ndarray
@@ -58,13 +63,15 @@ class SemanticPoints:
     view: np.ndarray
     theta: np.ndarray
     n_obs: np.ndarray
+    bisector: np.ndarray
+    spread: np.ndarray
 
     def __len__(self) -> int:
         return len(self.xyz)
 
     def subset(self, idx: np.ndarray) -> "SemanticPoints":
         return SemanticPoints(self.xyz[idx], self.labels[idx], self.d_min[idx], self.d_max[idx], self.view[idx],
-                              self.theta[idx], self.n_obs[idx])
+                              self.theta[idx], self.n_obs[idx], self.bisector[idx], self.spread[idx])
 
 
 def write_points_ply(path: Path, pts: SemanticPoints) -> None:
@@ -74,6 +81,8 @@ def write_points_ply(path: Path, pts: SemanticPoints) -> None:
     arr["label"], arr["d_min"], arr["d_max"] = pts.labels, pts.d_min, pts.d_max
     arr["vx"], arr["vy"], arr["vz"] = pts.view.T
     arr["theta"], arr["n_obs"] = pts.theta, pts.n_obs
+    arr["bx"], arr["by"], arr["bz"] = pts.bisector.T
+    arr["spread"] = pts.spread
     types = {"<f4": "float", "u1": "uchar", "<u2": "ushort"}
     header = ["ply", "format binary_little_endian 1.0", "comment semloc semantic points v%d" % FORMAT_VERSION,
               f"element vertex {len(arr)}"]
@@ -94,6 +103,7 @@ def read_points_ply(path: Path) -> SemanticPoints:
         np.stack([arr["x"], arr["y"], arr["z"]], 1).astype(np.float64), arr["label"].copy(), arr["d_min"].astype(np.float64),
         arr["d_max"].astype(np.float64), np.stack([arr["vx"], arr["vy"], arr["vz"]], 1).astype(np.float64),
         arr["theta"].astype(np.float64), arr["n_obs"].astype(np.int64),
+        np.stack([arr["bx"], arr["by"], arr["bz"]], 1).astype(np.float64), arr["spread"].astype(np.float64),
     )
 
 

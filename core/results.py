@@ -8,6 +8,7 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
+from . import provenance
 from .dataset import write_poses, write_submission
 from .types import Pose
 
@@ -25,27 +26,47 @@ class QueryResult:
     timings: dict[str, float] = field(default_factory=dict)
     inliers_by_kind: dict[str, int] = field(default_factory=dict)
     inlier_hull_area: float = 0.0   # px^2: how much of the query image the inliers cover
+    error: bool = False             # the query raised (reason says what); it counts as not localized
+    fallback: str = ""              # a fallback the query took (uniform sampling: every semantic weight zero)
+    confidence: dict[str, float] = field(default_factory=dict)   # what the run knows of the pose (localizer.confidence)
+    accepted: bool = False          # the pose passes localize.accept (a benchmark still counts every pose)
 
     def to_json(self) -> dict[str, Any]:
         pose = None if self.cam_from_world is None else [*self.cam_from_world.qvec.tolist(), *self.cam_from_world.tvec.tolist()]
         return {"name": self.name, "condition": self.condition, "localized": self.localized, "reason": self.reason,
+                "error": self.error, "fallback": self.fallback, "accepted": self.accepted, "confidence": self.confidence,
                 "cam_from_world": pose, "num_matches": self.num_matches, "num_inliers": self.num_inliers,
                 "inliers_by_kind": self.inliers_by_kind, "inlier_hull_area": round(self.inlier_hull_area, 1),
                 "retrieved": self.retrieved, "timings": {k: round(v, 4) for k, v in self.timings.items()}}
 
 
-def write_results(out_dir, results: list[QueryResult], meta: dict, submission: str | None = None) -> None:
+def run_provenance(results: list[QueryResult], static: dict) -> dict:
+    """The provenance block of a run: the static part (Localizer.provenance) with the run's counts and
+    the flags of both."""
+    block = {**static, **provenance.counts(results)}
+    block["flags"] = provenance.flags(block)
+    return block
+
+
+def write_results(out_dir, results: list[QueryResult], meta: dict, submission: str | None = None) -> dict:
     """RESULTS/poses.txt (visuallocalization.net format with the dataset's names, localized queries only),
     results.json, and with `submission` (aachen | robotcar | cmu) submission_<benchmark>.txt, named as
-    that benchmark's submission page expects."""
+    that benchmark's submission page expects. meta["provenance"] (the static block) is completed with
+    the run's counts and flags; returns the block."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
     poses = {r.name: r.cam_from_world for r in results if r.localized}
     write_poses(out / "poses.txt", poses)
-    doc = {**meta, "num_queries": len(results), "num_localized": sum(r.localized for r in results),
+    if "provenance" not in meta:
+        raise ValueError("write_results needs meta['provenance'] (Localizer.provenance(semantic)): "
+                         "results never go to disk without what they rest on")
+    block = run_provenance(results, meta["provenance"])
+    doc = {**meta, "provenance": block, "num_queries": len(results), "num_localized": sum(r.localized for r in results),
+           "num_accepted": sum(r.accepted for r in results), "num_failed": sum(r.error for r in results),
            "queries": [r.to_json() for r in results]}
     tmp = out / "results.json.tmp"
     tmp.write_text(json.dumps(doc, indent=1))
     os.replace(tmp, out / "results.json")
     if submission:   # last: a name clash (raised) leaves poses.txt and results.json written
         write_submission(out / f"submission_{submission}.txt", poses, submission)
+    return block

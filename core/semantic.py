@@ -1,9 +1,18 @@
 """Visibility statistics of map points (eq. 1-2) and the semantic consistency score of a pose.
 
-A map point X seen from database cameras C_m has d_min/d_max = min/max |C_m - X|, a mean viewing
-direction v_m (unit mean of (X - C_m)/|X - C_m|) and a cone half-angle theta = max angle between v_m
-and the individual directions (at least `min_cone`). It counts as visible from a query camera at C_Q
-when d_min < |C_Q - X| < d_max (eq. 1) and angle((X - C_Q)/|X - C_Q|, v_m) < theta (eq. 2).
+A map point X seen from database cameras C_m has d_min/d_max = min/max |C_m - X| and two viewing cones,
+chosen per run by `visibility`:
+
+- `paper` (Shi et al., eq. 2): v_l and v_u are the two extreme lines of sight (C_m -> X) of the point's
+  database views, the pair with the largest angle between them; the cone's axis is their bisector
+  v_m = (v_l + v_u) / |v_l + v_u| and its half-angle theta is the angle between v_l and v_u. A point
+  seen from a single direction has theta = 0 and is visible from nowhere.
+- `mean_cone` (semloc's earlier form): the axis is the unit mean of all lines of sight and the
+  half-angle the largest angle between that mean and one of them, at least the map's `min_cone_deg`:
+  about half as wide as the paper's cone.
+
+A point counts as visible from a query camera at C_Q when d_min < |C_Q - X| < d_max (eq. 1) and
+angle((X - C_Q)/|X - C_Q|, axis) < theta (eq. 2).
 """
 from __future__ import annotations
 
@@ -16,14 +25,20 @@ from .mapdir import SemanticPoints
 from .types import Camera, Pose
 
 
+VISIBILITY = ("paper", "mean_cone")
+
+
 def visibility_statistics(xyz: np.ndarray, point_idx: np.ndarray, centers: np.ndarray, min_cone: float):
-    """(d_min, d_max, view, theta, n_obs) of points (N, 3) from observations (point index, camera centre).
+    """(d_min, d_max, view, theta, n_obs, bisector, spread) of points (N, 3) from observations (point
+    index, camera centre): the distances of eq. (1), the mean cone (view, theta >= min_cone) and the
+    paper's cone (bisector of the two extreme lines of sight, spread = the angle between them).
 
     Args:
         xyz: (N, 3) points.
         point_idx: (M,) index of the observed point of each observation.
         centers: (M, 3) centre of the observing camera of each observation.
-        min_cone: smallest cone half-angle in radians (a point seen once still has a cone).
+        min_cone: smallest half-angle of the mean cone in radians (a point seen once still has a cone
+            there; the paper's cone has no floor).
     """
     n = len(xyz)
     order = np.argsort(point_idx, kind="stable")  # group observations by point; reduceat instead of ufunc.at
@@ -35,30 +50,72 @@ def visibility_statistics(xyz: np.ndarray, point_idx: np.ndarray, centers: np.nd
     acc = np.zeros((n, 3))
     theta = np.full(n, float(min_cone))
     n_obs = np.bincount(pidx, minlength=n)
+    bisector, spread = np.zeros((n, 3)), np.zeros(n)
     if len(pidx):
         starts = np.flatnonzero(np.r_[True, pidx[1:] != pidx[:-1]])
         pts = pidx[starts]
         d_min[pts] = np.minimum.reduceat(dist, starts)
         d_max[pts] = np.maximum.reduceat(dist, starts)
         acc[pts] = np.add.reduceat(unit, starts, axis=0)
+        bisector[pts], spread[pts] = extreme_lines_of_sight(unit, starts)
     view = acc / np.maximum(np.linalg.norm(acc, axis=1), 1e-12)[:, None]
     if len(pidx):
         ang = np.arccos(np.clip(np.sum(unit * view[pidx], 1), -1, 1))
         theta[pts] = np.maximum(theta[pts], np.maximum.reduceat(ang, starts))
-    return d_min, d_max, view, theta, n_obs
+    return d_min, d_max, view, theta, n_obs, bisector, spread
 
 
-def visible_from(points: SemanticPoints, center: np.ndarray, distance_margin: float = 0.0, cone_margin: float = 0.0) -> np.ndarray:
-    """Mask (N,) of points passing eq. (1)-(2) for a camera at `center`; margins widen the tests
-    (relative distance margin, extra cone angle in radians). Zero margins = the paper's tests."""
-    return _visible(points, points.xyz - np.asarray(center, np.float64), distance_margin, cone_margin)
+def extreme_lines_of_sight(unit: np.ndarray, starts: np.ndarray, budget: int = 4_000_000):
+    """(bisector (G, 3), angle (G,)) of the two unit directions with the largest angle between them, per
+    group of rows unit[starts[g]:starts[g + 1]] (exact: every pair is compared). Groups are processed in
+    buckets of similar size, padded, `budget` pair entries at a time."""
+    counts = np.diff(np.r_[starts, len(unit)])
+    bis, ang = unit[starts].copy(), np.zeros(len(starts))
+    multi = np.flatnonzero(counts > 1)
+    if not len(multi):
+        return bis, ang
+    bucket = np.ceil(np.log2(counts[multi])).astype(int)
+    for b in np.unique(bucket):
+        groups = multi[bucket == b]
+        m = int(counts[groups].max())
+        step = max(1, budget // (m * m))
+        for lo in range(0, len(groups), step):
+            g = groups[lo : lo + step]
+            offs = np.arange(m)
+            valid = offs[None] < counts[g][:, None]                                       # (G, m)
+            rows = np.where(valid, starts[g][:, None] + offs[None], starts[g][:, None])  # pad with the first
+            u = unit[rows]                                                                # (G, m, 3)
+            dots = np.einsum("gik,gjk->gij", u, u)
+            flat = dots.reshape(len(g), -1).argmin(1)                                     # padding repeats a real row
+            i, j = np.divmod(flat, m)
+            ul, uu = u[np.arange(len(g)), i], u[np.arange(len(g)), j]
+            s = ul + uu
+            norm = np.linalg.norm(s, axis=1, keepdims=True)
+            bis[g] = np.where(norm > 1e-9, s / np.maximum(norm, 1e-12), ul)               # opposite views: any axis
+            ang[g] = np.arccos(np.clip(np.sum(ul * uu, 1), -1, 1))
+    return bis, ang
 
 
-def _visible(points: SemanticPoints, rel: np.ndarray, distance_margin: float, cone_margin: float) -> np.ndarray:
+def visible_from(points: SemanticPoints, center: np.ndarray, distance_margin: float = 0.0, cone_margin: float = 0.0,
+                 visibility: str = "paper") -> np.ndarray:
+    """Mask (N,) of points passing eq. (1)-(2) for a camera at `center`, with the `visibility` cone
+    (module doc); margins widen the tests (relative distance margin, extra cone angle in radians). Zero
+    margins and visibility="paper" are the paper's tests."""
+    return _visible(points, points.xyz - np.asarray(center, np.float64), distance_margin, cone_margin, visibility)
+
+
+def _visible(points: SemanticPoints, rel: np.ndarray, distance_margin: float, cone_margin: float,
+             visibility: str) -> np.ndarray:
     """Eq. (1)-(2) for camera-centre-to-point vectors rel (..., N, 3): the mask (..., N)."""
+    if visibility == "paper":
+        axis, angle = points.bisector, points.spread
+    elif visibility == "mean_cone":
+        axis, angle = points.view, points.theta
+    else:
+        raise ValueError(f"visibility must be one of {VISIBILITY}, got {visibility!r}")
     dist = np.linalg.norm(rel, axis=-1)
     in_range = (dist > points.d_min * (1 - distance_margin)) & (dist < points.d_max * (1 + distance_margin))
-    in_cone = np.einsum("...k,...k->...", rel, points.view) > np.cos(np.minimum(points.theta + cone_margin, np.pi)) * dist
+    in_cone = np.einsum("...k,...k->...", rel, axis) > np.cos(np.minimum(angle + cone_margin, np.pi)) * dist
     return in_range & in_cone
 
 
@@ -81,15 +138,15 @@ def semantic_score(
     query_labels: np.ndarray,
     distance_margin: float = 0.0,
     cone_margin: float = 0.0,
+    visibility: str = "paper",
 ) -> SemanticScore:
     """Project the points visible from the pose into the query label map and count label agreements.
 
-    Cost is linear in len(points): callers pass the points of the retrieved database image only (the
-    map's per-image visibility index), which bounds the work per retrieved image by what one database
-    view sees.
+    Cost is linear in len(points): the paper passes the whole map; localize.projected_points=
+    retrieved_image passes the points the retrieved database image sees (the map's visibility index).
     """
     score, projected = semantic_scores(points, cam_from_world.R[None], cam_from_world.center[None], camera,
-                                       query_labels, distance_margin, cone_margin)
+                                       query_labels, distance_margin, cone_margin, visibility)
     return SemanticScore(int(score[0]), int(projected[0]))
 
 
@@ -101,6 +158,7 @@ def semantic_scores(
     query_labels: np.ndarray,
     distance_margin: float = 0.0,
     cone_margin: float = 0.0,
+    visibility: str = "paper",
 ) -> tuple[np.ndarray, np.ndarray]:
     """(agreements, projected) (P,) of P poses at once: rotations R (P, 3, 3) (cam_from_world) and camera
     centres (P, 3). A point counts when it is visible from the pose's centre (eq. 1-2), in front of the
@@ -110,7 +168,7 @@ def semantic_scores(
     if len(points) == 0 or n_poses == 0:
         return np.zeros(n_poses, np.int64), np.zeros(n_poses, np.int64)
     rel = points.xyz[None] - centers[:, None]                       # (P, M, 3) camera centre -> point
-    ok = _visible(points, rel, distance_margin, cone_margin)
+    ok = _visible(points, rel, distance_margin, cone_margin, visibility)
     cam = rel @ R.transpose(0, 2, 1)                                # (P, M, 3); matmul, not einsum: 10x faster
     ok &= cam[..., 2] > 1e-6
     cam[..., 2] = np.where(ok, cam[..., 2], 1.0)                    # project everything; masked below

@@ -3,8 +3,9 @@
     for each pipeline: compose its config -> map directory OUT/maps/<pipeline>, seeded with every part
     (features per kind, retrieval, semantics, map) that an earlier pipeline built with the same config
     hash -> localize (pipelines that differ only in `semantic` share one run) -> evaluate
-    -> rows: recall per condition x threshold set, median errors, per-query time, and flags
-       (random weights, oracle segmentation, skipped with the reason)
+    -> rows: recall per condition x threshold set, median errors, per-query time, and the flags of
+       each run's provenance (ground-truth depth, oracle labels, random weights, fallbacks, failures;
+       core.provenance), or skipped with the reason
 
 A pipeline that cannot run (missing weights, a failing stage) becomes a row saying why; the others run.
 """
@@ -22,6 +23,7 @@ from typing import Callable
 import numpy as np
 from omegaconf import DictConfig, OmegaConf
 
+from . import provenance
 from .errors import SemlocError
 from .mapdir import MapDir, config_hash
 
@@ -34,22 +36,9 @@ class Row:
     description: str = ""
     result: dict | None = None          # evaluation.evaluate output
     seconds_per_query: float = float("nan")
-    flags: list[str] = field(default_factory=list)
+    flags: list[str] = field(default_factory=list)   # provenance.flags of the run
+    provenance: dict = field(default_factory=dict)
     skipped: str = ""                   # why it did not run
-
-
-def _flags(cfg: DictConfig, comps) -> list[str]:
-    flags = []
-    if getattr(comps.retrieval, "random_weights", False):
-        flags.append("random-weight retrieval")
-    for label, ext in comps.features.items():
-        if getattr(ext, "random_weights", False):
-            flags.append(f"random-weight {label}")
-    if cfg.segmentation.get("oracle", False):
-        flags.append("oracle segmentation")
-    if not cfg.semantic:
-        flags.append("no semantics")
-    return flags
 
 
 def _share_key(cfg: DictConfig) -> str:
@@ -97,20 +86,26 @@ def run(configs: dict[str, DictConfig], dataset_path: str, out: str | Path,
             row.skipped = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"
             logger.warning("compare: %s skipped: %s", name, row.skipped)
             continue
-        row.flags = _flags(cfg, comps)
         cfgs[name], comps_of[name] = cfg, comps
+        row.provenance = provenance.of_components(cfg, comps, ds, bool(cfg.semantic))   # completed by the run
+        row.flags = provenance.flags(row.provenance)
         groups.setdefault(_share_key(cfg), []).append(name)
     for names in groups.values():
         lead = names[0]
         try:
-            runs = pipeline.Localizer(cfgs[lead], comps_of[lead]).run({n: bool(cfgs[n].semantic) for n in names})
+            loc = pipeline.Localizer(cfgs[lead], comps_of[lead])
+            runs = loc.run({n: bool(cfgs[n].semantic) for n in names})
         except Exception as exc:
             for n in names:
                 rows[n].skipped = f"{type(exc).__name__}: {exc}"
             continue
         for n, res in runs.items():
-            pipeline.write_results(out / "results" / n, res, {"pipeline": n, "semantic": bool(cfgs[n].semantic)})
-            rows[n].result = evaluate({r.name: r.cam_from_world for r in res if r.localized}, gt, conds)
+            semantic = bool(cfgs[n].semantic)
+            block = pipeline.write_results(out / "results" / n, res, {"pipeline": n, "semantic": semantic,
+                                                                     "provenance": loc.provenance(semantic)})
+            rows[n].flags = block["flags"]
+            rows[n].provenance = block
+            rows[n].result = evaluate({r.name: r.cam_from_world for r in res if r.localized}, gt, conds, ds.benchmark)
             rows[n].seconds_per_query = float(np.median([r.timings.get("total", np.nan) for r in res])) if res else float("nan")
     return [rows[n] for n in configs]
 
@@ -125,9 +120,10 @@ def _conditions(rows: list[Row]) -> list[str]:
     return seen
 
 
-def table(rows: list[Row], threshold_sets: tuple[str, ...] = ("benchmark",)) -> tuple[list[str], list[list[str]]]:
+def table(rows: list[Row], threshold_sets: tuple[str, ...] = ("official",)) -> tuple[list[str], list[list[str]]]:
     """Header and cells: method, one column per condition x threshold set (recall % at the set's three
-    thresholds), median position / rotation error over all queries, seconds per query, flags."""
+    thresholds; `official`: the set the condition's benchmark uses), median position / rotation error over
+    all queries, seconds per query, flags."""
     conds = _conditions(rows)
     header = ["method"] + [f"{c} ({ts})" if len(threshold_sets) > 1 else c for c in conds for ts in threshold_sets]
     header += ["med. pos (m)", "med. rot (deg)", "s/query", "notes"]
@@ -139,7 +135,8 @@ def table(rows: list[Row], threshold_sets: tuple[str, ...] = ("benchmark",)) -> 
         cells = [r.pipeline]
         for c in conds:
             for ts in threshold_sets:
-                rec = r.result["conditions"].get(c, {}).get("recall", {}).get(ts)
+                cond = r.result["conditions"].get(c, {})
+                rec = cond.get("official") if ts == "official" else cond.get("recall", {}).get(ts)
                 cells.append("-" if rec is None else " / ".join(f"{100 * x:.1f}" for x in rec))
         allc = r.result["conditions"]["all"]
         cells += [f"{allc['median_position']:.3f}", f"{allc['median_rotation']:.2f}", f"{r.seconds_per_query:.2f}",
@@ -166,15 +163,16 @@ def to_csv(header: list[str], body: list[list[str]]) -> str:
     return buf.getvalue()
 
 
-def write_tables(rows: list[Row], out: str | Path, threshold_sets: tuple[str, ...] = ("benchmark",)) -> str:
+def write_tables(rows: list[Row], out: str | Path, threshold_sets: tuple[str, ...] = ("official",)) -> str:
     """OUT/comparison.{md,csv,json} (each written to a temporary name, then renamed); returns the console table."""
     out = Path(out)
     out.mkdir(parents=True, exist_ok=True)
     header, body = table(rows, threshold_sets)
     docs = {"comparison.md": to_markdown(header, body) + "\n", "comparison.csv": to_csv(header, body),
             "comparison.json": json.dumps([{"pipeline": r.pipeline, "description": r.description, "flags": r.flags,
-                                            "skipped": r.skipped, "seconds_per_query": r.seconds_per_query,
-                                            "result": r.result} for r in rows], indent=1)}
+                                            "provenance": r.provenance, "skipped": r.skipped,
+                                            "seconds_per_query": r.seconds_per_query, "result": r.result}
+                                           for r in rows], indent=1)}
     for name, text in docs.items():
         tmp = out / (name + ".tmp")
         tmp.write_text(text)

@@ -19,7 +19,8 @@ def synth(cfg: DictConfig) -> int:
     return 0
 
 
-def _meta(cfg: DictConfig, semantic: bool) -> dict:
+def _meta(cfg: DictConfig, semantic: bool, loc) -> dict:
+    """results.json's header: the method, the provenance block's static part, the whole config."""
     from omegaconf import OmegaConf
 
     return {
@@ -27,8 +28,16 @@ def _meta(cfg: DictConfig, semantic: bool) -> dict:
         "semantic": semantic,
         "segmentation": cfg.segmentation.name,
         "oracle_segmentation": bool(cfg.segmentation.get("oracle", False)),
+        "provenance": loc.provenance(semantic),
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
+
+
+def _summary(res, block: dict) -> str:
+    failed = sum(r.error for r in res)
+    line = f"localized {sum(r.localized for r in res)}/{len(res)} queries ({sum(r.accepted for r in res)} accepted"
+    line += f", {failed} failed with an error: see results.json" if failed else ""
+    return line + ")" + (f" [{', '.join(block['flags'])}]" if block["flags"] else "")
 
 
 def _threads(cfg: DictConfig) -> None:
@@ -54,9 +63,16 @@ def localize(cfg: DictConfig) -> int:
     from .core import pipeline
 
     _threads(cfg)
-    res = pipeline.Localizer(cfg, api.components(cfg)).run({"run": bool(cfg.semantic)})["run"]
-    pipeline.write_results(cfg.out, res, _meta(cfg, bool(cfg.semantic)), cfg.get("submission"))
-    print(f"localized {sum(r.localized for r in res)}/{len(res)} queries; poses in {cfg.out}/poses.txt")
+    loc = pipeline.Localizer(cfg, api.components(cfg))
+    res = loc.run({"run": bool(cfg.semantic)})["run"]
+    block = pipeline.write_results(cfg.out, res, _meta(cfg, bool(cfg.semantic), loc), cfg.get("submission"))
+    print(_summary(res, block) + f"; poses in {cfg.out}/poses.txt")
+    if res and all(r.error for r in res):
+        import sys
+
+        print(f"semloc localize: every query failed with an error (first: {res[0].reason}); see {cfg.out}/results.json",
+              file=sys.stderr)
+        return 1
     return 0
 
 
@@ -76,12 +92,21 @@ def evaluate_results(dataset_path, out) -> dict:
     if not poses_path.exists():
         raise SemlocError(f"{poses_path} is missing; run `semloc localize ... out={out}` first")
     conds = {q.name: q.condition or "all" for q in ds.queries}
-    result = evaluation.evaluate(dataset.read_poses(poses_path), gt, conds)
+    estimates = dataset.read_poses(poses_path)
+    result = evaluation.evaluate(estimates, gt, conds, ds.benchmark)
     if (Path(out) / "results.json").exists():
         doc = json.loads((Path(out) / "results.json").read_text())
         retrieved = {q["name"]: [d["name"] for d in q["retrieved"]] for q in doc["queries"]}
         result["retrieval"] = evaluation.retrieval_recall(
             retrieved, {r.name: r.cam_from_world for r in ds.database}, gt, conds)
+        result["acceptance"] = evaluation.acceptance(
+            {q["name"]: bool(q.get("accepted")) for q in doc["queries"]}, estimates, gt, conds, ds.benchmark)
+        result["provenance"] = doc.get("provenance") or {"flags": ["provenance unknown (results.json has none)"]}
+    else:
+        result["provenance"] = {"flags": [f"provenance unknown (no {Path(out) / 'results.json'})"]}
+    if ds.benchmark is None and any(c.startswith("night") for c in conds.values()):
+        logger.info("%s has no benchmark.txt: night queries are scored at the standard thresholds (an Aachen "
+                    "dataset imported by an older semloc: write `aachen` into it)", ds.root)
     tmp = Path(out) / "eval.json.tmp"
     tmp.write_text(json.dumps(result, indent=1))
     os.replace(tmp, Path(out) / "eval.json")
@@ -91,9 +116,12 @@ def evaluate_results(dataset_path, out) -> dict:
 def evaluate(cfg: DictConfig) -> int:
     from .core import evaluation
 
+    from .core import provenance
+
     result = evaluate_results(cfg.dataset.path, cfg.out)
-    for name in ("benchmark", "aachen_night"):
-        print(evaluation.format_table(result, name, f"recall ({name} thresholds), {cfg.out}"))
+    print(evaluation.format_table(result, title=provenance.title(f"recall, {cfg.out}", result.get("provenance", {}))))
+    if "acceptance" in result:
+        print("\n" + evaluation.format_acceptance(result["acceptance"]))
     if "retrieval" in result:
         print("\nretrieval recall (a database image within 10 m and 45 deg of the query counts)")
         for cond, rec in result["retrieval"].items():
@@ -171,7 +199,7 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
         configs[str(name)] = api.compose("localize", [f"pipeline={name}", *feature_overrides(base, name), f"out={cfg.out}",
                                                       f"map_dir={cfg.out}/maps/{name}"])
     rows = study.run(configs, cfg.dataset.path, cfg.out, api.components)
-    sets = tuple(cfg.get("threshold_sets") or ["benchmark"])
+    sets = tuple(cfg.get("threshold_sets") or ["official"])
     print(study.write_tables(rows, cfg.out, sets))
     print(f"\ntables in {cfg.out}/comparison.md, comparison.csv, comparison.json")
     return 0
@@ -201,7 +229,9 @@ def _without_missing_weights(cfg: DictConfig) -> DictConfig:
     from . import api
     from .core.errors import MissingWeightsError, SemlocError
 
-    kept = {}
+    from omegaconf import OmegaConf
+
+    kept, dropped = {}, []
     for label, node in cfg.features.items():
         try:
             api.build_features({label: node})
@@ -209,9 +239,11 @@ def _without_missing_weights(cfg: DictConfig) -> DictConfig:
         except MissingWeightsError as exc:
             logger.warning("demo: leaving out features %r: %s", label, exc)
             print(f"note: {label} left out of the demo ({exc})")
+            dropped.append(label)
     if not kept:
         raise SemlocError("no feature of this pipeline can run without weights; configure one (see the notes above)")
     cfg.features = kept
+    OmegaConf.update(cfg, "dropped_features", dropped, force_add=True)   # every output says so (provenance)
     return cfg
 
 
@@ -223,7 +255,7 @@ def demo(cfg: DictConfig) -> int:
     from omegaconf import OmegaConf
 
     from . import api
-    from .core import evaluation, pipeline
+    from .core import evaluation, pipeline, provenance
     from .core.synth import world
 
     _threads(cfg)
@@ -243,12 +275,13 @@ def demo(cfg: DictConfig) -> int:
     pipeline.build_map(cfg, comps)
     times["map"] = time.time() - t
     t = time.time()
-    runs = pipeline.Localizer(cfg, comps).run({"semantic": True, "no_semantic": False})
+    loc = pipeline.Localizer(cfg, comps)
+    runs = loc.run({"semantic": True, "no_semantic": False})
     times["localize (both variants)"] = time.time() - t
     for variant, res in runs.items():
-        pipeline.write_results(root / variant, res, _meta(cfg, variant == "semantic"))
+        block = pipeline.write_results(root / variant, res, _meta(cfg, variant == "semantic", loc))
         result = evaluate_results(data, root / variant)
-        print(evaluation.format_table(result, "benchmark", f"\n{cfg.method.name} pipeline, {variant.replace('_', ' ')} "
-                                      f"(segmentation: {cfg.segmentation.name}{', oracle' if cfg.segmentation.get('oracle') else ''})"))
+        print(evaluation.format_table(result, title=provenance.title(
+            f"\n{cfg.method.name} pipeline, {variant.replace('_', ' ')} (segmentation: {cfg.segmentation.name})", block)))
     print("\ntime: " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + f"; results in {root}")
     return 0

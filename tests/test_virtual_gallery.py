@@ -40,8 +40,9 @@ def test_virtual_gallery_localizes_its_queries(shared, tmp_path, monkeypatch):
         comps = semloc.api.components(cfg)
         comps.segmentation = _NoLabels()
         pipeline.build_map(cfg, comps)   # the second round reuses the map and adds the R2D2 features only
-        res = pipeline.Localizer(cfg, comps).run({"run": False})["run"]
-        pipeline.write_results(cfg.out, res, {})
+        loc = pipeline.Localizer(cfg, comps)
+        res = loc.run({"run": False})["run"]
+        pipeline.write_results(cfg.out, res, {"provenance": loc.provenance(False)})
         errs = evaluate_results(data, cfg.out)["errors"]
         print(f"\n{features}: " + ", ".join(f"{n.split('/')[-1]}: {p:.3f} m {r:.2f} deg" for n, (p, r) in errs.items()))
         assert len(errs) == 4 and all(p <= 0.25 and r <= 2.0 for p, r in errs.values())

@@ -6,4 +6,4 @@ depth_dtype: float16
 stride: 4
 voxel_size: 0.25
 depth_tolerance: 0.02
-min_cone_deg: 5.0
+min_cone_deg: 5.0                 # floor of the mean cone (localize.visibility=mean_cone); the paper's cone has none

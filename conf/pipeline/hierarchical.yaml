@@ -5,7 +5,7 @@ defaults:
   - override /features: [superpoint]
   - override /retrieval: netvlad
 semantic: false
-localize: {clustering: covisibility}
+localize: {clustering: covisibility, drop_dynamic_matches: false}   # hloc uses no segmentation
 method:
   name: hierarchical
   description: "NetVLAD + SuperPoint, covisibility clusters, PnP per cluster (hloc)"

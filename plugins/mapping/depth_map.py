@@ -36,7 +36,7 @@ class DepthMapConf:
     stride: int = 4                        # pixel step of the samples lifted to 3D
     voxel_size: float = 0.25               # fusion grid in map units (metres)
     depth_tolerance: float = 0.02          # relative depth agreement for "image m sees point X"
-    min_cone_deg: float = 5.0              # smallest viewing-cone half-angle (points seen from one direction)
+    min_cone_deg: float = 5.0              # smallest half-angle of the mean cone (localize.visibility=mean_cone)
     dynamic_classes: list[str] = field(default_factory=lambda: list(DEFAULT_DYNAMIC))  # removed from the map
 
     def __post_init__(self) -> None:
@@ -104,8 +104,7 @@ class DepthSemanticMap(MapBuilder):
         obs_pt, obs_img = remap[obs_pt[sel]], obs_img[sel]
         xyz, labels = xyz[keep], labels[keep]
         centers = np.array([r.cam_from_world.center for r in db])
-        d_min, d_max, view, theta, n_obs = visibility_statistics(xyz, obs_pt, centers[obs_img], np.radians(c.min_cone_deg))
-        points = SemanticPoints(xyz, labels, d_min, d_max, view, theta, n_obs)
+        points = SemanticPoints(xyz, labels, *visibility_statistics(xyz, obs_pt, centers[obs_img], np.radians(c.min_cone_deg)))
         write_semantic_points(md, points, obs_pt, obs_img, [r.name for r in db])
         logger.info("semantic map: %d points (%d removed as dynamic/void/unseen)", len(points), int((~keep).sum()))
         return MapHandle(md.path, "depth", ("depth", "points", "visibility"))

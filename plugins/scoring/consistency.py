@@ -95,7 +95,7 @@ class MatchConsistency(SemanticScorer):
                 s = np.where(bad, prior_dist[i], s)                                      # (Y, H)
                 C = corr.points3d[i][None, None] - s[..., None] * d[:, None]             # (Y, H, 3)
                 agree, _ = semantic_scores(pts, R_family, C.reshape(-1, 3), inp.camera,
-                                           inp.labels, inp.distance_margin, inp.cone_margin)
+                                           inp.labels, inp.distance_margin, inp.cone_margin, inp.visibility)
                 out[i] = agree.max()
             rest = np.setdiff1d(members, scored)
             if len(rest):

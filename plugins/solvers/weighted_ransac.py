@@ -1,10 +1,14 @@
 """Weighted RANSAC PnP: minimal samples drawn with per-match probabilities (the paper's final solver).
 
 Each match carries a weight (its retrieved image's semantic score); weights are normalized to sampling
-probabilities, so matches from semantically consistent images are drawn more often. P3P (PoseLib) on
-each sample, candidates scored in batches (inlier count, MSAC to break ties), local optimization of
-each new best (non-linear refinement on its inliers), adaptive termination from the probability mass
-of the inliers, and a final robust refinement. Deterministic under `seed`.
+probabilities, so matches from semantically consistent images are drawn more often (Shi et al., section
+3.5). P3P (PoseLib) on each sample; candidates scored in batches by `score`: `count`, the paper's usual
+inlier count (MSAC cost breaks ties), or `weighted`, the summed sampling probability of the inliers (a
+semloc option: a hypothesis supported by semantically consistent images wins over one with more inliers
+from inconsistent ones). Adaptive termination from the probability mass of the inliers, and a final
+robust refinement on the winner's inliers; `local_optimization` (off: not in the paper) also refines each
+new best (LO-RANSAC).
+Deterministic under `seed`.
 """
 from __future__ import annotations
 
@@ -23,9 +27,9 @@ from .baselines import RansacConf, _checked, camera_dict
 class WeightedRansacConf(RansacConf):
     batch: int = 32                  # samples drawn and scored together (vectorized scoring)
     preemptive: int = 100            # candidates are first scored on this many random matches; the best few in full
-    local_optimization: bool = True  # refine each new best on its inliers (LO-RANSAC)
+    local_optimization: bool = False # refine each new best on its inliers (LO-RANSAC; not in the paper)
     final_refinement: bool = True    # robust non-linear refinement of the winner on all its inliers
-    score: str = "weighted"          # hypothesis score: weighted = sum of inlier weights; count = inlier count
+    score: str = "count"             # hypothesis score: count = inlier count (the paper); weighted = sum of inlier weights
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -1,4 +1,5 @@
 import numpy as np
+import pytest
 
 from semloc.core.evaluation import evaluate, format_table
 from semloc.core.geometry import qvec_to_rotmat
@@ -44,3 +45,34 @@ def test_queries_without_conditions_are_counted_once_in_all():
     res = evaluate({"a.jpg": Pose.identity()}, gt, {"a.jpg": "all", "b.jpg": "all"})
     assert list(res["conditions"]) == ["all"] and res["conditions"]["all"]["num_queries"] == 2
     assert res["conditions"]["all"]["recall"]["benchmark"] == [0.5, 0.5, 0.5]
+
+
+def test_aachen_night_is_scored_at_its_own_thresholds():
+    """Aachen's night queries count at (0.5 m, 2) / (1 m, 5) / (5 m, 10); RobotCar's night and every
+    other dataset's at (0.25 m, 2) / (0.5 m, 5) / (5 m, 10). A 0.4 m / 1 deg error is therefore a
+    finest-bin hit for an Aachen night query only."""
+    from semloc.core.evaluation import official_set
+
+    gt = {"n": Pose.identity(), "d": Pose.identity()}
+    est = {k: Pose(np.array([1.0, 0, 0, 0]), np.array([0.4, 0, 0])) for k in gt}
+    conds = {"n": "night", "d": "day"}
+    aachen = evaluate(est, gt, conds, "aachen")["conditions"]
+    assert aachen["night"]["thresholds"] == "aachen_night" and aachen["night"]["official"] == [1.0, 1.0, 1.0]
+    assert aachen["day"]["thresholds"] == "benchmark" and aachen["day"]["official"] == [0.0, 1.0, 1.0]
+    robotcar = evaluate(est, gt, conds, "robotcar")["conditions"]
+    assert robotcar["night"]["official"] == [0.0, 1.0, 1.0]
+    assert official_set("night-rain", "aachen") == "aachen_night" and official_set("night-rain", "robotcar") == "benchmark"
+    assert "0.5m,2°" in format_table(evaluate(est, gt, conds, "aachen"))
+
+
+def test_acceptance_precision_and_rejected_wrong_by_hand():
+    """Four queries: accepted and right, accepted and wrong, rejected and wrong, rejected but right;
+    plus one never localized (rejected, wrong). Precision 1/2, rejected-wrong 2/3, recall 1/2."""
+    from semloc.core.evaluation import acceptance
+
+    gt = {k: Pose.identity() for k in "abcde"}
+    good, bad = Pose.identity(), Pose(np.array([1.0, 0, 0, 0]), np.array([3.0, 0, 0]))
+    est = {"a": good, "b": bad, "c": bad, "d": good}
+    acc = acceptance({"a": True, "b": True, "c": False, "d": False, "e": False}, est, gt, {k: "day" for k in gt})
+    assert pytest.approx(acc["all"]) == {"queries": 5, "accepted": 2, "right": 2, "precision": 0.5,
+                                         "rejected_wrong": 2 / 3, "recall": 0.5}

@@ -10,21 +10,76 @@ from semloc.core.types import Camera, Pose
 
 
 def point(xyz, d_min, d_max, view, theta_deg, label=2) -> SemanticPoints:
+    """One point whose two cones (paper and mean) are the same: axis `view`, half-angle theta."""
     v = np.asarray(view, float) / np.linalg.norm(view)
     return SemanticPoints(np.array([xyz], float), np.array([label], np.uint8), np.array([d_min]), np.array([d_max]),
-                          v[None], np.radians([theta_deg]), np.array([2]))
+                          v[None], np.radians([theta_deg]), np.array([2]), v[None], np.radians([theta_deg]))
 
 
 def test_visibility_test_is_eq_1_and_2():
     p = point([0, 10, 0], 5.0, 15.0, [0, 1, 0], 20)   # seen from the -y side, 5..15 m, within 20 deg
-    assert visible_from(p, [0, 0, 0])[0]                       # 10 m, straight on
-    assert not visible_from(p, [0, -6, 0])[0]                  # 16 m > d_max
-    assert not visible_from(p, [0, 6, 0])[0]                   # 4 m < d_min
-    assert not visible_from(p, [0, 20, 0])[0]                  # behind: opposite direction
+    for mode in ("paper", "mean_cone"):
+        assert visible_from(p, [0, 0, 0], visibility=mode)[0]                       # 10 m, straight on
+        assert not visible_from(p, [0, -6, 0], visibility=mode)[0]                  # 16 m > d_max
+        assert not visible_from(p, [0, 6, 0], visibility=mode)[0]                   # 4 m < d_min
+        assert not visible_from(p, [0, 20, 0], visibility=mode)[0]                  # behind: opposite direction
     off = 10 * np.array([np.sin(np.radians(25)), -np.cos(np.radians(25)), 0])
     assert not visible_from(p, np.array([0, 10, 0]) + off)[0]  # 25 deg off the cone axis
     assert visible_from(p, np.array([0, 10, 0]) + off, cone_margin=np.radians(6))[0]
     assert visible_from(p, [0, 6, 0], distance_margin=0.25)[0]
+
+
+def _sight(X, angle_deg, dist):
+    """Camera centre whose line of sight to X (camera -> point) is +y turned by angle_deg about +z."""
+    a = np.radians(angle_deg)
+    return np.asarray(X, float) - dist * np.array([-np.sin(a), np.cos(a), 0.0])
+
+
+def _points_from(X, sights):
+    cams = np.array([_sight(X, a, d) for a, d in sights])
+    stats = visibility_statistics(np.array([X], float), np.zeros(len(cams), int), cams, np.radians(5))
+    return SemanticPoints(np.array([X], float), np.array([2], np.uint8), *stats)
+
+
+def test_paper_cone_of_a_point_seen_by_two_cameras():
+    """Eq. (2) by hand: lines of sight at -30 and +30 deg about +y (8 m and 12 m away). The paper's v_m is
+    +y (their bisector) and theta = 60 deg (the angle between them); the mean cone has the same axis but a
+    half-angle of 30 deg."""
+    X = [0.0, 10.0, 0.0]
+    p = _points_from(X, [(-30, 8.0), (30, 12.0)])
+    assert np.allclose(p.bisector[0], [0, 1, 0]) and np.isclose(np.degrees(p.spread[0]), 60)
+    assert np.isclose(p.d_min[0], 8) and np.isclose(p.d_max[0], 12)
+    at = lambda angle, dist=10.0: _sight(X, angle, dist)  # noqa: E731
+    assert visible_from(p, at(50))[0] and visible_from(p, at(-59))[0]          # inside 60 deg of +y
+    assert not visible_from(p, at(61))[0]                                       # outside
+    assert not visible_from(p, at(0, 13.0))[0] and not visible_from(p, at(0, 7.0))[0]   # eq. (1)
+    assert not visible_from(p, at(50), visibility="mean_cone")[0]               # the mean cone: 30 deg
+    assert visible_from(p, at(25), visibility="mean_cone")[0]
+
+
+def test_paper_cone_of_a_point_seen_by_three_cameras():
+    """Lines of sight at -10, 20 and 40 deg: the extreme pair is (-10, 40), so v_m points at 15 deg and
+    theta = 50 deg; the middle view does not move it. A query at 60 deg (45 from v_m) sees the point,
+    one at -40 deg (55 from v_m) does not. The mean cone (axis at 16.8 deg, half-angle 26.8 deg) misses the
+    60-deg query."""
+    X = [1.0, 2.0, 3.0]
+    p = _points_from(X, [(-10, 9.0), (20, 10.0), (40, 11.0)])
+    a = np.radians(15)
+    assert np.allclose(p.bisector[0], [-np.sin(a), np.cos(a), 0]) and np.isclose(np.degrees(p.spread[0]), 50)
+    mean_dir = np.degrees(np.arctan2(-p.view[0, 0], p.view[0, 1]))
+    assert np.isclose(mean_dir, 16.78, atol=0.01) and np.isclose(np.degrees(p.theta[0]), 26.78, atol=0.01)
+    assert visible_from(p, _sight(X, 60, 10.0))[0]
+    assert not visible_from(p, _sight(X, -40, 10.0))[0]
+    assert not visible_from(p, _sight(X, 60, 10.0), visibility="mean_cone")[0]
+
+
+def test_a_point_seen_once_has_no_paper_cone():
+    """theta = 0 in the paper's form: a single line of sight is visible from nowhere (strict <), while
+    the mean cone keeps the map's 5-degree floor."""
+    X = [0.0, 10.0, 0.0]
+    p = _points_from(X, [(0, 10.0)])
+    assert p.spread[0] == 0 and not visible_from(p, _sight(X, 0, 10.0))[0]
+    assert visible_from(p, _sight(X, 0, 10.0), distance_margin=0.1, visibility="mean_cone")[0]
 
 
 def test_statistics_match_brute_force():
@@ -33,7 +88,7 @@ def test_statistics_match_brute_force():
     cams = rng.normal(size=(8, 3)) * 20
     obs_pt = rng.integers(0, 30, 120)
     obs_cam = rng.integers(0, 8, 120)
-    d_min, d_max, view, theta, n_obs = visibility_statistics(xyz, obs_pt, cams[obs_cam], np.radians(1))
+    d_min, d_max, view, theta, n_obs, bisector, spread = visibility_statistics(xyz, obs_pt, cams[obs_cam], np.radians(1))
     for i in np.unique(obs_pt):
         c = cams[obs_cam[obs_pt == i]]
         dirs = xyz[i] - c
@@ -44,6 +99,11 @@ def test_statistics_match_brute_force():
         assert np.allclose(view[i], mean)
         assert np.isclose(theta[i], max(np.radians(1), np.arccos(np.clip(unit @ mean, -1, 1)).max()))
         assert n_obs[i] == len(c)
+        pair = max(((a, b) for a in range(len(c)) for b in range(len(c))), key=lambda ab: -unit[ab[0]] @ unit[ab[1]])
+        half = unit[pair[0]] + unit[pair[1]]
+        assert np.isclose(spread[i], np.arccos(np.clip(unit[pair[0]] @ unit[pair[1]], -1, 1)))
+        if len(c) > 1:
+            assert np.allclose(bisector[i], half / np.linalg.norm(half))
 
 
 def test_correct_pose_scores_higher_than_an_off_pose():
@@ -54,8 +114,8 @@ def test_correct_pose_scores_higher_than_an_off_pose():
     xyz = np.stack([gx.ravel(), np.full(gx.size, 10.0), gz.ravel()], 1)
     labels = np.where(xyz[:, 2] > 1.0, 2, np.where(xyz[:, 0] > 2, 8, 0)).astype(np.uint8)
     n = len(xyz)
-    pts = SemanticPoints(xyz, labels, np.full(n, 5.0), np.full(n, 20.0), np.tile([0, 1.0, 0], (n, 1)),
-                         np.full(n, np.radians(40)), np.full(n, 3))
+    axis, cone = np.tile([0, 1.0, 0], (n, 1)), np.full(n, np.radians(40))
+    pts = SemanticPoints(xyz, labels, np.full(n, 5.0), np.full(n, 20.0), axis, cone, np.full(n, 3), axis, cone)
     center = np.zeros(3)
     R = look_at(center, [0, 10, 0])
     true = Pose.from_Rt(R, -R @ center)

@@ -25,8 +25,10 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
                "localize.top_k=5", "localize.top_k_by_condition={}"])
     assert rc == 0
     out = capsys.readouterr().out
-    assert "skipped: MissingWeightsError" in out and "random-weight retrieval" in out
+    assert "skipped: MissingWeightsError" in out and "random weights: retrieval netvlad" in out
     rows = list(csv.reader((tmp_path / "comparison.csv").open()))
+    # the tiny world's depth and label files are the renderer's ground truth: every row says so
+    assert all("GT depth" in r[-1] and "oracle labels" in r[-1] for r in rows[1:3]), [r[-1] for r in rows[1:]]
     assert [r[0] for r in rows[1:]] == ["default", "sift", "superpoint"]
     header = rows[0]
     assert header[1] == "all" and "med. pos (m)" in header and "s/query" in header

@@ -62,6 +62,12 @@ def test_visibility_statistics_match_brute_force(built):
         assert pts.n_obs[i] == len(dists)
         assert np.isclose(pts.d_min[i], min(dists), rtol=1e-5) and np.isclose(pts.d_max[i], max(dists), rtol=1e-5)
         assert np.allclose(pts.view[i], mean, atol=1e-5) and np.isclose(pts.theta[i], theta, atol=1e-5)
+        cos = np.array(dirs) @ np.array(dirs).T                                     # the paper's extreme pair
+        a, b = np.unravel_index(np.argmin(cos), cos.shape)
+        assert np.isclose(pts.spread[i], np.arccos(np.clip(cos[a, b], -1, 1)), atol=1e-4)
+        if len(dirs) > 1 and pts.spread[i] > 1e-3:
+            half = np.array(dirs[a]) + np.array(dirs[b])
+            assert np.allclose(pts.bisector[i], half / np.linalg.norm(half), atol=1e-4)
 
 
 def test_parts_are_cached_by_config_hash(tiny_map, tmp_path):

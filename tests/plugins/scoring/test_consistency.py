@@ -25,7 +25,8 @@ def _street():
     xyz = np.r_[wall, ground]
     labels = np.r_[stripes, np.zeros(len(ground), int)].astype(np.uint8)
     n = len(xyz)
-    return SemanticPoints(xyz, labels, np.zeros(n), np.full(n, np.inf), np.tile([0, 1.0, 0], (n, 1)), np.full(n, np.pi), np.ones(n, int))
+    axis, cone = np.tile([0, 1.0, 0], (n, 1)), np.full(n, np.pi)
+    return SemanticPoints(xyz, labels, np.zeros(n), np.full(n, np.inf), axis, cone, np.ones(n, int), axis, cone)
 
 
 def _render(points, pose):

@@ -1,0 +1,112 @@
+"""What a result rests on (shared/DESIGN.md, "Provenance").
+
+The block is collected from what ran, not guessed afterwards: the map's depth and point sources (from
+the map's config and the dataset it was built from), the segmenter (oracle label files, a model by
+name, random weights), every component holding random weights, features a command left out, and from
+the run itself the queries that fell back to uniform sampling or failed with an error. `flags` turns it
+into the short notes every table, JSON file and report shows; an empty list means the result rests on
+nothing but images, models with weights and the method as configured.
+"""
+from __future__ import annotations
+
+from collections import Counter
+from typing import Any, Iterable
+
+from omegaconf import DictConfig
+
+
+def is_synthetic(dataset) -> bool:
+    """A world written by `semloc synth`: its depth, labels and sparse points are the renderer's ground truth."""
+    return (dataset.root / "synthetic.json").exists()
+
+
+def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
+    """{source, points, ground_truth: [...]} of the map: where the depth that lifts 2D-3D matches comes
+    from, where the map's 3D points come from, and which of them are a synthetic world's ground truth."""
+    m, synth = cfg.map, is_synthetic(dataset)
+    gt = []
+    if m.name == "mvs":
+        sfm = m.get("sfm", "auto")
+        uses_dataset_points = sfm == "dataset" or (sfm == "auto" and len(dataset.model.point_ids) > 0)
+        out = {"source": "mvs", "detail": "PatchMatch MVS depth maps from the database images",
+               "sfm_points": "dataset sparse/" if uses_dataset_points else "triangulated from the images"}
+        if synth and uses_dataset_points:
+            gt.append("sfm_points")   # MVS source views and depth ranges come from them
+    elif m.name in ("depth", "sparse") and m.get("depth_source", "dataset") == "dataset":
+        out = {"source": "dataset", "detail": f"{dataset.root / 'depth'} depth files"}
+        if synth:
+            gt.append("depth")
+        if m.name == "sparse":
+            out["points"] = "dataset sparse/ points"
+            if synth:
+                gt.append("sparse_points")   # lifted from the ground-truth depth with ground-truth visibility
+    elif m.name == "depth":
+        out = {"source": "colmap", "detail": f"COLMAP dense workspace {m.get('colmap_workspace')}"}
+    else:
+        out = {"source": str(m.name), "detail": "third-party map builder"}
+    out["ground_truth"] = gt
+    return out
+
+
+def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, Any]:
+    """The static part of the block: depth, segmentation, random weights, dropped features."""
+    seg = cfg.segmentation
+    random = [f"retrieval {cfg.retrieval.name}"] if getattr(comps.retrieval, "random_weights", False) else []
+    random += [f"features {label}" for label, ext in comps.features.items() if getattr(ext, "random_weights", False)]
+    if getattr(comps.segmentation, "random_weights", False):
+        random.append(f"segmentation {seg.name}")
+    return {
+        "depth": depth_source(cfg, dataset),
+        "segmentation": {"name": str(seg.name), "oracle": bool(seg.get("oracle", False)),
+                         "weights": str(seg.get("weights")) if seg.get("weights") else None,
+                         "used_for": ", ".join(["map labels"] + (["query scores"] if semantic else [])
+                                               + (["dynamic-class filter"] if cfg.localize.get("drop_dynamic_matches") else []))},
+        "random_weights": random,
+        "features": list(comps.features),
+        "dropped_features": [str(f) for f in (cfg.get("dropped_features") or [])],
+        "semantic": semantic,
+    }
+
+
+def counts(results: Iterable) -> dict[str, Any]:
+    """The run's part: per condition (and `all`), queries, failures with an error, uniform-sampling fallbacks."""
+    n, failed, fallback = Counter(), Counter(), Counter()
+    for r in results:
+        for key in ("all", r.condition) if r.condition and r.condition != "all" else ("all",):
+            n[key] += 1
+            failed[key] += bool(r.error)
+            fallback[key] += bool(r.fallback)
+    return {"queries": dict(n), "failed": dict(failed), "uniform_fallback": dict(fallback)}
+
+
+def flags(block: dict[str, Any]) -> list[str]:
+    """Short notes for tables and report headers (empty: nothing to flag)."""
+    out = []
+    gt = block.get("depth", {}).get("ground_truth", [])
+    if "depth" in gt:
+        out.append("GT depth")
+    if "sparse_points" in gt:
+        out.append("GT sparse points")
+    if "sfm_points" in gt:
+        out.append("MVS seeded by GT SfM points")
+    seg = block.get("segmentation", {})
+    if seg.get("oracle"):
+        out.append("oracle labels")
+    for what in block.get("random_weights", []):
+        out.append(f"random weights: {what}")
+    for f in block.get("dropped_features", []):
+        out.append(f"{f} left out")
+    if block.get("semantic") is False:
+        out.append("no semantics")
+    total = block.get("queries", {}).get("all", 0)
+    if block.get("uniform_fallback", {}).get("all"):
+        out.append(f"uniform fallback {block['uniform_fallback']['all']}/{total}")
+    if block.get("failed", {}).get("all"):
+        out.append(f"failed {block['failed']['all']}/{total}")
+    return out
+
+
+def title(base: str, block: dict[str, Any]) -> str:
+    """A table title that carries the flags: `base [flag, flag]` (a run's block has them already)."""
+    f = block["flags"] if "flags" in block else flags(block)
+    return f"{base} [{', '.join(f)}]" if f else base

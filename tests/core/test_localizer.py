@@ -1,0 +1,96 @@
+"""The localizer's steps on their own: k per condition, the dynamic-class filter, the acceptance rule."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from semloc.core import pipeline
+from semloc.core.labels import DEFAULT_DYNAMIC, ids_of
+from semloc.core.localizer import accepted, k_for_condition
+
+
+def test_k_per_condition_by_exact_name_then_longest_prefix():
+    by = {"night": 30, "night-rain": 40, "dusk": 25}
+    assert k_for_condition("night", 20, by) == 30
+    assert k_for_condition("night-rain", 20, by) == 40            # exact beats the prefix
+    assert k_for_condition("night-rain", 20, {"night": 30}) == 30  # RobotCar's night-rain is a night
+    assert k_for_condition("night_snow", 20, {"night": 30}) == 30
+    assert k_for_condition("nightfall", 20, {"night": 30}) == 20   # a prefix only up to - or _
+    assert k_for_condition("dawn", 20, by) == 20 and k_for_condition(None, 20, by) == 20
+    assert k_for_condition("night-rain-heavy", 20, {"night": 30, "night-rain": 35}) == 35   # longest prefix
+
+
+def test_acceptance_rule_is_all_three_bounds():
+    rule = {"min_inliers": 12, "min_hull_fraction": 0.05, "min_image_score": 1}
+    assert accepted({"inliers": 12, "inlier_ratio": 0.01, "hull_fraction": 0.05, "image_score": 1}, rule)
+    assert not accepted({"inliers": 11, "hull_fraction": 0.5, "image_score": 100}, rule)
+    assert not accepted({"inliers": 300, "hull_fraction": 0.04, "image_score": 100}, rule)
+    assert not accepted({"inliers": 300, "hull_fraction": 0.5, "image_score": 0}, rule)   # semantic check failed
+    assert accepted({"inliers": 300, "hull_fraction": 0.5}, rule)       # a run without semantics has no image score
+    assert not accepted({}, rule)
+
+
+@pytest.fixture(scope="module")
+def localizers(tiny_map):
+    cfg, comps = tiny_map
+    off = cfg.copy()
+    off.localize.drop_dynamic_matches = False
+    return pipeline.Localizer(cfg, comps), pipeline.Localizer(off, comps), comps
+
+
+def test_matches_on_dynamic_database_pixels_are_dropped(localizers):
+    """The tiny world's few cars are never matched, so the map's label map of each retrieved database
+    image is painted: its left half `car`. Each 2D-3D match's 3D point, projected back into its database
+    image, lands on the keypoint it was lifted from; with the filter on none lands in the left half, and
+    the filter removes exactly the matches that do."""
+    on, off, comps = localizers
+    ds = on.ds
+    car = int(ids_of(["car"])[0])
+    assert car in ids_of(list(DEFAULT_DYNAMIC))
+    total_dynamic = 0
+    with on.stores(), off.stores():
+        for q in ds.queries[:4]:
+            image = ds.image(q.name, q.camera)
+            feats = {label: ext.extract(image) for label, ext in comps.features.items()}
+            for db_name, _ in on.retrieve(image, q.condition)[:3]:
+                rec = on.db[db_name]
+                depth, db_feats, visible, labels = on._db_data(db_name)
+                painted = labels.copy()
+                painted[:, : labels.shape[1] // 2] = car
+                on._cache[db_name] = (depth, db_feats, visible, painted)
+
+                def left(corr):
+                    u = rec.camera.project(rec.cam_from_world.transform(corr.points3d))[:, 0]
+                    return u < labels.shape[1] // 2
+
+                entry = {"dynamic_dropped": 0}
+                kept, everything = on.match_and_lift(feats, db_name, entry), off.match_and_lift(feats, db_name)
+                n_left = int(left(everything).sum())
+                assert left(kept).sum() <= 1                         # a keypoint on the border may round across
+                assert abs(entry["dynamic_dropped"] - n_left) <= 1
+                assert len(everything) - len(kept) == entry["dynamic_dropped"]
+                total_dynamic += n_left
+                del on._cache[db_name]
+    assert total_dynamic > 50, total_dynamic
+
+
+def test_all_map_points_or_the_retrieved_images_points_are_projected(localizers, tiny_map):
+    """projected_points=all (the paper) projects every visible map point, so it counts at least the
+    points the retrieved image sees: same pose, same segmentation, a superset of points."""
+    on, _, comps = localizers
+    cfg, _ = tiny_map
+    sub = cfg.copy()
+    sub.localize.projected_points = "retrieved_image"
+    only_image = pipeline.Localizer(sub, comps)
+    gt = on.ds.query_ground_truth()
+    q = on.ds.queries[0]
+    labels = comps.segmentation.segment(on.ds.image(q.name, q.camera)).labels
+    more = []
+    with on.stores(), only_image.stores():
+        for db_name, _ in on.retrieve(on.ds.image(q.name, q.camera), q.condition)[:3]:
+            visible = on._db_data(db_name)[2]
+            a = on.image_score(gt[q.name], q.camera, labels, visible)
+            b = only_image.image_score(gt[q.name], q.camera, labels, visible)
+            assert a.projected >= b.projected and a.score >= b.score
+            more.append(a.projected > b.projected)
+    assert any(more)   # other database images see points these ones do not

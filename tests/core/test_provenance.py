@@ -1,0 +1,82 @@
+"""Every result says what it rests on: the flags of ground-truth depth, oracle labels, random weights,
+dropped features, fallbacks and failures reach results.json, eval.json and the printed tables."""
+from __future__ import annotations
+
+import json
+import shutil
+
+import semloc
+from semloc.cli import main
+from semloc.core import provenance
+from semloc.core.dataset import Dataset
+
+
+def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_world):
+    ds = Dataset.open(tiny_world)
+    flags = lambda *ov: provenance.flags(  # noqa: E731
+        {"depth": provenance.depth_source(semloc.compose("localize", list(ov)), ds),
+         "segmentation": {"oracle": semloc.compose("localize", list(ov)).segmentation.get("oracle", False)}})
+    assert flags() == ["GT depth", "oracle labels"]                       # map=depth, segmentation=label_files
+    assert flags("map=sparse") == ["GT depth", "GT sparse points", "oracle labels"]
+    assert flags("map=mvs", "segmentation=synth") == ["MVS seeded by GT SfM points"]   # the world's sparse/ has points
+    assert flags("map=mvs", "map.sfm=triangulate", "segmentation=synth") == []
+
+
+def test_a_dropped_feature_and_random_weights_are_flagged(tiny_world, monkeypatch):
+    """The demo leaves out a feature without weights; the provenance of the run names it, and a NetVLAD
+    without weights is named as random."""
+    from semloc.commands import _without_missing_weights
+
+    monkeypatch.delenv("SEMLOC_R2D2_N8_BIG_WEIGHTS", raising=False)
+    cfg = _without_missing_weights(semloc.compose("localize", ["pipeline=hybrid", f"dataset.path={tiny_world}"]))
+    assert list(cfg.features) == ["sift"] and list(cfg.dropped_features) == ["r2d2_paper"]
+    block = provenance.of_components(cfg, semloc.api.components(cfg), Dataset.open(tiny_world), True)
+    f = provenance.flags(block)
+    assert "r2d2_paper left out" in f and "random weights: retrieval netvlad" in f
+    assert provenance.title("hybrid", block).startswith("hybrid [") and "r2d2_paper left out" in provenance.title("hybrid", block)
+
+
+def test_localize_and_evaluate_print_and_write_the_flags(tiny_map, tmp_path, capsys):
+    cfg, _ = tiny_map
+    args = [f"dataset.path={cfg.dataset.path}", f"map_dir={cfg.map_dir}", f"out={tmp_path}"]
+    assert main(["localize", *args]) == 0
+    line = capsys.readouterr().out
+    assert "[GT depth, oracle labels" in line
+    doc = json.loads((tmp_path / "results.json").read_text())
+    assert doc["provenance"]["depth"]["ground_truth"] == ["depth"] and doc["provenance"]["segmentation"]["oracle"]
+    assert main(["evaluate", f"dataset.path={cfg.dataset.path}", f"out={tmp_path}"]) == 0
+    printed = capsys.readouterr().out
+    assert "GT depth, oracle labels" in printed.splitlines()[0]
+    (tmp_path / "results.json").unlink()                       # poses alone: the table says nothing is known
+    assert main(["evaluate", f"dataset.path={cfg.dataset.path}", f"out={tmp_path}"]) == 0
+    assert "provenance unknown" in capsys.readouterr().out.splitlines()[0]
+
+
+def test_uniform_sampling_fallbacks_are_counted_per_condition(tiny_map, tmp_path, capsys):
+    """No temporary pose reaches 10 000 inliers, so every retrieved image scores 0 and every query with
+    matches falls back to uniform sampling: each one is counted, per condition, and flagged."""
+    cfg, _ = tiny_map
+    assert main(["localize", f"dataset.path={cfg.dataset.path}", f"map_dir={cfg.map_dir}", f"out={tmp_path}",
+                 "localize.min_temp_inliers=10000"]) == 0
+    doc = json.loads((tmp_path / "results.json").read_text())
+    with_matches = [q for q in doc["queries"] if q["num_matches"] >= 4]
+    assert with_matches and all(q["fallback"].startswith("uniform") for q in with_matches)
+    fb = doc["provenance"]["uniform_fallback"]
+    assert fb["all"] == len(with_matches) and fb.get("night", 0) == sum(q["condition"] == "night" for q in with_matches)
+    assert f"uniform fallback {len(with_matches)}/12" in doc["provenance"]["flags"]
+    assert f"uniform fallback {len(with_matches)}/12" in capsys.readouterr().out
+
+
+def test_failed_queries_are_counted_and_localize_fails_when_all_do(tiny_map, tmp_path, capsys):
+    cfg, _ = tiny_map
+    data = tmp_path / "noqueries"
+    shutil.copytree(cfg.dataset.path, data)
+    shutil.rmtree(data / "images" / "query")
+    rc = main(["localize", f"dataset.path={data}", f"map_dir={cfg.map_dir}", f"out={tmp_path / 'out'}",
+               f"segmentation.root={cfg.dataset.path}"])
+    captured = capsys.readouterr()
+    assert rc == 1 and "every query failed" in captured.err
+    doc = json.loads((tmp_path / "out" / "results.json").read_text())
+    assert all("cannot read image" in q["reason"] and q["error"] for q in doc["queries"])
+    assert doc["num_failed"] == 12 and doc["provenance"]["failed"]["all"] == 12
+    assert "failed 12/12" in doc["provenance"]["flags"] and "12 failed with an error" in captured.out
