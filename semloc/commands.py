@@ -282,6 +282,7 @@ def demo(cfg: DictConfig) -> int:
         block = pipeline.write_results(root / variant, res, _meta(cfg, variant == "semantic", loc))
         result = evaluate_results(data, root / variant)
         print(evaluation.format_table(result, title=provenance.title(
-            f"\n{cfg.method.name} pipeline, {variant.replace('_', ' ')} (segmentation: {cfg.segmentation.name})", block)))
+            f"\n{cfg.method.name} pipeline, {variant.replace('_', ' ')} (segmentation: {cfg.segmentation.name}"
+            + (f" {cfg.segmentation.weights}" if cfg.segmentation.get("weights") else "") + ")", block)))
     print("\ntime: " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + f"; results in {root}")
     return 0
