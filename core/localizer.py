@@ -298,16 +298,17 @@ class Localizer:
         return provenance.of_components(self.cfg, self.c, self.ds, semantic)
 
     # -- data of the map and the queries --------------------------------------------------------------
-    def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray, np.ndarray]:
-        """(depth, {kind: features}, visible point indices, label map) of a database image, LRU-cached:
-        retrieved images repeat across queries of the same place."""
+    def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray, np.ndarray | None]:
+        """(depth, {kind: features}, visible point indices, label map or None when the dynamic-class
+        filter is off) of a database image, LRU-cached: retrieved images repeat across queries."""
         if name in self._cache:
             self._cache.move_to_end(name)
             return self._cache[name]
         ff, fd, fv, fs = self._stores
         item = (self.md.get_array(fd, "", name).astype(np.float32),
                 {label: self.md.get_features(ff, label, name) for label in self.c.features},
-                self.md.get_array(fv, "", name), self.md.get_array(fs, "", name))
+                self.md.get_array(fv, "", name),
+                self.md.get_array(fs, "", name) if len(self.dynamic) else None)   # labels only for the filter
         self._cache[name] = item
         if len(self._cache) > int(self.lc.get("cache_images", 64)):
             self._cache.popitem(last=False)

@@ -104,7 +104,7 @@ def evaluate_results(dataset_path, out) -> dict:
         result["provenance"] = doc.get("provenance") or {"flags": ["provenance unknown (results.json has none)"]}
     else:
         result["provenance"] = {"flags": [f"provenance unknown (no {Path(out) / 'results.json'})"]}
-    if ds.benchmark is None and any(c.startswith("night") for c in conds.values()):
+    if ds.benchmark is None and any(dataset.condition_matches(c, "night") for c in conds.values()):
         logger.info("%s has no benchmark.txt: night queries are scored at the standard thresholds (an Aachen "
                     "dataset imported by an older semloc: write `aachen` into it)", ds.root)
     tmp = Path(out) / "eval.json.tmp"
