@@ -6,6 +6,8 @@ WORLD is a synthetic world (`semloc synth preset=tiny|default ...`): its databas
 Depth maps are computed for the `num_refs` database images (default 8) nearest the middle one and facing
 its way, and each is filtered against the others; accuracy = median relative error of kept pixels, completeness = share of textured
 static pixels (ground truth > 0, not sky/dynamic, local grey std > 0.02) kept AND within 1% of the truth;
+keypoint coverage = share of the database SIFT keypoints (conf/features/sift.yaml) with a true depth that
+get a depth within 5% of it by the lookup lifting uses (core.lift.sample_depth), the issue-16 target;
 "of observable" restricts that to pixels where a 1% depth change moves the projection by >= 0.5 px in some
 source view (P.depth_sensitivity), the ones where 1% is resolvable at all.
 """
@@ -56,11 +58,16 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
         sens[k] = P.depth_sensitivity(gts[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec,
                                       [(views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec, views[j][0].shape) for j in srcs])
     out = {"seconds_per_map": float(np.median(times)), "size": views[refs[0]][0].shape[::-1], "rows": []}
+    from semloc.core.lift import sample_depth
+    from semloc.plugins.features.sift import SIFT, SIFTConf
+
+    sift = SIFT(SIFTConf(max_keypoints=4096, contrast_threshold=0.01))
+    kps = {k: sift.extract(ds.image(db[k].name)).keypoints for k in refs}
     masks = {k: textured_static(views[k][0], gts[k], ds.semantics(db[k].name)) for k in refs}
     s = np.concatenate([sens[k][masks[k]] for k in refs])
     out["sensitivity"] = {"median_px": float(np.median(s)), "share_ge_0.5px": float(np.mean(s >= 0.5))}
     for n in (1, 2, 3):
-        errs, complete, total, complete_obs, total_obs = [], 0, 0, 0, 0
+        errs, complete, total, complete_obs, total_obs, kp_ok, kp_all = [], 0, 0, 0, 0, 0, 0
         for k in refs:
             r = db[k]
             neigh = [(depths[j], views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec) for j in refs if j != k]
@@ -75,11 +82,17 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
             obs = mask & (sens[k] >= 0.5)
             complete_obs += int(np.sum(kept & obs & (rel < 0.01)))
             total_obs += int(obs.sum())
+            z_true = sample_depth(gt, kps[k])
+            z_mvs = sample_depth(np.where(kept, depths[k], 0), kps[k])
+            has = z_true > 0
+            kp_ok += int(np.sum(has & (np.abs(z_mvs - z_true) < 0.05 * np.maximum(z_true, 1e-6))))
+            kp_all += int(has.sum())
         e = np.concatenate(errs)
         out["rows"].append({"N": n, "median_rel_error": float(np.median(e)) if len(e) else float("nan"),
                             "kept_within_1pct": float(np.mean(e < 0.01)) if len(e) else float("nan"),
                             "completeness": complete / max(total, 1),
-                            "completeness_observable": complete_obs / max(total_obs, 1)})
+                            "completeness_observable": complete_obs / max(total_obs, 1),
+                            "keypoint_coverage": kp_ok / max(kp_all, 1)})
     return out
 
 
@@ -95,10 +108,10 @@ def main() -> None:
     sens = res["sensitivity"]
     print(f"a 1% depth change moves a textured pixel by {sens['median_px']:.2f} px (median, in its best source view); "
           f"{100 * sens['share_ge_0.5px']:.1f}% of them move >= 0.5 px ('observable')")
-    print(f"{'N':>2} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13} {'of observable':>14}")
+    print(f"{'N':>2} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13} {'of observable':>14} {'keypoints 5%':>13}")
     for r in res["rows"]:
         print(f"{r['N']:>2} {100 * r['median_rel_error']:>14.2f}% {100 * r['kept_within_1pct']:>14.1f}% {100 * r['completeness']:>12.1f}%"
-              f" {100 * r['completeness_observable']:>13.1f}%")
+              f" {100 * r['completeness_observable']:>13.1f}% {100 * r['keypoint_coverage']:>12.1f}%")
 
 
 if __name__ == "__main__":

@@ -91,6 +91,7 @@ class PatchMatch:
         self.c, self.device = conf, device
         r, s = conf.patch_radius, conf.patch_step
         o = torch.arange(-r, r + 1, s, dtype=torch.float32, device=device)
+        self.steps = o                                                    # offsets along a patch row or column
         oy, ox = torch.meshgrid(o, o, indexing="ij")
         self.offsets = torch.stack([ox.reshape(-1), oy.reshape(-1)], 1)   # (K, 2) pixels
 
@@ -100,11 +101,9 @@ class PatchMatch:
         h, w = ref.gray.shape
         v, u = torch.meshgrid(torch.arange(h, device=dev, dtype=torch.float32), torch.arange(w, device=dev, dtype=torch.float32),
                               indexing="ij")
-        Kinv = torch.linalg.inv(ref.K)
-        pix = torch.stack([u + 0.5, v + 0.5, torch.ones_like(u)], -1)
-        self.rays = pix @ Kinv.T                                            # (H, W, 3), z = 1
-        self.delta = torch.cat([self.offsets, torch.zeros(len(self.offsets), 1, device=dev)], 1) @ Kinv.T  # (K, 3), z = 0
-        self.delta[:, 2] = 0
+        self.Kinv = torch.linalg.inv(ref.K)
+        self.pu, self.pv = u + 0.5, v + 0.5                                 # pixel centres
+        self.rays = torch.stack([self.pu, self.pv, torch.ones_like(u)], -1) @ self.Kinv.T   # (H, W, 3), z = 1
         # reference patches and bilateral weights, independent of the hypotheses
         pad = c.patch_radius
         img = F.pad(ref.gray[None, None], (pad, pad, pad, pad), mode="replicate")[0, 0]
@@ -116,42 +115,56 @@ class PatchMatch:
         self.wts = wts / self.wsum
         self.ref_mean = (self.wts * patches).sum(0)
         self.ref_var = (self.wts * patches ** 2).sum(0) - self.ref_mean ** 2
-        self.ref_patches = patches
+        self.wref = self.wts * patches
 
     # -- cost -----------------------------------------------------------------------------------------
     def _view_cost(self, ref: View, src: View, depth: torch.Tensor, normal: torch.Tensor,
                    src_depth: torch.Tensor | None) -> torch.Tensor:
-        """(H, W) cost of the planes (depth, normal) for one source view (inf where it does not see them)."""
+        """(H, W) cost of the planes (depth, normal) for one source view (inf where it does not see them).
+
+        The plane n.X = c through each pixel's 3D point maps reference pixels q to the source by the
+        homography H = Ks (R + t n^T / c) Kr^-1 = A + b m^T (A = Ks R Kr^-1, b = Ks t, m = Kr^-T n / c, and
+        m.p = 1 / depth at the pixel p itself). The patch samples q = p + o use H's first-order expansion at
+        p: the pixel p's exact projection plus the 2x2 Jacobian times o (over a 9-pixel patch the second
+        order term is a few hundredths of a pixel), so only two (H, W) maps per sample are formed, and
+        they are separable over the patch's rows and columns."""
         R = src.R @ ref.R.T
         t = src.t - R @ ref.t
-        h, w = depth.shape
-        nr = (normal * self.rays).sum(-1)                                     # n . r(p)
-        cplane = depth * nr                                                   # n . X
-        A = self.rays @ R.T                                                   # R r(p)
-        B = self.delta @ R.T                                                  # R delta_k
-        nd = normal[None, :, :, 0] * self.delta[:, 0, None, None] + normal[None, :, :, 1] * self.delta[:, 1, None, None]
-        dq = cplane[None] / (nr[None] + nd).clamp(max=-1e-6)                  # depth of each patch sample on the plane
-        Y = dq[..., None] * (A[None] + B[:, None, None, :]) + t               # (K, H, W, 3) in the source frame
-        z = Y[..., 2]
-        zc = z.clamp(min=1e-6)
-        us = src.K[0, 0] * Y[..., 0] / zc + src.K[0, 2]
-        vs = src.K[1, 1] * Y[..., 1] / zc + src.K[1, 2]
+        A = src.K @ R @ self.Kinv
+        b = src.K @ t
+        cplane = depth * (normal * self.rays).sum(-1)                          # n . X (< 0: the plane faces the camera)
+        m0 = normal[..., 0] / (ref.K[0, 0] * cplane)
+        m1 = normal[..., 1] / (ref.K[1, 1] * cplane)
+        inv_d = 1.0 / depth
+        y = [depth * (A[i, 0] * self.pu + A[i, 1] * self.pv + A[i, 2] + b[i] * inv_d) for i in range(3)]   # Ks Y = depth H p
+        z = y[2].clamp(min=1e-6)                                               # the point's depth in the source
+        u, v = y[0] / z, y[1] / z                                              # projection of the pixel centre
+        hz = z * inv_d                                                         # (H p)_z
+        c0 = [A[i, 0] + b[i] * m0 for i in range(3)]                           # H's first two columns
+        c1 = [A[i, 1] + b[i] * m1 for i in range(3)]
         hs, ws = src.gray.shape
-        grid = torch.stack([2 * us / ws - 1, 2 * vs / hs - 1], -1).reshape(1, -1, w, 2)
+        sx, sy = 2.0 / ws, 2.0 / hs                                            # grid_sample's [-1, 1] coordinates
+        g0 = torch.stack([u * sx - 1, v * sy - 1], -1)                         # (H, W, 2)
+        jx = torch.stack([(c0[0] - u * c0[2]) / hz * sx, (c0[1] - v * c0[2]) / hz * sy], -1)   # d grid / d ox
+        jy = torch.stack([(c1[0] - u * c1[2]) / hz * sx, (c1[1] - v * c1[2]) / hz * sy], -1)   # d grid / d oy
+        o = self.steps
+        cols = g0[None] + o[:, None, None, None] * jx[None]                    # (n, H, W, 2), one per patch column
+        rows = o[:, None, None, None] * jy[None]
+        hh, ww = depth.shape
+        grid = (rows[:, None] + cols[None]).reshape(1, -1, ww, 2)              # sample k = row * n + column
         vals = F.grid_sample(src.gray[None, None], grid, mode="bilinear", padding_mode="border",
-                             align_corners=False).reshape(-1, h, w)
-        m = (self.wts * vals).sum(0)
-        var = (self.wts * vals ** 2).sum(0) - m ** 2
-        cov = (self.wts * vals * self.ref_patches).sum(0) - m * self.ref_mean
+                             align_corners=False).reshape(-1, hh, ww)
+        m = torch.einsum("khw,khw->hw", self.wts, vals)
+        var = torch.einsum("khw,khw->hw", self.wts, vals * vals) - m * m
+        cov = torch.einsum("khw,khw->hw", self.wref, vals) - m * self.ref_mean
         ncc = cov / torch.sqrt((var * self.ref_var).clamp(min=1e-10))
         cost = 1 - ncc.clamp(-1, 1)
-        k0 = len(self.offsets) // 2                                           # the centre sample
-        inside = (z[k0] > 1e-3) & (us[k0] >= 0) & (us[k0] < ws) & (vs[k0] >= 0) & (vs[k0] < hs)
+        inside = (y[2] > 1e-3) & (u >= 0) & (u < ws) & (v >= 0) & (v < hs)
         if src_depth is not None:
-            cost = cost + self.c.geom_weight * self._reprojection(ref, src, R, t, Y[k0], us[k0], vs[k0], src_depth) / self.c.geom_max_error
+            cost = cost + self.c.geom_weight * self._reprojection(ref, src, R, t, u, v, src_depth) / self.c.geom_max_error
         return torch.where(inside & (self.ref_var > 1e-6) & (var > 1e-6), cost, torch.full_like(cost, math.inf))
 
-    def _reprojection(self, ref: View, src: View, R, t, Ys, us, vs, src_depth) -> torch.Tensor:
+    def _reprojection(self, ref: View, src: View, R, t, us, vs, src_depth) -> torch.Tensor:
         """min(forward-backward reprojection error, max) through the source's depth map, in reference pixels."""
         hs, ws = src_depth.shape
         col, row = us.long().clamp(0, ws - 1), vs.long().clamp(0, hs - 1)
@@ -163,9 +176,7 @@ class PatchMatch:
         zr = Xr[..., 2].clamp(min=1e-6)
         ur = ref.K[0, 0] * Xr[..., 0] / zr + ref.K[0, 2]
         vr = ref.K[1, 1] * Xr[..., 1] / zr + ref.K[1, 2]
-        h, w = us.shape
-        v, u = torch.meshgrid(torch.arange(h, device=us.device), torch.arange(w, device=us.device), indexing="ij")
-        err = torch.sqrt((ur - (u + 0.5)) ** 2 + (vr - (v + 0.5)) ** 2)
+        err = torch.sqrt((ur - self.pu) ** 2 + (vr - self.pv) ** 2)
         return torch.where(ds > 0, err.clamp(max=self.c.geom_max_error), torch.full_like(err, self.c.geom_max_error))
 
     def cost(self, ref: View, sources: list[View], depth, normal, src_depths=None) -> torch.Tensor:
