@@ -113,6 +113,24 @@ def _extract_and_match(database: Path, image_dir: Path, names: list[str], max_fe
         pycolmap.match_image_pairs(database, matching_options=matching, pairing_options=opts, device=pycolmap.Device.cpu)
 
 
+def pairs_from_poses(names: list[str], centers: np.ndarray, axes: np.ndarray, num: int,
+                     max_angle_deg: float = 60.0) -> list[tuple[str, str]]:
+    """Image pairs to match for triangulation with known poses (as hloc's pairs_from_poses): each image
+    with its `num` nearest cameras whose viewing axes are within `max_angle_deg` of its own; each
+    unordered pair once, in a stable order."""
+    centers, axes = np.asarray(centers, float), np.asarray(axes, float)
+    dist = np.linalg.norm(centers[:, None] - centers[None], axis=2)
+    facing = axes @ axes.T >= np.cos(np.radians(max_angle_deg))
+    dist = np.where(facing, dist, np.inf)
+    np.fill_diagonal(dist, np.inf)
+    out: set[tuple[int, int]] = set()
+    for i in range(len(names)):
+        for j in np.argsort(dist[i], kind="stable")[:num]:
+            if np.isfinite(dist[i, j]):
+                out.add((min(i, int(j)), max(i, int(j))))
+    return [(names[i], names[j]) for i, j in sorted(out)]
+
+
 def triangulate_known_poses(model, image_dir: Path, work: Path, pairs: list[tuple[str, str]] | None = None,
                             max_features: int = 4096, threads: int = 2):
     """3D points for a model with known cameras and poses (the benchmark case): SIFT, matching of `pairs`

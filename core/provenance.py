@@ -20,14 +20,22 @@ def is_synthetic(dataset) -> bool:
     return (dataset.root / "synthetic.json").exists()
 
 
+def mvs_uses_dataset_points(sfm: str, dataset) -> bool:
+    """map=mvs's SfM points (source views, depth ranges): `dataset` = the dataset's sparse/ points,
+    `triangulate` = triangulated from the images with the known poses, `auto` = the dataset's points when
+    it has some and they are not a synthetic world's (those come from its ground-truth depth)."""
+    if sfm == "auto":
+        return len(dataset.model.point_ids) > 0 and not is_synthetic(dataset)
+    return sfm == "dataset"
+
+
 def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
     """{source, points, ground_truth: [...]} of the map: where the depth that lifts 2D-3D matches comes
     from, where the map's 3D points come from, and which of them are a synthetic world's ground truth."""
     m, synth = cfg.map, is_synthetic(dataset)
     gt = []
     if m.name == "mvs":
-        sfm = m.get("sfm", "auto")
-        uses_dataset_points = sfm == "dataset" or (sfm == "auto" and len(dataset.model.point_ids) > 0)
+        uses_dataset_points = mvs_uses_dataset_points(m.get("sfm", "auto"), dataset)
         out = {"source": "mvs", "detail": "PatchMatch MVS depth maps from the database images",
                "sfm_points": "dataset sparse/" if uses_dataset_points else "triangulated from the images"}
         if synth and uses_dataset_points:

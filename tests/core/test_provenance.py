@@ -18,7 +18,9 @@ def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_worl
          "segmentation": {"oracle": semloc.compose("localize", list(ov)).segmentation.get("oracle", False)}})
     assert flags() == ["GT depth", "oracle labels"]                       # map=depth, segmentation=label_files
     assert flags("map=sparse") == ["GT depth", "GT sparse points", "oracle labels"]
-    assert flags("map=mvs", "segmentation=synth") == ["MVS seeded by GT SfM points"]   # the world's sparse/ has points
+    # the world's sparse/ points come from its true depth: map=mvs triangulates its own unless told otherwise
+    assert flags("map=mvs", "segmentation=synth") == []
+    assert flags("map=mvs", "map.sfm=dataset", "segmentation=synth") == ["MVS seeded by GT SfM points"]
     assert flags("map=mvs", "map.sfm=triangulate", "segmentation=synth") == []
 
 

@@ -64,6 +64,17 @@ def _errors(mine: dict, theirs: dict, names: list[str], by_rotation: bool = Fals
     return pos, rot
 
 
+def test_pairs_from_poses_are_the_nearest_cameras_facing_the_same_way():
+    """Five cameras 1 m apart on a line facing +y and one facing -y among them: with num=2 each of the
+    five pairs with its two nearest (ties to the earlier one), the opposite one with none."""
+    centers = np.array([[x, 0.0, 0.0] for x in range(5)] + [[2.0, 0.0, 0.0]])
+    axes = np.array([[0.0, 1.0, 0.0]] * 5 + [[0.0, -1.0, 0.0]])
+    names = [f"c{k}" for k in range(6)]
+    pairs = colmap.pairs_from_poses(names, centers, axes, num=2)
+    assert pairs == [("c0", "c1"), ("c0", "c2"), ("c1", "c2"), ("c2", "c3"), ("c2", "c4"), ("c3", "c4")]
+    assert len(colmap.pairs_from_poses(names, centers, axes, num=10, max_angle_deg=180.0)) == 15   # all pairs
+
+
 def test_import_of_images_without_poses_agrees_with_the_reference_model(shared, tmp_path):
     """Sceaux castle, unknown poses, through `semloc import images`: every image registered and in the
     dataset; after a similarity alignment the camera centres and orientations agree with the published
