@@ -4,7 +4,10 @@
 
 WORLD is a synthetic world (`semloc synth preset=tiny|default ...`): its database has ground-truth depth.
 Depth maps are computed for the `num_refs` database images (default 8) nearest the middle one and facing
-its way, and each is filtered against the others; accuracy = median relative error of kept pixels, completeness = share of textured
+its way, and for their source views; each reference is filtered against its sources' maps, as map=mvs does
+(with geom_iterations > 0, every map is first refined against the photometric maps of those of its sources
+computed here). Source views and depth ranges come from the world's sparse/ points, which are ground
+truth (map=mvs triangulates its own from the images); accuracy = median relative error of kept pixels, completeness = share of textured
 static pixels (ground truth > 0, not sky/dynamic, local grey std > 0.02) kept AND within 1% of the truth;
 keypoint coverage = share of the database SIFT keypoints (conf/features/sift.yaml) with a true depth that
 get a depth within 5% of it by the lookup lifting uses (core.lift.sample_depth), the issue-16 target;
@@ -46,18 +49,32 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     same = [k for k in range(len(db)) if axes[k] @ axes[mid] > 0.9 and np.linalg.norm(centers[k] - centers[mid]) < 40]
     refs = sorted(same, key=lambda k: np.linalg.norm(centers[k] - centers[mid]))[:num_refs]   # nearest, facing one way
     gts = {k: ds.depth(db[k].name) for k in refs}
-    depths, times, sens = {}, [], {}
-    for k in refs:
-        srcs = P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)
+    srcs = {k: P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)
+            for k in set(refs) | {j for k in refs for j in P.select_sources(centers, axes, tracks, model.xyz, k,
+                                                                          conf.num_sources, conf.min_tri_angle_deg)}}
+    need = sorted(srcs)                       # the references and their sources: each is filtered as the map does
+    raw, normals, costs, times, gtimes, sens = {}, {}, {}, [], [], {}
+    for k in need:
         r = db[k]
         z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2] if tracks[k] else np.zeros(0)
         t = time.perf_counter()
-        d, _, c = P.estimate(pm, views[k], [views[j] for j in srcs], P.depth_range(z, conf.depth_margin, (0.5, 200.0)))
+        raw[k], normals[k], costs[k] = P.estimate(pm, views[k], [views[j] for j in srcs[k]], P.depth_range(z, conf.depth_margin, (0.5, 200.0)))
         times.append(time.perf_counter() - t)
-        depths[k] = np.where(c <= conf.max_cost, d, 0)
+    depths = dict(raw)
+    if conf.geom_iterations > 0:              # sources without a map here (outside `need`) are left out of the pass
+        for k in need:
+            have = [j for j in srcs[k] if j in raw]
+            t = time.perf_counter()
+            depths[k], _, costs[k] = P.refine_geometric(conf, dev, views[k], [views[j] for j in have], raw[k], normals[k],
+                                                        [raw[j] for j in have])
+            gtimes.append(time.perf_counter() - t)
+    depths = {k: np.where(costs[k] <= conf.max_cost, depths[k], 0) for k in need}
+    for k in refs:
+        r = db[k]
         sens[k] = P.depth_sensitivity(gts[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec,
-                                      [(views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec, views[j][0].shape) for j in srcs])
-    out = {"seconds_per_map": float(np.median(times)), "size": views[refs[0]][0].shape[::-1], "rows": []}
+                                      [(views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec, views[j][0].shape) for j in srcs[k]])
+    out = {"seconds_per_map": float(np.median(times)), "seconds_geometric": float(np.median(gtimes)) if gtimes else 0.0,
+           "maps": len(need), "size": views[refs[0]][0].shape[::-1], "rows": []}
     from semloc.core.lift import sample_depth
     from semloc.plugins.features.sift import SIFT, SIFTConf
 
@@ -66,12 +83,12 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     masks = {k: textured_static(views[k][0], gts[k], ds.semantics(db[k].name)) for k in refs}
     s = np.concatenate([sens[k][masks[k]] for k in refs])
     out["sensitivity"] = {"median_px": float(np.median(s)), "share_ge_0.5px": float(np.mean(s >= 0.5))}
-    for n in (1, 2, 3):
+    for n, tau in ((1, conf.tau), (2, conf.tau), (3, conf.tau), (1, 0.02), (1, 0.05)):
         errs, complete, total, complete_obs, total_obs, kp_ok, kp_all = [], 0, 0, 0, 0, 0, 0
         for k in refs:
             r = db[k]
-            neigh = [(depths[j], views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec) for j in refs if j != k]
-            agree = P.consistent_views(depths[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec, neigh, conf.tau)
+            neigh = [(depths[j], views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec) for j in srcs[k]]
+            agree = P.consistent_views(depths[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec, neigh, tau)
             kept = (agree >= n) & (depths[k] > 0)
             gt = gts[k]
             mask = masks[k]
@@ -88,7 +105,7 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
             kp_ok += int(np.sum(has & (np.abs(z_mvs - z_true) < 0.05 * np.maximum(z_true, 1e-6))))
             kp_all += int(has.sum())
         e = np.concatenate(errs)
-        out["rows"].append({"N": n, "median_rel_error": float(np.median(e)) if len(e) else float("nan"),
+        out["rows"].append({"N": n, "tau": tau, "median_rel_error": float(np.median(e)) if len(e) else float("nan"),
                             "kept_within_1pct": float(np.mean(e < 0.01)) if len(e) else float("nan"),
                             "completeness": complete / max(total, 1),
                             "completeness_observable": complete_obs / max(total_obs, 1),
@@ -104,13 +121,13 @@ def main() -> None:
     over = {k: (int(v) if v.lstrip("-").isdigit() else float(v) if v.replace(".", "", 1).isdigit() else v) for k, v in over.items()}
     res = run(sys.argv[1], num, over)
     print(f"PatchMatch on {sys.argv[1]}: {res['seconds_per_map']:.1f} s per {res['size'][0]}x{res['size'][1]} depth map "
-          f"({torch.get_num_threads()} threads, {over or 'defaults'})")
+          f"+ {res['seconds_geometric']:.1f} s geometric ({res['maps']} maps, {torch.get_num_threads()} threads, {over or 'defaults'})")
     sens = res["sensitivity"]
     print(f"a 1% depth change moves a textured pixel by {sens['median_px']:.2f} px (median, in its best source view); "
           f"{100 * sens['share_ge_0.5px']:.1f}% of them move >= 0.5 px ('observable')")
-    print(f"{'N':>2} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13} {'of observable':>14} {'keypoints 5%':>13}")
+    print(f"{'N':>2} {'tau':>5} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13} {'of observable':>14} {'keypoints 5%':>13}")
     for r in res["rows"]:
-        print(f"{r['N']:>2} {100 * r['median_rel_error']:>14.2f}% {100 * r['kept_within_1pct']:>14.1f}% {100 * r['completeness']:>12.1f}%"
+        print(f"{r['N']:>2} {r['tau']:>5} {100 * r['median_rel_error']:>14.2f}% {100 * r['kept_within_1pct']:>14.1f}% {100 * r['completeness']:>12.1f}%"
               f" {100 * r['completeness_observable']:>13.1f}% {100 * r['keypoint_coverage']:>12.1f}%")
 
 

@@ -2,7 +2,8 @@
 # PatchMatch MVS per database image (torch; CPU or CUDA), the paper's filter (a depth is kept when at
 # least min_views neighbour depth maps agree within tau), then the semantic fusion of map=depth.
 name: mvs
-sfm: auto
+sfm: auto                 # auto: the dataset's points, but triangulated when they are a synthetic world's (ground truth); triangulate; dataset
+sfm_pairs: 20             # triangulation matches each image with its 20 nearest cameras facing its way (0 = all pairs)
 depth_dtype: float16
 stride: 4
 voxel_size: 0.25
@@ -10,9 +11,10 @@ depth_tolerance: 0.02
 patchmatch:
   num_sources: 5
   levels: 3
-  iterations: 4
-  fine_iterations: 2
-  geom_iterations: 0      # > 0: rounds with the forward-backward reprojection error through neighbour depths
+  iterations: 3
+  fine_iterations: 1
+  fine_candidates: local  # full resolution: propagation at 1 px + refinement (all: + 5 px, random depth/normal)
+  geom_iterations: 2      # > 0: rounds with the forward-backward reprojection error through neighbour depths (COLMAP's geom_consistency)
   scale: 1.0
   max_cost: 0.7
   min_views: 1            # N: the paper's permissive choice

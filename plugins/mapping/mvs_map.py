@@ -9,9 +9,9 @@ Parts inside the map directory, each resumable:
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import logging
+import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 
@@ -24,6 +24,7 @@ from semloc.core.devices import resolve_device
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.mapdir import MapDir
+from semloc.core.provenance import mvs_uses_dataset_points
 from semloc.core.types import MapHandle
 
 from . import patchmatch as P
@@ -35,8 +36,9 @@ logger = logging.getLogger(__name__)
 @dataclass(frozen=True)
 class MVSMapConf(DepthMapConf):
     patchmatch: P.PatchMatchConf = field(default_factory=P.PatchMatchConf)
-    sfm: str = "auto"                 # auto: the dataset's points if it has any, else triangulate; triangulate; dataset
+    sfm: str = "auto"                 # auto: the dataset's points if it has real ones, else triangulate; triangulate; dataset
     sfm_max_features: int = 4096
+    sfm_pairs: int = 20               # triangulate: match each image with its 20 nearest cameras facing its way (0 = all pairs)
     filter_neighbours: int = 5        # neighbour depth maps the consistency filter compares with
 
     def __post_init__(self) -> None:
@@ -46,12 +48,14 @@ class MVSMapConf(DepthMapConf):
 
 
 FILTER_OPTIONS = ("max_cost", "min_views", "tau", "device")
+GEOM_OPTIONS = ("geom_iterations", "geom_weight", "geom_max_error")
 
 
 def raw_options(pc: P.PatchMatchConf) -> dict:
-    """The PatchMatch options the raw depth maps depend on: the filter's (N, tau, max cost) and the device
-    do not, so sweeping N (the paper's trade-off) or filtering on CPU what a GPU computed reuses mvs_raw.h5."""
-    return {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS}
+    """The PatchMatch options the photometric depth maps depend on: the filter's (N, tau, max cost), the
+    device and the geometric pass's do not, so sweeping N (the paper's trade-off), filtering on CPU what a
+    GPU computed or trying geometric rounds reuses mvs_raw.h5's photometric maps."""
+    return {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS + GEOM_OPTIONS}
 
 
 class MVSSemanticMap(DepthSemanticMap):
@@ -68,16 +72,27 @@ class MVSSemanticMap(DepthSemanticMap):
     # -- SfM points ------------------------------------------------------------------------------------
     def _sparse(self, dataset, md: MapDir) -> colmap_model.ColmapModel:
         c = self.conf
-        if c.sfm == "dataset" or (c.sfm == "auto" and len(dataset.model.point_ids)):
+        if mvs_uses_dataset_points(c.sfm, dataset):
             if not len(dataset.model.point_ids):
                 raise DatasetError(f"{dataset.root / 'sparse'} has no 3D points; use map.sfm=triangulate")
             return dataset.model
         done = md.path / "sfm" / "triangulated" / "points3D.txt"
-        if done.exists():
+        key = json.dumps({"max_features": c.sfm_max_features, "pairs": c.sfm_pairs, "images": len(dataset.database)})
+        stamp = md.path / "sfm" / "conf.json"
+        if done.exists() and stamp.exists() and stamp.read_text() == key:
             return colmap_model.read_text(done.parent)
-        logger.info("triangulating SfM points of %d database images with their known poses", len(dataset.database))
-        return colmap.triangulate_known_poses(dataset.model, dataset.root / "images", md.path / "sfm",
-                                              max_features=c.sfm_max_features)
+        shutil.rmtree(md.path / "sfm", ignore_errors=True)   # other options (or an interrupted run): triangulated anew
+        db = dataset.database
+        pairs = None
+        if c.sfm_pairs > 0:
+            pairs = colmap.pairs_from_poses([r.name for r in db], np.array([r.cam_from_world.center for r in db]),
+                                            np.array([r.cam_from_world.R[2] for r in db]), c.sfm_pairs)
+        logger.info("triangulating SfM points of %d database images with their known poses (%s pairs)", len(db),
+                    len(pairs) if pairs is not None else "all")
+        model = colmap.triangulate_known_poses(dataset.model, dataset.root / "images", md.path / "sfm", pairs=pairs,
+                                               max_features=c.sfm_max_features)
+        stamp.write_text(key)
+        return model
 
     def _compute_raw(self, dataset, md: MapDir) -> None:
         c, pc = self.conf, self.conf.patchmatch
@@ -125,27 +140,37 @@ class MVSSemanticMap(DepthSemanticMap):
                 md.put_array(f, "", name + "|cost", cost.astype(np.float16))
                 if len(cache) > 4 * (pc.num_sources + 1):
                     cache.pop(next(iter(cache)))
-            if pc.geom_iterations > 0 and not f.attrs.get("geometric_done", False):
+            if pc.geom_iterations > 0:
+                gkey = json.dumps({k: getattr(pc, k) for k in GEOM_OPTIONS}, sort_keys=True)
+                if "geometric" in f and f["geometric"].attrs.get("conf") != gkey:
+                    del f["geometric"]   # other geometric options: those maps are redone, the photometric kept
+                f.require_group("geometric").attrs["conf"] = gkey
                 self._geometric_pass(f, md, pm, names, view)
-                f.attrs["geometric_done"] = True
 
     def _geometric_pass(self, f, md: MapDir, pm: P.PatchMatch, names: list[str], view) -> None:
-        """Geometric-consistency rounds at full resolution: each depth map is refined with the
-        forward-backward reprojection error through its sources' photometric depth maps."""
+        """Geometric-consistency rounds at full resolution (COLMAP's geom_consistency): each depth map is
+        refined with the forward-backward reprojection error through its sources' photometric depth maps.
+        Stored beside the photometric maps (group `geometric`), so an interrupted pass resumes where it stopped
+        and always reads photometric sources."""
         pc = self.conf.patchmatch
-        raw = {n: md.get_array(f, "", n + "|depth").astype(np.float32) for n in names}
         index = {n: k for k, n in enumerate(names)}
+        raw: dict[str, np.ndarray] = {}
+
+        def photometric(n: str) -> np.ndarray:
+            if n not in raw:
+                raw[n] = md.get_array(f, "", n + "|depth").astype(np.float32)
+            return raw[n]
+
         for name in tqdm(names, desc="patchmatch geometric", unit="img"):
+            if md.has(f, "geometric", name + "|depth") and md.has(f, "geometric", name + "|cost"):
+                continue
             srcs = self._sources[name]
-            init = (torch.tensor(raw[name], device=pm.device), torch.tensor(md.get_array(f, "", name + "|normal").astype(np.float32), device=pm.device))
-            lo, hi = float(raw[name][raw[name] > 0].min()), float(raw[name].max())
-            one = P.PatchMatch(dataclasses.replace(pc, levels=1, fine_iterations=pc.geom_iterations), pm.device)
+            normal = md.get_array(f, "", name + "|normal").astype(np.float32)
             with torch.no_grad():
-                depth, normal, cost = P.estimate(one, view(index[name]), [view(index[s]) for s in srcs], (lo, hi),
-                                                 src_depths=[raw[s] for s in srcs], init=init)
-            md.put_array(f, "", name + "|depth", depth.astype(self.conf.depth_dtype))
-            md.put_array(f, "", name + "|normal", normal.astype(np.float16))
-            md.put_array(f, "", name + "|cost", cost.astype(np.float16))
+                depth, _, cost = P.refine_geometric(pc, pm.device, view(index[name]), [view(index[s]) for s in srcs],
+                                                    photometric(name), normal, [photometric(s) for s in srcs])
+            md.put_array(f, "geometric", name + "|depth", depth.astype(self.conf.depth_dtype))
+            md.put_array(f, "geometric", name + "|cost", cost.astype(np.float16))
 
     # -- filtered depth, read by DepthSemanticMap.build ------------------------------------------------------
     def load_depth(self, dataset, name: str, shape: tuple[int, int]) -> np.ndarray:
@@ -153,13 +178,14 @@ class MVSSemanticMap(DepthSemanticMap):
         md = self._md
         rec = dataset.record(name)
         with md.h5("mvs_raw.h5") as f:
-            depth = md.get_array(f, "", name + "|depth").astype(np.float32)
-            cost = md.get_array(f, "", name + "|cost").astype(np.float32)
+            g = "geometric" if pc.geom_iterations > 0 else ""
+            depth = md.get_array(f, g, name + "|depth").astype(np.float32)
+            cost = md.get_array(f, g, name + "|cost").astype(np.float32)
             neigh = []
             for other in self._sources.get(name, [])[: c.filter_neighbours]:
                 o = dataset.record(other)
                 Ko = P.scaled_K(o.camera, pc.scale)
-                neigh.append((md.get_array(f, "", other + "|depth").astype(np.float32), Ko, o.cam_from_world.R, o.cam_from_world.tvec))
+                neigh.append((md.get_array(f, g, other + "|depth").astype(np.float32), Ko, o.cam_from_world.R, o.cam_from_world.tvec))
         K = P.scaled_K(rec.camera, pc.scale)
         depth = np.where(cost <= pc.max_cost, depth, 0)
         agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau)

@@ -4,10 +4,11 @@
       -> random depth (uniform in inverse depth) and normal per pixel
       -> iterations of: propagation (every pixel tries the planes of neighbours at distance 1 and 5,
          all pixels at once) and random refinement (perturbed depth/normal, new depth, new normal)
-      -> cost = 1 - bilaterally weighted NCC over a sparse patch, per source view; the views are
+      -> cost = 1 - bilaterally weighted NCC over a sparse patch, per source view, the patch warped by
+         the plane-induced homography (to first order about the pixel: two maps per sample); the views are
          aggregated by the mean of the best half (a view where the pixel is occluded drops out)
-      -> optional geometric-consistency iterations: + forward-backward reprojection error through the
-         source views' depth maps
+      -> geometric-consistency iterations (refine_geometric, COLMAP's geom_consistency): + forward-backward
+         reprojection error through the source views' photometric depth maps
     filter: a depth is kept when its reprojection agrees with at least N neighbour depth maps within a
     relative tolerance tau ((d_R - d_N) / d_N < tau), the paper's permissive N = 1 by default.
 
@@ -17,6 +18,7 @@ depth maps themselves.
 """
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 
@@ -29,10 +31,12 @@ import torch.nn.functional as F
 class PatchMatchConf:
     num_sources: int = 5            # source views per reference image
     levels: int = 3                 # coarse-to-fine pyramid: each level halves the resolution
-    iterations: int = 4             # photometric propagation + refinement rounds per coarse level
-    fine_iterations: int = 2        # rounds at full resolution
+    iterations: int = 3             # photometric propagation + refinement rounds per coarse level
+    fine_iterations: int = 1        # rounds at full resolution
     blur: float = 0.8               # Gaussian sigma (pixels) applied to the grey images against sensor noise
-    geom_iterations: int = 0        # map=mvs: rounds with geometric consistency after all photometric maps (0 = none)
+    fine_candidates: str = "local"  # at full resolution from a coarser level: all (propagation at 1 and 5 px, refinement,
+                                    # random depth, random normal) or local (propagation at 1 px and refinement only)
+    geom_iterations: int = 2        # map=mvs: rounds with geometric consistency after all photometric maps (0 = none)
     geom_weight: float = 0.3        # cost += weight * min(reprojection error, geom_max_error) / geom_max_error
     geom_max_error: float = 3.0     # pixels
     patch_radius: int = 4           # half window (pixels)
@@ -54,6 +58,8 @@ class PatchMatchConf:
             raise ValueError("levels >= 1 and fine_iterations >= 1 are required")
         if self.num_sources < 1 or self.iterations < 1 or self.patch_radius < 1 or self.patch_step < 1:
             raise ValueError("num_sources, iterations, patch_radius and patch_step must be >= 1")
+        if self.fine_candidates not in ("all", "local"):
+            raise ValueError(f"fine_candidates must be all or local, got {self.fine_candidates!r}")
         if self.min_views < 1 or self.tau <= 0 or not 0 < self.scale <= 1:
             raise ValueError("min_views >= 1, tau > 0 and 0 < scale <= 1 are required")
 
@@ -151,9 +157,12 @@ class PatchMatch:
         cols = g0[None] + o[:, None, None, None] * jx[None]                    # (n, H, W, 2), one per patch column
         rows = o[:, None, None, None] * jy[None]
         hh, ww = depth.shape
-        grid = (rows[:, None] + cols[None]).reshape(1, -1, ww, 2)              # sample k = row * n + column
-        vals = F.grid_sample(src.gray[None, None], grid, mode="bilinear", padding_mode="border",
-                             align_corners=False).reshape(-1, hh, ww)
+        grid = rows[:, None] + cols[None]                                      # sample k = row * n + column
+        # grid_sample's CPU kernel parallelizes over the batch only: the grid goes in as 8 batches of the
+        # same image (measured on 2 cores, 640x480x25 samples: 40 ms as one batch, 13 ms as 8)
+        nb = next(b for b in (8, 4, 2, 1) if (len(o) ** 2 * hh) % b == 0)
+        vals = F.grid_sample(src.gray[None, None].expand(nb, 1, hs, ws), grid.reshape(nb, -1, ww, 2), mode="bilinear",
+                             padding_mode="border", align_corners=False).reshape(-1, hh, ww)
         m = torch.einsum("khw,khw->hw", self.wts, vals)
         var = torch.einsum("khw,khw->hw", self.wts, vals * vals) - m * m
         cov = torch.einsum("khw,khw->hw", self.wref, vals) - m * self.ref_mean
@@ -210,8 +219,9 @@ class PatchMatch:
 
     def run(self, ref: View, sources: list[View], depth_range: tuple[float, float],
             init: tuple[torch.Tensor, torch.Tensor] | None = None, src_depths: list[torch.Tensor] | None = None,
-            iterations: int | None = None) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-        """(depth, normal, cost) maps of the reference view."""
+            iterations: int | None = None, fine: bool = False) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+        """(depth, normal, cost) maps of the reference view. `fine`: a level that starts from a coarser
+        level's planes, where the candidates are conf.fine_candidates."""
         self._prepare(ref)
         h, w = ref.gray.shape
         gen = torch.Generator(device=self.device).manual_seed(self.c.seed)
@@ -234,7 +244,8 @@ class PatchMatch:
 
         n_iter = self.c.iterations if iterations is None else iterations
         for it in range(n_iter):
-            for dist in (1, 5):
+            fast = fine and self.c.fine_candidates == "local"
+            for dist in (1,) if fast else (1, 5):
                 for dy, dx in ((0, dist), (0, -dist), (dist, 0), (-dist, 0)):
                     nb_d, nb_n = _roll_fill(depth, dy, dx), _roll_fill(normal, dy, dx)
                     nb_rays = _roll_fill(self.rays, dy, dx)
@@ -245,8 +256,11 @@ class PatchMatch:
             amount = 0.5 ** (it + 1)
             consider(depth * (1 + 0.1 * amount * (2 * torch.rand(h, w, generator=gen, device=self.device) - 1)),
                      self._perturb_normal(normal, 0.3 * amount, gen))
-            consider(rand_depth(), normal)
-            consider(depth, self._random_normal((h, w), gen))
+            if not fast:
+                consider(rand_depth(), normal)
+                consider(depth, self._random_normal((h, w), gen))
+        if src_depths is not None:   # the filter's threshold is on photometric cost, as COLMAP's
+            cost = self.cost(ref, sources, depth, normal)
         return depth, normal, cost
 
 
@@ -271,9 +285,23 @@ def estimate(pm: PatchMatch, ref: tuple, sources: list[tuple], depth_range: tupl
             sd = [F.interpolate(torch.tensor(x, dtype=torch.float32, device=dev)[None, None], size=v.gray.shape,
                                 mode="nearest")[0, 0] for x, v in zip(src_depths, svs)]
         its = c.fine_iterations if level == 0 else c.iterations
-        depth, normal, cost = pm.run(rv, svs, depth_range, init=state, src_depths=sd, iterations=its)
+        depth, normal, cost = pm.run(rv, svs, depth_range, init=state, src_depths=sd, iterations=its, fine=level == 0 and state is not None)
         state = (depth, normal)
     return depth.cpu().numpy(), normal.cpu().numpy(), cost.cpu().numpy()
+
+
+def refine_geometric(conf: PatchMatchConf, device: torch.device, ref: tuple, sources: list[tuple], depth: np.ndarray,
+                     normal: np.ndarray, src_depths: list[np.ndarray]) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """COLMAP's geometric-consistency iterations: `conf.geom_iterations` full-resolution rounds from a
+    photometric (depth, normal) where each candidate also pays the forward-backward reprojection error
+    through the sources' photometric depth maps. Returns (depth, normal, photometric cost)."""
+    ok = depth > 0
+    if not ok.any() or conf.geom_iterations < 1:
+        raise ValueError("refine_geometric needs a depth map with valid pixels and geom_iterations >= 1")
+    one = PatchMatch(dataclasses.replace(conf, levels=1, fine_iterations=conf.geom_iterations), device)
+    f = lambda a: torch.tensor(np.asarray(a, np.float32), device=device)  # noqa: E731
+    rng = (float(depth[ok].min()), float(depth[ok].max()))
+    return estimate(one, ref, sources, rng, src_depths=src_depths, init=(f(np.where(ok, depth, rng[1])), f(normal)))
 
 
 def _roll_fill(x: torch.Tensor, dy: int, dx: int) -> torch.Tensor:

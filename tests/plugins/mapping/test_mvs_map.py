@@ -2,6 +2,8 @@
 close to the truth where kept, a semantic point cloud, and a resumable PatchMatch part."""
 from __future__ import annotations
 
+from pathlib import Path
+
 import numpy as np
 import pytest
 
@@ -38,7 +40,8 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     assert md.meta["parts"]["map"]["builder"] == "mvs"
     kept, e = _filtered_depth_against_truth(md, ds)
     print(f"\nmap=mvs (half resolution): {100 * kept:.1f}% of pixels kept, median relative error {np.median(e):.4f}")
-    # half resolution, forward-moving street cameras: a few % (measured 2.5 %); full resolution is in benchmarks/mvs.py
+    # half resolution, forward-moving street cameras, triangulated SfM points: measured 25.8 % kept at 3.2 % error
+    # (N = 2: 8.0 % at 2.0 %); full resolution is in benchmarks/mvs.py
     assert kept > 0.05 and np.median(e) < 0.06
     assert len(read_points_ply(tmp_path / "points.ply")) > 1000
     # a second build with the same config runs no PatchMatch
@@ -68,3 +71,50 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     with pytest.raises(Called):
         pipeline.build_map(other, semloc.api.components(other))
     assert len(calls) == 1
+
+
+@pytest.mark.slow
+def test_localizes_from_a_map_built_from_the_images_alone(tiny_world, tmp_path):
+    """map=mvs with triangulated SfM points on a copy of the tiny world whose ground-truth depth folder is
+    moved away for the whole run (nothing can read it by mistake): queries are localized, judged against
+    the world's true poses, and every output says the depth came from MVS with no ground truth in it."""
+    import json
+    import shutil
+
+    from semloc.commands import evaluate_results
+
+    world = tmp_path / "world"
+    shutil.copytree(tiny_world, world)
+    shutil.move(str(world / "depth"), str(tmp_path / "depth_moved_away"))
+    cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={tmp_path / 'map'}", f"out={tmp_path / 'out'}",
+                                      "map=mvs", "map.sfm=triangulate"])
+    comps = semloc.api.components(cfg)
+    pipeline.build_map(cfg, comps)
+    assert not (world / "depth").exists()
+    loc = pipeline.Localizer(cfg, comps)
+    res = loc.run({"semantic": True})["semantic"]
+    block = pipeline.write_results(tmp_path / "out", res, {"semantic": True, "provenance": loc.provenance(True)})
+    assert block["depth"]["source"] == "mvs" and block["depth"]["ground_truth"] == []
+    assert block["depth"]["sfm_points"] == "triangulated from the images"
+    evaluate_results(str(world), tmp_path / "out")
+    ev = json.loads((tmp_path / "out" / "eval.json").read_text())
+    hits = {c: [round(r * v["num_queries"]) for r in v["recall"]["benchmark"]] for c, v in ev["conditions"].items()}
+    # the depth the map lifts with, against the truth that was out of reach during the build
+    errs, kept = [], []
+    md = MapDir.open_existing(tmp_path / "map")
+    with md.h5("depth.h5") as f:
+        for rec in Dataset.open(world).database:
+            d = md.get_array(f, "", rec.name).astype(np.float32)
+            gt = np.load(tmp_path / "depth_moved_away" / Path(rec.name).with_suffix(".npy"))
+            ok = (d > 0) & (gt > 0)
+            kept.append(ok.mean())
+            errs.append(np.abs(d[ok] - gt[ok]) / gt[ok])
+    e = np.concatenate(errs)
+    print(f"\nmap=mvs from images alone: queries within (0.25 m, 2) / (0.5 m, 5) / (5 m, 10): {hits}; "
+          f"{100 * np.mean(kept):.1f}% of pixels with a depth, median relative error {100 * np.median(e):.2f}%")
+    # measured in two runs: 1 / 1 / 3 and 1 / 3 / 4 of 12 queries (map=depth on this world: 4 of 12 within
+    # (0.25 m, 2)); 30.0% of the pixels with a depth at 1.50% median error. The tiny world's 320x240 forward-moving capture is where MVS is weakest; the
+    # accuracy targets are measured on the default world (docs/mvs.md). Asked here: localization from
+    # images alone happens, on depth close to the truth.
+    assert hits["all"][2] >= 2
+    assert np.median(e) < 0.03 and np.mean(kept) > 0.05

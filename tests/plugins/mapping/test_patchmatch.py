@@ -32,10 +32,14 @@ def _plane_views():
 
     ref_img, ref_depth = render(np.eye(3), np.zeros(3))
     views = [(ref_img, K, np.eye(3), np.zeros(3))]
+    depths = [ref_depth]
     for tx, ty in ((-0.5, 0), (0.5, 0), (0, 0.4), (0.3, -0.3)):
         R = cv2.Rodrigues(np.array([0, 0.03 * np.sign(tx or 1), 0]))[0]
         t = -R @ np.array([tx, ty, 0.0])
-        views.append((render(R, t)[0], K, R, t))
+        img, d = render(R, t)
+        views.append((img, K, R, t))
+        depths.append(d)
+    _plane_views.depths, _plane_views.plane = depths, (n, c)   # every view's true depth, the plane n.X = c
     return views, ref_depth, n
 
 
@@ -49,6 +53,63 @@ def test_recovers_a_textured_plane_and_its_normal():
     assert np.median(rel) < 0.003 and np.mean(rel < 0.01) > 0.9
     assert np.median(normals[inner].reshape(-1, 3) @ normal) > 0.99
     assert np.median(cost[inner]) < 0.3
+
+
+def test_geometric_term_is_the_forward_backward_reprojection_error():
+    """The geometric-consistency term against an analytic reference: a reference pixel's point at depth d
+    projects into the source; the source's true depth there puts the point back on the plane (ray-plane
+    intersection, computed here directly); its projection into the reference is off by the error. Zero on
+    the true plane, and the computed value off it."""
+    views, gt, normal = _plane_views()
+    n, c = _plane_views.plane
+    pm = P.PatchMatch(P.PatchMatchConf(geom_weight=1.0, geom_max_error=50.0), torch.device("cpu"))
+    ref = P.make_view(*views[0], torch.device("cpu"))
+    src = P.make_view(*views[1], torch.device("cpu"))
+    pm._prepare(ref)
+    normals = torch.tensor(np.broadcast_to(normal, (H, W, 3)).copy(), dtype=torch.float32)
+    sd = torch.tensor(_plane_views.depths[1], dtype=torch.float32)
+    Rs, ts = views[1][2], views[1][3]
+    v, u = np.mgrid[20:76:7, 20:108:7]
+    for scale in (1.0, 1.2):
+        d = torch.tensor(gt * scale, dtype=torch.float32)
+        geo = (pm._view_cost(ref, src, d, normals, sd) - pm._view_cost(ref, src, d, normals, None)).numpy()
+        # the analytic reference, pixel by pixel
+        rays = np.stack([u + 0.5, v + 0.5, np.ones_like(u)], -1).reshape(-1, 3) @ np.linalg.inv(K).T
+        X = rays * (gt[v, u] * scale).reshape(-1, 1)
+        q = (X @ Rs.T + ts) @ K.T
+        q = q[:, :2] / q[:, 2:]
+        back_exact = np.concatenate([q, np.ones((len(q), 1))], 1) @ np.linalg.inv(K).T @ Rs
+        C = -Rs.T @ ts
+        Y = C + ((c - n @ C) / (back_exact @ n))[:, None] * back_exact       # where the source's depth puts it
+        p = Y @ K.T
+        err = np.linalg.norm(p[:, :2] / p[:, 2:] - np.stack([u + 0.5, v + 0.5], -1).reshape(-1, 2), axis=1)
+        got = geo[v, u].ravel() * 50.0
+        # the code reads the source's depth at the pixel q falls in, the reference at q itself: 0.1 px allowed
+        np.testing.assert_allclose(got, err, atol=0.1)
+        if scale == 1.0:
+            assert np.median(got) < 0.3
+        else:
+            assert np.median(err) > 1.0 and np.median(got) > 1.0
+
+
+def test_geometric_refinement_keeps_the_plane_and_returns_the_photometric_cost():
+    torch.manual_seed(0)
+    views, gt, normal = _plane_views()
+    conf = P.PatchMatchConf(levels=2, geom_iterations=2)
+    pm = P.PatchMatch(conf, torch.device("cpu"))
+    depth, normals, _ = P.estimate(pm, views[0], views[1:], (2.0, 10.0))
+    d2, n2, c2 = P.refine_geometric(conf, torch.device("cpu"), views[0], views[1:], depth, normals, _plane_views.depths[1:])
+    inner = (slice(8, -8), slice(8, -8))
+    rel = np.abs(d2 - gt)[inner] / gt[inner]
+    assert np.median(rel) < 0.003 and np.mean(rel < 0.01) > 0.9
+    ref = P.make_view(*views[0], torch.device("cpu"), 1.0, conf.blur)
+    pm._prepare(ref)
+    photometric = pm.cost(ref, [P.make_view(*v, torch.device("cpu"), 1.0, conf.blur) for v in views[1:]],
+                          torch.tensor(d2), torch.tensor(n2)).numpy()
+    np.testing.assert_allclose(c2, photometric, atol=1e-5)
+    with pytest.raises(ValueError, match="geom_iterations"):
+        P.refine_geometric(P.PatchMatchConf(geom_iterations=0), torch.device("cpu"), views[0], views[1:], depth, normals,
+                           _plane_views.depths[1:])
 
 
 def test_a_pixel_seen_by_fewer_views_keeps_the_cost_of_those_that_see_it():
@@ -145,9 +206,11 @@ def _textured_static(gray, gt, labels):
 def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
     """Accuracy and completeness against ground truth on four database images of the tiny world facing the
     same way; a stricter N keeps fewer but more accurate depths. Numbers are printed; the bounds are what
-    this implementation reaches on these renderings (measured N=1 1.4% / 7.7%, N=2 0.8%; before the
-    aggregation over seeing views and the coverage-aware view selection 161% / 0.9%). Issue 8 asks for 1% / 70%: the forward-moving capture
-    cannot give it, see the median depth sensitivity asserted below."""
+    this implementation reaches on these renderings, with map=mvs's photometric + geometric rounds
+    (measured N=1 1.72% / 9.1%, N=2 1.06%; photometric only with the older, slower schedule 1.4% / 7.7%, N=2
+    0.8%; before the aggregation over seeing views and the coverage-aware view selection 161% / 0.9%). The
+    completeness bound (8%) sits just under today's 9.1%. Issue 8 asks for 1% / 70%: the forward-moving
+    capture cannot give it, see the median depth sensitivity asserted below."""
     from semloc.core.dataset import Dataset
 
     ds = Dataset.open(tiny_world)
@@ -155,13 +218,19 @@ def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
     _, tracks, centers, axes = P.sparse_neighbourhood(model)   # dataset order = image-id order
     views = [P.undistorted(ds.image(r.name).pixels, r.camera) + (r.cam_from_world.R, r.cam_from_world.tvec) for r in db]
     refs = [k for k in range(len(db)) if axes[k] @ axes[4] > 0.9][1:5]   # four views facing the same way
-    pm = P.PatchMatch(P.PatchMatchConf(levels=2, iterations=3), torch.device("cpu"))
-    depths = {}
-    for k in refs:
-        srcs = P.select_sources(centers, axes, tracks, model.xyz, k, 4)
+    conf = P.PatchMatchConf(levels=2)   # map=mvs's rounds: photometric, then geometric consistency
+    pm = P.PatchMatch(conf, torch.device("cpu"))
+    srcs = {k: P.select_sources(centers, axes, tracks, model.xyz, k, 4) for k in refs}
+    raw = {}
+    for k in sorted(set(refs) | {j for k in refs for j in srcs[k]}):
         r = db[k]
         z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2]
-        d, _, c = P.estimate(pm, views[k], [views[j] for j in srcs], P.depth_range(z, 0.25, (0.5, 200)))
+        raw[k] = P.estimate(pm, views[k], [views[j] for j in P.select_sources(centers, axes, tracks, model.xyz, k, 4)],
+                            P.depth_range(z, 0.25, (0.5, 200)))
+    depths = {}
+    for k in refs:
+        d, _, c = P.refine_geometric(conf, torch.device("cpu"), views[k], [views[j] for j in srcs[k]], raw[k][0], raw[k][1],
+                                     [raw[j][0] for j in srcs[k]])
         depths[k] = np.where(c <= 0.7, d, 0)
     rows = {}
     for n in (1, 2):
@@ -179,7 +248,7 @@ def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
         rows[n] = (float(np.median(e)), hit / total, len(e))
         print(f"\nN={n}: median relative error {rows[n][0]:.4f}, completeness {rows[n][1]:.3f}, kept {rows[n][2]} px")
     assert rows[2][0] < rows[1][0] and rows[2][1] <= rows[1][1] and 0 < rows[2][2] < rows[1][2]
-    assert rows[1][0] < 0.02 and rows[1][1] > 0.06 and rows[2][0] < 0.01
+    assert rows[1][0] < 0.02 and rows[1][1] > 0.08 and rows[2][0] < 0.015
     # most textured pixels move by less than half a pixel when their depth changes by 1%
     k = refs[0]
     srcs = [(views[j][1], views[j][2], views[j][3], views[j][0].shape) for j in P.select_sources(centers, axes, tracks, model.xyz, k, 4)]
