@@ -13,7 +13,8 @@ patchmatch:
   levels: 3
   iterations: 3
   fine_iterations: 1
-  fine_candidates: local  # full resolution: propagation at 1 px + refinement (all: + 5 px, random depth/normal)
+  fine_candidates: local  # full-resolution and geometric rounds: propagation at 1 px + refinement (all: + 5 px, random depth/normal)
+  warp: first_order       # the patch's homography linearized about each pixel; exact: divided per sample (docs/mvs.md)
   geom_iterations: 2      # > 0: rounds with the forward-backward reprojection error through neighbour depths (COLMAP's geom_consistency)
   scale: 1.0
   max_cost: 0.7

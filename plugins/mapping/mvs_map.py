@@ -145,9 +145,9 @@ class MVSSemanticMap(DepthSemanticMap):
                 if "geometric" in f and f["geometric"].attrs.get("conf") != gkey:
                     del f["geometric"]   # other geometric options: those maps are redone, the photometric kept
                 f.require_group("geometric").attrs["conf"] = gkey
-                self._geometric_pass(f, md, pm, names, view)
+                self._geometric_pass(f, md, pm, names, view, cache)
 
-    def _geometric_pass(self, f, md: MapDir, pm: P.PatchMatch, names: list[str], view) -> None:
+    def _geometric_pass(self, f, md: MapDir, pm: P.PatchMatch, names: list[str], view, images: dict) -> None:
         """Geometric-consistency rounds at full resolution (COLMAP's geom_consistency): each depth map is
         refined with the forward-backward reprojection error through its sources' photometric depth maps.
         Stored beside the photometric maps (group `geometric`), so an interrupted pass resumes where it stopped
@@ -171,6 +171,9 @@ class MVSSemanticMap(DepthSemanticMap):
                                                     photometric(name), normal, [photometric(s) for s in srcs])
             md.put_array(f, "geometric", name + "|depth", depth.astype(self.conf.depth_dtype))
             md.put_array(f, "geometric", name + "|cost", cost.astype(np.float16))
+            for cache in (images, raw):   # neighbours come in order: keep the recent ones only
+                while len(cache) > 4 * (pc.num_sources + 1):
+                    cache.pop(next(iter(cache)))
 
     # -- filtered depth, read by DepthSemanticMap.build ------------------------------------------------------
     def load_depth(self, dataset, name: str, shape: tuple[int, int]) -> np.ndarray:

@@ -34,8 +34,10 @@ class PatchMatchConf:
     iterations: int = 3             # photometric propagation + refinement rounds per coarse level
     fine_iterations: int = 1        # rounds at full resolution
     blur: float = 0.8               # Gaussian sigma (pixels) applied to the grey images against sensor noise
-    fine_candidates: str = "local"  # at full resolution from a coarser level: all (propagation at 1 and 5 px, refinement,
-                                    # random depth, random normal) or local (propagation at 1 px and refinement only)
+    warp: str = "first_order"       # patch warp: first_order (the plane's homography linearized about each pixel) or exact
+    fine_candidates: str = "local"  # rounds that start from earlier planes (the full-resolution photometric round and the
+                                    # geometric rounds): all (propagation at 1 and 5 px, refinement, random depth, random
+                                    # normal) or local (propagation at 1 px and refinement only)
     geom_iterations: int = 2        # map=mvs: rounds with geometric consistency after all photometric maps (0 = none)
     geom_weight: float = 0.3        # cost += weight * min(reprojection error, geom_max_error) / geom_max_error
     geom_max_error: float = 3.0     # pixels
@@ -58,6 +60,8 @@ class PatchMatchConf:
             raise ValueError("levels >= 1 and fine_iterations >= 1 are required")
         if self.num_sources < 1 or self.iterations < 1 or self.patch_radius < 1 or self.patch_step < 1:
             raise ValueError("num_sources, iterations, patch_radius and patch_step must be >= 1")
+        if self.warp not in ("first_order", "exact"):
+            raise ValueError(f"warp must be first_order or exact, got {self.warp!r}")
         if self.fine_candidates not in ("all", "local"):
             raise ValueError(f"fine_candidates must be all or local, got {self.fine_candidates!r}")
         if self.min_views < 1 or self.tau <= 0 or not 0 < self.scale <= 1:
@@ -124,16 +128,19 @@ class PatchMatch:
         self.wref = self.wts * patches
 
     # -- cost -----------------------------------------------------------------------------------------
-    def _view_cost(self, ref: View, src: View, depth: torch.Tensor, normal: torch.Tensor,
-                   src_depth: torch.Tensor | None) -> torch.Tensor:
-        """(H, W) cost of the planes (depth, normal) for one source view (inf where it does not see them).
+    def _warp(self, ref: View, src: View, depth: torch.Tensor, normal: torch.Tensor):
+        """(u, v, z, (g, gx, gy)): where each reference pixel's plane point lands in the source (pixels), its
+        depth there, and the basis of its patch's sample positions, g + ox gx + oy gy: the position (H, W, 2)
+        and its derivatives along the patch's x and y offsets, or (warp=exact) the homogeneous position
+        (H, W, 3) and the homography's two columns, divided per sample.
 
         The plane n.X = c through each pixel's 3D point maps reference pixels q to the source by the
         homography H = Ks (R + t n^T / c) Kr^-1 = A + b m^T (A = Ks R Kr^-1, b = Ks t, m = Kr^-T n / c, and
         m.p = 1 / depth at the pixel p itself). The patch samples q = p + o use H's first-order expansion at
-        p: the pixel p's exact projection plus the 2x2 Jacobian times o (over a 9-pixel patch the second
-        order term is a few hundredths of a pixel), so only two (H, W) maps per sample are formed, and
-        they are separable over the patch's rows and columns."""
+        p: the pixel p's exact projection plus the 2x2 Jacobian times o. Measured against the exact
+        homography (tests/plugins/mapping/test_patchmatch.py): 0.003 px on a plane 5 m away, but 0.58 px
+        median (3.2 px at the 99th percentile) on the road just ahead of a source 3.5 m in front, the
+        grazing case of a street capture; warp=exact divides per sample instead."""
         R = src.R @ ref.R.T
         t = src.t - R @ ref.t
         A = src.K @ R @ self.Kinv
@@ -148,16 +155,39 @@ class PatchMatch:
         hz = z * inv_d                                                         # (H p)_z
         c0 = [A[i, 0] + b[i] * m0 for i in range(3)]                           # H's first two columns
         c1 = [A[i, 1] + b[i] * m1 for i in range(3)]
+        if self.c.warp == "exact":   # depth H (p + o) = y + ox depth c0 + oy depth c1
+            d = depth[..., None]
+            return u, v, y[2], (torch.stack(y, -1), d * torch.stack(c0, -1), d * torch.stack(c1, -1))
+        jx = torch.stack([(c0[0] - u * c0[2]) / hz, (c0[1] - v * c0[2]) / hz], -1)   # d (u, v) / d ox
+        jy = torch.stack([(c1[0] - u * c1[2]) / hz, (c1[1] - v * c1[2]) / hz], -1)   # d (u, v) / d oy
+        return u, v, y[2], (torch.stack([u, v], -1), jx, jy)
+
+    def sample_positions(self, ref: View, src: View, depth: torch.Tensor, normal: torch.Tensor) -> torch.Tensor:
+        """(K, H, W, 2) source pixel of every patch sample (in the order of self.offsets), as the cost reads them."""
+        basis = self._warp(ref, src, depth, normal)[3]
+        return self._grid(basis, torch.ones(2, device=depth.device), 0.0).reshape(-1, *depth.shape, 2)
+
+    def _grid(self, basis, scale: torch.Tensor, shift: float) -> torch.Tensor:
+        """(n, n, H, W, 2) sample positions * scale - shift, sample k = row * n + column: g + ox gx + oy gy
+        built separably over the patch's columns and rows (divided by its third coordinate if homogeneous)."""
+        g, gx, gy = basis
+        o = self.steps[:, None, None, None]
+        if g.shape[-1] == 3:
+            Y = (o * gy[None])[:, None] + (g[None] + o * gx[None])[None]
+            return Y[..., :2] / Y[..., 2:].clamp(min=1e-6) * scale - shift
+        return (o * (gy * scale)[None])[:, None] + ((g * scale - shift)[None] + o * (gx * scale)[None])[None]
+
+    def _view_cost(self, ref: View, src: View, depth: torch.Tensor, normal: torch.Tensor,
+                   src_depth: torch.Tensor | None) -> torch.Tensor:
+        """(H, W) cost of the planes (depth, normal) for one source view (inf where it does not see them):
+        1 - bilateral NCC of the patch warped by the plane (_warp, _grid)."""
+        R = src.R @ ref.R.T
+        t = src.t - R @ ref.t
+        u, v, zs, basis = self._warp(ref, src, depth, normal)
         hs, ws = src.gray.shape
-        sx, sy = 2.0 / ws, 2.0 / hs                                            # grid_sample's [-1, 1] coordinates
-        g0 = torch.stack([u * sx - 1, v * sy - 1], -1)                         # (H, W, 2)
-        jx = torch.stack([(c0[0] - u * c0[2]) / hz * sx, (c0[1] - v * c0[2]) / hz * sy], -1)   # d grid / d ox
-        jy = torch.stack([(c1[0] - u * c1[2]) / hz * sx, (c1[1] - v * c1[2]) / hz * sy], -1)   # d grid / d oy
-        o = self.steps
-        cols = g0[None] + o[:, None, None, None] * jx[None]                    # (n, H, W, 2), one per patch column
-        rows = o[:, None, None, None] * jy[None]
+        grid = self._grid(basis, torch.tensor([2.0 / ws, 2.0 / hs], device=depth.device), 1.0)   # grid_sample's [-1, 1]
         hh, ww = depth.shape
-        grid = rows[:, None] + cols[None]                                      # sample k = row * n + column
+        o = self.steps
         # grid_sample's CPU kernel parallelizes over the batch only: the grid goes in as 8 batches of the
         # same image (measured on 2 cores, 640x480x25 samples: 40 ms as one batch, 13 ms as 8)
         nb = next(b for b in (8, 4, 2, 1) if (len(o) ** 2 * hh) % b == 0)
@@ -168,7 +198,7 @@ class PatchMatch:
         cov = torch.einsum("khw,khw->hw", self.wref, vals) - m * self.ref_mean
         ncc = cov / torch.sqrt((var * self.ref_var).clamp(min=1e-10))
         cost = 1 - ncc.clamp(-1, 1)
-        inside = (y[2] > 1e-3) & (u >= 0) & (u < ws) & (v >= 0) & (v < hs)
+        inside = (zs > 1e-3) & (u >= 0) & (u < ws) & (v >= 0) & (v < hs)
         if src_depth is not None:
             cost = cost + self.c.geom_weight * self._reprojection(ref, src, R, t, u, v, src_depth) / self.c.geom_max_error
         return torch.where(inside & (self.ref_var > 1e-6) & (var > 1e-6), cost, torch.full_like(cost, math.inf))

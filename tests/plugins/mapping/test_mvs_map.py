@@ -44,6 +44,21 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     # (N = 2: 8.0 % at 2.0 %); full resolution is in benchmarks/mvs.py
     assert kept > 0.05 and np.median(e) < 0.06
     assert len(read_points_ply(tmp_path / "points.ply")) > 1000
+    # other geometric options redo the geometric rounds only, from the stored photometric maps; back to the
+    # first options, the same again
+    real, geometric = P.estimate, []
+
+    def recording(*a, **k):
+        geometric.append(k.get("src_depths") is not None)
+        return real(*a, **k)
+
+    monkeypatch.setattr(P, "estimate", recording)
+    for over in (["+map.patchmatch.geom_weight=0.5"], []):
+        geometric.clear()
+        c2 = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, *over])
+        pipeline.build_map(c2, semloc.api.components(c2))
+        assert geometric == [True] * len(ds.database)
+    monkeypatch.setattr(P, "estimate", real)
     # a second build with the same config runs no PatchMatch
     calls = []
 

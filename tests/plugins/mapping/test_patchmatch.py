@@ -55,6 +55,69 @@ def test_recovers_a_textured_plane_and_its_normal():
     assert np.median(cost[inner]) < 0.3
 
 
+def _exact_positions(n: np.ndarray, c: float, R: np.ndarray, t: np.ndarray, offsets: np.ndarray) -> np.ndarray:
+    """(K, H, W, 2) source pixels of p + o for every reference pixel p of a 128x96 view (calibration K,
+    identity pose) on the plane n.X = c, by intersecting each sample's own ray with the plane."""
+    v, u = np.mgrid[0:H, 0:W]
+    out = []
+    for ox, oy in offsets:
+        ray = np.stack([u + 0.5 + ox, v + 0.5 + oy, np.ones_like(u, dtype=float)], -1) @ np.linalg.inv(K).T
+        X = ray * (c / (ray @ n))[..., None]
+        q = (X @ R.T + t) @ K.T
+        out.append(q[..., :2] / q[..., 2:])
+    return np.stack(out)
+
+
+def test_patch_samples_land_where_the_exact_homography_puts_them():
+    """Both warps against the exact plane-induced homography (each sample's ray intersected with the
+    plane): a tilted plane 5 m away, and a road 1.7 m below a camera seen by a source 3.5 m ahead and one
+    1 m aside (the grazing case of a street capture). warp=exact is exact everywhere; the first-order
+    warp on the tilted plane only."""
+    for warp in ("first_order", "exact"):
+        _check_warp(warp)
+
+
+def _check_warp(warp: str) -> None:
+    dev = torch.device("cpu")
+    pm = P.PatchMatch(P.PatchMatchConf(warp=warp), dev)
+    offsets = pm.offsets.numpy()
+    ref_img = np.zeros((H, W), np.uint8)
+    cases = []
+    n = np.array([0.3, -0.2, -1.0]) / np.linalg.norm([0.3, -0.2, -1.0])
+    R = cv2.Rodrigues(np.array([0, 0.03, 0]))[0]
+    cases.append(("tilted plane", n, float(n @ [0, 0, 5.0]), R, -R @ np.array([0.5, 0.0, 0.0]), slice(None)))
+    road = np.array([0.0, -1.0, 0.0])
+    rows = slice(60, H)          # pixels 12+ rows below the horizon: the road 2.4-14 m ahead
+    cases.append(("road, source ahead", road, -1.7, np.eye(3), -np.array([0.0, 0.0, 3.5]), rows))
+    cases.append(("road, source aside", road, -1.7, np.eye(3), -np.array([1.0, 0.0, 0.0]), rows))
+    for name, nrm, c, Rs, ts, sel in cases:
+        ref = P.make_view(ref_img, K, np.eye(3), np.zeros(3), dev)
+        src = P.make_view(ref_img, K, Rs, ts, dev)
+        pm._prepare(ref)
+        rays = np.stack([*np.meshgrid(np.arange(W) + 0.5, np.arange(H) + 0.5), np.ones((H, W))], -1) @ np.linalg.inv(K).T
+        depth = c / (rays @ nrm)
+        depth = np.where(depth > 0, depth, 100.0)
+        got = pm.sample_positions(ref, src, torch.tensor(depth, dtype=torch.float32),
+                                  torch.tensor(np.broadcast_to(nrm, (H, W, 3)).copy(), dtype=torch.float32)).numpy()
+        want = _exact_positions(nrm, c, Rs, ts, offsets)
+        X = rays * depth[..., None]
+        zs = (X @ Rs.T + ts)[..., 2]
+        q = want[len(offsets) // 2]
+        sees = (zs > 1.0) & (q[..., 0] >= 0) & (q[..., 0] < W) & (q[..., 1] >= 0) & (q[..., 1] < H)   # the cost's own test, 1 m margin
+        sees[:sel.start or 0] = False
+        err = np.linalg.norm(got - want, axis=-1)[:, sees]
+        centre = len(offsets) // 2
+        print(f"\n{warp}, {name} ({sees.sum()} pixels): off the exact homography by {np.median(err):.4f} px "
+              f"(median), {np.quantile(err, 0.99):.3f} px (99%), {err.max():.3f} px (max); centre {err[centre].max():.5f} px")
+        assert err[centre].max() < 0.01            # the pixel itself is projected exactly (float32)
+        if warp == "exact":
+            assert err.max() < 0.01
+        elif name == "road, source ahead":           # first order: off where the source moves towards the plane
+            assert np.median(err) > 0.1              # (measured 0.58 px median, 3.2 px at the 99th percentile)
+        else:                                        # ... and exact enough facing it or moving sideways (affine there)
+            assert err.max() < 0.05
+
+
 def test_geometric_term_is_the_forward_backward_reprojection_error():
     """The geometric-consistency term against an analytic reference: a reference pixel's point at depth d
     projects into the source; the source's true depth there puts the point back on the plane (ray-plane
