@@ -46,7 +46,7 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     _, tracks, centers, axes = P.sparse_neighbourhood(model)   # dataset order = image-id order
     views = [P.undistorted(ds.image(r.name).pixels, r.camera) + (r.cam_from_world.R, r.cam_from_world.tvec) for r in db]
     mid = len(db) // 2
-    same = [k for k in range(len(db)) if axes[k] @ axes[mid] > 0.9 and np.linalg.norm(centers[k] - centers[mid]) < 40]
+    same = [k for k in range(len(db)) if axes[k] @ axes[mid] > 0.8 and np.linalg.norm(centers[k] - centers[mid]) < 40]
     refs = sorted(same, key=lambda k: np.linalg.norm(centers[k] - centers[mid]))[:num_refs]   # nearest, facing one way
     gts = {k: ds.depth(db[k].name) for k in refs}
     srcs = {k: P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)

@@ -132,10 +132,11 @@ def pairs_from_poses(names: list[str], centers: np.ndarray, axes: np.ndarray, nu
 
 
 def triangulate_known_poses(model, image_dir: Path, work: Path, pairs: list[tuple[str, str]] | None = None,
-                            max_features: int = 4096, threads: int = 2):
+                            max_features: int = 4096, threads: int = 2, extra_images: list[str] = ()):
     """3D points for a model with known cameras and poses (the benchmark case): SIFT, matching of `pairs`
     (None = all pairs), and COLMAP's point triangulator with poses and intrinsics held fixed.
-    Returns a semloc ColmapModel with points and tracks."""
+    `extra_images` (e.g. queries) get features in `work/database.db` with the same extractor, and are
+    neither matched nor triangulated. Returns a semloc ColmapModel with points and tracks."""
     from . import colmap_model
 
     pycolmap = _pycolmap()
@@ -143,9 +144,11 @@ def triangulate_known_poses(model, image_dir: Path, work: Path, pairs: list[tupl
     database = work / "database.db"
     database.unlink(missing_ok=True)
     names = [im.name for _, im in sorted(model.images.items())]
-    _extract_and_match(database, image_dir, names, max_features, threads, pairs, None)
+    if extra_images and pairs is None:
+        pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
+    _extract_and_match(database, image_dir, names + list(extra_images), max_features, threads, pairs, None)
     db = pycolmap.Database.open(str(database)) if hasattr(pycolmap.Database, "open") else pycolmap.Database(str(database))
-    by_name = {im.name: im for im in db.read_all_images()}
+    by_name = {im.name: im for im in db.read_all_images() if im.name not in set(extra_images)}
     known = {im.name: (model.cameras[im.camera_id], im.cam_from_world) for im in model.images.values()}
     cams, imgs = {}, {}
     for name, dbim in by_name.items():

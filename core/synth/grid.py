@@ -20,7 +20,8 @@ def render_grid(preset: str, seed: int, shot_index: int | None = None) -> np.nda
     cam = db_camera(world.preset)
     tiles, depth, labels = [], None, None
     for session in ("db", *QUERY_CONDITIONS):
-        rgb, d, lab = world.renderer(session, shot.pose.center[None]).render(cam, shot.pose, CONDITIONS[session], seed=0)
+        rgb, d, lab = world.renderer(session, shot.pose.center[None]).render(
+            cam, shot.pose, CONDITIONS[session], seed=0, supersample=world.preset.supersample)
         tiles.append(_caption(rgb, session))
         if session == "db":
             depth, labels = d, lab

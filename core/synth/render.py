@@ -3,6 +3,11 @@
 Per image: RGB (uint8), z-depth in metres (float32, 0 = sky), Cityscapes train ids (uint8). Rays go
 through pixel centres in COLMAP's convention ((0.5, 0.5) is the centre of the top-left pixel), with
 z = 1 in the camera frame, so the ray parameter of a hit is its z-depth.
+
+With `supersample=s` > 1 the colour integrates over the pixel, as a real sensor does: s x s rays on a
+regular grid inside each pixel are shaded and averaged (a box filter) before the sensor model. Depth
+and labels stay those of the ray through the pixel centre, so the ground truth is exact at the pixel
+centre, where `lift` reads it.
 """
 from __future__ import annotations
 
@@ -11,6 +16,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
+from ..errors import SemlocError
 from ..labels import ID
 from ..types import Camera, Pose
 from .noise import fbm, hash01
@@ -118,12 +124,13 @@ class Renderer:
         self.mats = np.concatenate(mats)
         self.offsets = np.array(self.offsets, np.int64)
 
-    def cast(self, camera: Camera, pose: Pose) -> dict[str, np.ndarray]:
-        """Hit data of every pixel: world point, normal, ray direction, z-depth, triangle index (-1 = sky)."""
+    def cast(self, camera: Camera, pose: Pose, offset: tuple[float, float] = (0.5, 0.5)) -> dict[str, np.ndarray]:
+        """Hit data of every pixel: world point, normal, ray direction, z-depth, triangle index (-1 = sky).
+        `offset` is where in each pixel the ray passes ((0.5, 0.5): the centre)."""
         import open3d as o3d
 
         w, h = camera.width, camera.height
-        u, v = np.meshgrid(np.arange(w) + 0.5, np.arange(h) + 0.5)
+        u, v = np.meshgrid(np.arange(w) + offset[0], np.arange(h) + offset[1])
         rays_cam = np.stack([u.ravel(), v.ravel()], 1)
         xy = camera.pixel_rays(rays_cam)
         dirs = np.concatenate([xy, np.ones((len(xy), 1))], 1) @ pose.R  # R^T applied to each row
@@ -142,22 +149,40 @@ class Renderer:
         return {"points": origin + dirs * t_safe[:, None], "normals": normals, "dirs": dirs, "depth": t_safe, "tri": tri,
                 "center": pose.center}
 
-    def render(self, camera: Camera, pose: Pose, cond: Condition, seed: int) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-        """(rgb (H, W, 3) uint8, depth (H, W) float32 z in metres, labels (H, W) uint8) of one view."""
+    def render(self, camera: Camera, pose: Pose, cond: Condition, seed: int,
+               supersample: int = 1) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+        """(rgb (H, W, 3) uint8, depth (H, W) float32 z in metres, labels (H, W) uint8) of one view;
+        the colour is the mean of `supersample`^2 rays per pixel."""
+        if supersample < 1:
+            raise SemlocError(f"supersample must be at least 1, got {supersample}")
         h, w = camera.height, camera.width
         g = self.cast(camera, pose)
         hit = g["tri"] >= 0
         labels = np.full(h * w, SKY, np.uint8)
         labels[hit] = self.labels[g["tri"][hit]]
-        radiance = np.zeros((h * w, 3), np.float32)
+        if supersample == 1:
+            radiance = self._radiance(g, cond)
+        else:
+            steps = (np.arange(supersample) + 0.5) / supersample
+            radiance = np.zeros((h * w, 3), np.float32)
+            for dy in steps:
+                for dx in steps:
+                    radiance += self._radiance(self.cast(camera, pose, (dx, dy)), cond)
+            radiance /= supersample**2
+        rgb = self._sensor(radiance.reshape(h, w, 3), cond, np.random.default_rng(seed))
+        return rgb, g["depth"].reshape(h, w).astype(np.float32), labels.reshape(h, w)
+
+    def _radiance(self, g: dict, cond: Condition) -> np.ndarray:
+        """(N, 3) linear radiance arriving along each ray of a cast, fog included."""
+        hit = g["tri"] >= 0
+        radiance = np.zeros((len(hit), 3), np.float32)
         radiance[~hit] = self._sky(g["dirs"][~hit], cond)
         radiance[hit] = self._surface(g, hit, cond)
         if cond.fog_distance > 0:
             dist = g["depth"] * np.linalg.norm(g["dirs"], axis=1)
             trans = np.where(hit, np.exp(-dist / cond.fog_distance), 0.0)[:, None].astype(np.float32)
             radiance = radiance * trans + np.asarray(cond.fog, np.float32) * (1 - trans)
-        rgb = self._sensor(radiance.reshape(h, w, 3), cond, np.random.default_rng(seed))
-        return rgb, g["depth"].reshape(h, w).astype(np.float32), labels.reshape(h, w)
+        return radiance
 
     # -- shading ---------------------------------------------------------------------------------
     def _sky(self, dirs: np.ndarray, c: Condition) -> np.ndarray:

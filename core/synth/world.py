@@ -23,7 +23,7 @@ from .scene import Scene, Street, build_scene, dynamic_objects
 
 logger = logging.getLogger(__name__)
 
-FORMAT_VERSION = 1
+FORMAT_VERSION = 2   # 2: supersampled colour (Preset.supersample), db_yaw in synthetic.json
 QUERY_CONDITIONS = ("day", "dusk", "night", "snow", "fog")
 
 
@@ -39,18 +39,20 @@ class Preset:
     reverse: dict = field(default_factory=dict)   # condition -> how many of them face against the database
     db_height: float = 1.7
     lane: float = 1.8
+    supersample: int = 1          # rays per pixel side: the colour integrates over the pixel (render.py)
+    db_yaw: tuple = (0.0,)        # degrees towards the kerb, cycled along each street's database shots
 
 
 PRESETS: dict[str, Preset] = {
     "tiny": Preset(
         streets=(((0.0, 0.0), (60.0, 0.0), (29.0, 60.0)),),
         width=320, height=240, db_spacing=4.0,
-        queries={"day": 4, "dusk": 2, "night": 3, "snow": 1, "fog": 2}, reverse={"dusk": 1},
+        queries={"day": 4, "dusk": 2, "night": 3, "snow": 1, "fog": 2}, reverse={"dusk": 1}, supersample=2,
     ),
     "default": Preset(
         streets=(((-64.0, 0.0), (64.0, 0.0), None), ((0.0, -64.0), (0.0, 64.0), (70.0, 128.0))),
         width=640, height=480, db_spacing=3.5,
-        queries={c: 12 for c in QUERY_CONDITIONS}, reverse={c: 1 for c in QUERY_CONDITIONS},
+        queries={c: 12 for c in QUERY_CONDITIONS}, reverse={c: 1 for c in QUERY_CONDITIONS}, supersample=2,
     ),
 }
 # The default streets with more labelled night images: training data for the shipped segmenter
@@ -92,16 +94,19 @@ def _oneway(street: Street, s: float) -> bool:
 
 
 def database_shots(streets: list[Street], p: Preset) -> list[Shot]:
-    """Regular spacing along every street, both directions (one only on a street's one-way stretch)."""
+    """Regular spacing along every street, both directions (one only on a street's one-way stretch).
+    The i-th shot of a street and direction turns `p.db_yaw[i % len]` degrees towards its kerb."""
     shots = []
     for k, st in enumerate(streets):
         heading = np.arctan2(st.direction[1], st.direction[0])
-        for s in np.arange(6.0, st.length - 5.9, p.db_spacing):
+        for i, s in enumerate(np.arange(6.0, st.length - 5.9, p.db_spacing)):
             for direction in (1, -1):
                 if direction < 0 and _oneway(st, s):
                     continue
                 center = np.r_[st.point(s, -direction * p.lane), p.db_height]
-                pose = camera_pose(center, heading + (0 if direction > 0 else np.pi), np.radians(-3.0))
+                # the kerb is on the camera's side of the centreline: -direction * normal, i.e. to the right
+                yaw = heading + (0 if direction > 0 else np.pi) - np.radians(p.db_yaw[i % len(p.db_yaw)])
+                pose = camera_pose(center, yaw, np.radians(-3.0))
                 shots.append(Shot(f"db/{len(shots):04d}.jpg", pose, k, float(s), direction, "db"))
     return shots
 
@@ -206,7 +211,8 @@ def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False
         cond = CONDITIONS[session]
         cam = dbcam if session == "db" else qcam
         for shot in shots:
-            rgb, depth, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name))
+            rgb, depth, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name),
+                                                 supersample=p.supersample)
             dataset.write_image(tmp / "images" / shot.name, rgb, cond.jpeg_quality)
             dataset.write_labels(dataset.per_image_path(tmp, "semantics", shot.name, ".png"), labels)
             if session == "db":
@@ -223,6 +229,7 @@ def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False
     dataset.write_conditions(tmp / dataset.CONDITIONS, {q.name: q.condition for q in world.queries})
     meta = {
         "generator": "semloc.core.synth", "format_version": FORMAT_VERSION, "preset": preset, "seed": seed,
+        "supersample": p.supersample, "db_yaw": list(p.db_yaw),
         "queries": {q.name: {"condition": q.condition, "reverse": q.reverse, "street": q.street, "s": q.s,
                              "nearest_db": nearest_db(q, world.db)} for q in world.queries},
     }
@@ -303,7 +310,8 @@ def render_session(preset: str, seed: int, session: str, count: int | None = Non
     renderer, cond = world.renderer(session), CONDITIONS[session]
     out = []
     for shot in shots[:count]:
-        rgb, _, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name))
+        rgb, _, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name),
+                                         supersample=world.preset.supersample)
         ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(cond.jpeg_quality)])
         out.append((shot.name, cv2.imdecode(buf, cv2.IMREAD_COLOR)[..., ::-1].copy(), labels))
     return out

@@ -127,8 +127,9 @@ def test_night_is_hard_for_sift_while_geometry_stays():
         for q in queries:
             name = nearest_db(q, w.db)
             if name not in db_feats:
-                db_feats[name] = sift.extract(Image(name, dbr.render(dcam, db[name].pose, CONDITIONS["db"], 0)[0]))
-            rgb, depth, labels = r.render(qcam, q.pose, CONDITIONS[cond], 1)
+                db_feats[name] = sift.extract(Image(name, dbr.render(dcam, db[name].pose, CONDITIONS["db"], 0,
+                                                                     supersample=w.preset.supersample)[0]))
+            rgb, depth, labels = r.render(qcam, q.pose, CONDITIONS[cond], 1, supersample=w.preset.supersample)
             counts.append(len(nn.match(sift.extract(Image(q.name, rgb)), db_feats[name])))
             if q is queries[0]:
                 static = (depth > 0) & ~np.isin(labels, ids_of(list(DEFAULT_DYNAMIC)))
@@ -165,3 +166,69 @@ def test_refuses_to_overwrite_and_unknown_preset(tiny, tmp_path):
         write_world("huge", 0, tmp_path / "x", progress=False)
     meta = json.loads((tiny / "synthetic.json").read_text())
     assert meta["preset"] == "tiny" and sum(v["reverse"] for v in meta["queries"].values()) == 1
+
+
+def test_supersampling_integrates_over_the_pixel():
+    """supersample=2 shades 2 x 2 rays per pixel and averages them. Independent reference: the same view
+    rendered point-sampled by a camera with twice the resolution, box-downsampled by cv2.INTER_AREA. With
+    the sensor made linear and noiseless they agree to 8-bit rounding where no ray saturates; the
+    point-sampled 1x render does not (it aliases). Depth and labels stay those of the pixel centre's ray."""
+    import dataclasses
+
+    import cv2
+
+    from semloc.core.types import Camera
+
+    w = make_world("tiny", 0)
+    cam = db_camera(w.preset)
+    f, cx, cy = cam.params[:3] if cam.model == "SIMPLE_PINHOLE" else (cam.params[0], cam.params[2], cam.params[3])
+    cam2 = Camera("PINHOLE", 2 * cam.width, 2 * cam.height, [2 * f, 2 * f, 2 * cx, 2 * cy])
+    linear = dataclasses.replace(CONDITIONS["db"], noise=0.0, shot_noise=0.0, gamma=1.0)
+    r = w.renderer("db")
+    shot = w.db[len(w.db) // 2]
+    ss, depth_ss, labels_ss = r.render(cam, shot.pose, linear, 0, supersample=2)
+    point, depth_1, labels_1 = r.render(cam, shot.pose, linear, 0)
+    big = r.render(cam2, shot.pose, linear, 0)[0].astype(np.float32)
+    ref = cv2.resize(big, (cam.width, cam.height), interpolation=cv2.INTER_AREA)
+    # the sensor clips after integrating: compare where none of the four rays saturates
+    unsaturated = big.reshape(cam.height, 2, cam.width, 2, 3).max(axis=(1, 3)) < 254.5
+    err_ss = np.abs(ss.astype(np.float32) - ref)[unsaturated]
+    err_point = np.abs(point.astype(np.float32) - ref)[unsaturated]
+    assert unsaturated.mean() > 0.9
+    print(f"\nagainst the area-downsampled 2x render: supersampled max {err_ss.max():.2f}, point-sampled mean "
+          f"{err_point.mean():.2f} / p99 {np.percentile(err_point, 99):.1f} (8-bit levels)")
+    assert err_ss.max() <= 1.0          # 8-bit rounding of four values, then of their mean
+    assert np.percentile(err_point, 99) > 5 * max(np.percentile(err_ss, 99), 0.5)
+    np.testing.assert_array_equal(depth_ss, depth_1)
+    np.testing.assert_array_equal(labels_ss, labels_1)
+    with pytest.raises(SemlocError, match="supersample"):
+        r.render(cam, shot.pose, linear, 0, supersample=0)
+
+
+def test_database_shots_turn_towards_the_kerb_by_the_preset_cycle():
+    """db_yaw=(0, 25): along each street and direction, every other database camera turns 25 degrees
+    (about the vertical) from the street's direction towards its own side of the road; positions stay."""
+    import dataclasses
+
+    from semloc.core.synth.scene import Street
+    from semloc.core.synth.world import database_shots
+
+    p = dataclasses.replace(PRESETS["tiny"], db_yaw=(0.0, 25.0))
+    streets = [Street(np.array(a, float), np.array(b, float), oneway=ow) for a, b, ow in p.streets]
+    straight = database_shots(streets, PRESETS["tiny"])
+    turned = database_shots(streets, p)
+    np.testing.assert_allclose([s.pose.center for s in turned], [s.pose.center for s in straight], atol=1e-9)
+    seen = {1: [], -1: []}
+    for s in turned:
+        st = streets[s.street]
+        forward = np.r_[st.direction * s.direction, 0.0]
+        axis = s.pose.R[2]
+        flat = axis[:2] / np.linalg.norm(axis[:2])
+        yaw = np.degrees(np.arccos(np.clip(flat @ forward[:2], -1, 1)))
+        side = s.pose.center[:2] - st.point(s.s)          # from the centreline to the camera: its kerb side
+        seen[s.direction].append((s.s, yaw, float(np.sign(flat @ side)) if yaw > 1 else 0.0))
+    for direction, rows in seen.items():
+        rows.sort()
+        yaws = [round(y, 6) for _, y, _ in rows]
+        assert yaws[0::2] == [0.0] * len(yaws[0::2]) and yaws[1::2] == [25.0] * len(yaws[1::2]), (direction, yaws)
+        assert all(sign == 1.0 for _, y, sign in rows if y > 1)

@@ -52,8 +52,10 @@ def test_parity_with_official_code(shared, weights, parity):
     assert np.allclose(normalize_rgb(ref["image_rgb_uint8"]).numpy(), ref["image"], atol=1e-6)
     with torch.no_grad():
         raw = net(torch.from_numpy(ref["crop_image"]))
+    # float32 convolutions sum in a CPU-dependent order: measured max |diff| 1.6e-5 (reliability) on an
+    # AVX2-only AMD EPYC, under 1e-5 on the earlier machines; outputs are in [0, 1] after 17 conv layers
     for key in ("descriptors", "reliability", "repeatability"):
-        assert np.allclose(raw[key].numpy(), ref[f"raw_{key}"], atol=1e-5), key
+        assert np.allclose(raw[key].numpy(), ref[f"raw_{key}"], atol=5e-5), key
     for cfg in ("A", "B"):
         p = {k[len(cfg) + 7:]: float(ref[k]) for k in ref.files if k.startswith(f"{cfg}_param_")}
         assert np.isclose(p["scale_f"], 2**0.25)
@@ -68,9 +70,12 @@ def test_parity_with_official_code(shared, weights, parity):
         ext = semloc.create("features", "r2d2", weights=str(shared / "reference" / weights), top_k=int(p["top_k"]),
                             min_size=int(p["min_size"]), max_size=int(p["max_size"]))
         f = ext.extract(Image("p.png", ref["image_rgb_uint8"]))
-        want = ref[f"{cfg}_keypoints"][::-1]
-        assert len(f) == len(want) and np.allclose(f.keypoints - 0.5, want[:, :2], rtol=0, atol=1e-4)  # +0.5 in float32
-        assert np.allclose(f.descriptors, ref[f"{cfg}_descriptors"][::-1], atol=1e-5)
+        want, want_desc = ref[f"{cfg}_keypoints"][::-1], ref[f"{cfg}_descriptors"][::-1]
+        assert len(f) == len(want)
+        # compared in (x, y) order: keypoints whose scores tie to float32 rounding may swap places between CPUs
+        ours, theirs = np.lexsort(f.keypoints.T[::-1]), np.lexsort(want[:, 1::-1].T)
+        assert np.allclose(f.keypoints[ours] - 0.5, want[theirs, :2], rtol=0, atol=1e-4)  # +0.5 in float32
+        assert np.allclose(f.descriptors[ours], want_desc[theirs], atol=1e-5)
 
 
 def test_missing_weights_name_the_key_and_the_file(tmp_path):

@@ -29,9 +29,14 @@ def test_parity_with_the_official_frontend(shared, align):
     pts, d, heat = frontend(net, image, SuperPointConf(align_corners=align), torch.device("cpu"))
     assert np.allclose(heat, ref["heatmap"], atol=1e-7)
     assert pts.shape == ref["keypoints"].shape == (3, 1470)
-    assert np.array_equal(pts[:2], ref["keypoints"][:2]) and np.allclose(pts[2], ref["keypoints"][2], atol=1e-7)
+    assert np.all(np.diff(pts[2]) <= 0)   # by descending score, as the official frontend
+    # the same keypoints; compared in (x, y) order, since keypoints whose scores tie to float32 rounding
+    # (2e-8 apart, measured) may swap places between CPUs
+    ours, theirs = np.lexsort(pts[1::-1]), np.lexsort(ref["keypoints"][1::-1])
+    assert np.array_equal(pts[:2, ours], ref["keypoints"][:2, theirs])
+    assert np.allclose(pts[2, ours], ref["keypoints"][2, theirs], atol=1e-6)
     key = "descriptors_align_corners_true" if align else "descriptors"
-    assert np.allclose(d, ref[key], atol=1e-5)
+    assert np.allclose(d[:, ours], ref[key][:, theirs], atol=1e-5)
 
 
 def test_nms_keeps_the_strongest_of_a_cluster():
