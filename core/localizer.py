@@ -27,7 +27,7 @@ from tqdm import tqdm
 from . import lift
 from .components import Components, part_hashes
 from .dataset import Dataset, condition_matches
-from .errors import SemlocError
+from .errors import ConfigError, SemlocError
 from .interfaces import RetrievedImage, ScoringInput
 from .labels import DEFAULT_DYNAMIC, ids_of
 from .mapdir import MapDir, h5_key, read_points_ply
@@ -91,6 +91,12 @@ class Localizer:
         """Localize every query once per variant ({name: semantic?}); matching and scoring are shared."""
         results: dict[str, list[QueryResult]] = {v: [] for v in variants}
         queries = list(self.ds.queries)
+        if self.lc.get("conditions"):
+            want, have = [str(c) for c in self.lc.conditions], {q.condition for q in queries}
+            unknown = sorted(set(want) - have)
+            if unknown:
+                raise ConfigError(f"localize.conditions={unknown}: {self.ds.root} has queries of {sorted(have)} only")
+            queries = [q for q in queries if q.condition in want]
         if self.lc.get("max_queries"):
             queries = queries[: int(self.lc.max_queries)]
         with self.stores():

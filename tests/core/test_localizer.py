@@ -94,3 +94,20 @@ def test_all_map_points_or_the_retrieved_images_points_are_projected(localizers,
             assert a.projected >= b.projected and a.score >= b.score
             more.append(a.projected > b.projected)
     assert any(more)   # other database images see points these ones do not
+
+
+def test_localize_conditions_selects_queries_and_rejects_unknown_ones(tiny_map):
+    """localize.conditions=[night, fog] runs exactly the tiny world's night and fog queries (conditions.txt:
+    3 + 2); a condition the dataset lacks is an error naming the ones it has."""
+    from semloc.core.dataset import Dataset
+    from semloc.core.errors import ConfigError
+
+    cfg, comps = tiny_map
+    sub = cfg.copy()
+    sub.localize.conditions = ["night", "fog"]
+    res = pipeline.Localizer(sub, comps).run({"run": True})["run"]
+    want = {q.name for q in Dataset.open(cfg.dataset.path).queries if q.condition in ("night", "fog")}
+    assert len(want) == 5 and {r.name for r in res} == want
+    sub.localize.conditions = ["rain"]
+    with pytest.raises(ConfigError, match=r"rain.*'day'.*'night'"):
+        pipeline.Localizer(sub, comps).run({"run": True})

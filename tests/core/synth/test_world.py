@@ -18,8 +18,8 @@ from semloc.core.types import Image
 
 
 @pytest.fixture(scope="module")
-def tiny(tmp_path_factory):
-    return write_world("tiny", 0, tmp_path_factory.mktemp("w") / "tiny", progress=False)
+def tiny(tiny_world):
+    return tiny_world   # the session's tiny world, seed 0 (conftest.py): read only here
 
 
 def tree_digest(root) -> dict[str, str]:

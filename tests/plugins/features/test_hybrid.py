@@ -17,7 +17,8 @@ def test_hybrid_complements_sift_and_r2d2(shared, tiny_world, tiny_map, tmp_path
 
     weights = shared / "reference" / "official_weights" / "naver_r2d2" / "r2d2_WASF_N16.pt"
     shutil.copytree(tiny_map[0].map_dir, tmp_path / "map")  # SIFT, retrieval, semantics and map parts reused
-    base = [f"dataset.path={tiny_world}", f"map_dir={tmp_path / 'map'}", "out=x", f"features.r2d2.weights={weights}"]
+    base = [f"dataset.path={tiny_world}", f"map_dir={tmp_path / 'map'}", "out=x", f"features.r2d2.weights={weights}",
+            "localize.conditions=[night]"]
     hybrid_cfg = semloc.compose("localize", [*base, "features=[sift,r2d2]"])
     pipeline.build_map(hybrid_cfg, semloc.api.components(hybrid_cfg))  # one map holds both kinds' features
     gt = Dataset.open(tiny_world).query_ground_truth()
@@ -25,7 +26,8 @@ def test_hybrid_complements_sift_and_r2d2(shared, tiny_world, tiny_map, tmp_path
     for feats in ("[sift]", "[r2d2]", "[sift,r2d2]"):
         ov = [o for o in base if not o.startswith("features.r2d2") or "r2d2" in feats]
         cfg = semloc.compose("localize", [*ov, f"features={feats}"])
-        res = [r for r in pipeline.Localizer(cfg, semloc.api.components(cfg)).run({"run": True})["run"] if r.condition == "night"]
+        res = pipeline.Localizer(cfg, semloc.api.components(cfg)).run({"run": True})["run"]
+        assert res and all(r.condition == "night" for r in res)
         ok = sum(r.localized and all(np.array(r.cam_from_world.errors_to(gt[r.name])) < (0.5, 5.0)) for r in res)
         numbers[feats] = (ok, float(np.mean([r.inlier_hull_area for r in res])))
     print("night queries within 0.5 m / 5 deg, mean inlier hull area (px^2):", numbers)
