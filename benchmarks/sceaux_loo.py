@@ -9,7 +9,9 @@ the point triangulator with the model's poses held fixed (`core.colmap.triangula
 held-out photo gets features from the same extractor and takes no part). Those points choose the
 PatchMatch sources and depth ranges, as map=mvs does with a dataset's points; each depth map is computed as
 map=mvs computes it (`PatchMatchConf(scale=S)` defaults: photometric + geometric rounds, the paper's
-filter N = 1, tau = 0.01 against its sources' maps) and resampled to the camera grid.
+filter N = 1, tau = 0.01 against its first 5 sources' maps) and resampled to the camera grid. One
+deviation, shared with benchmarks/mvs.py: the sources' maps are cost-masked before the comparison, where
+map=mvs compares with their unmasked depths.
 
 The query is matched with all ten database images (mutual nearest neighbours, ratio 0.8); the same
 matches give every variant its 2D-3D correspondences:

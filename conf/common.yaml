@@ -31,7 +31,7 @@ localize:
   projected_points: all           # semantic score projects: all visible map points (paper) | retrieved_image (its points)
   drop_dynamic_matches: true      # no 2D-3D match on a dynamic class of the database segmentation (paper: none in the map)
   max_queries: null               # localize only the first N queries (quick looks)
-  conditions: null                # localize only the queries of these conditions (conditions.txt), e.g. [night]
+  conditions: null                # localize only the queries of these conditions (conditions.txt; night also takes night-rain), e.g. [night]
   cache_images: 64                # database images (features, depth, visibility) kept in memory
   query_cache: null               # DIR: keep query features there, by feature config (`compare` sets it)
   clustering: none                # covisibility: one pose per covisibility cluster of the retrieved images, most inliers wins (hloc)

@@ -148,7 +148,8 @@ def triangulate_known_poses(model, image_dir: Path, work: Path, pairs: list[tupl
         pairs = [(a, b) for i, a in enumerate(names) for b in names[i + 1:]]
     _extract_and_match(database, image_dir, names + list(extra_images), max_features, threads, pairs, None)
     db = pycolmap.Database.open(str(database)) if hasattr(pycolmap.Database, "open") else pycolmap.Database(str(database))
-    by_name = {im.name: im for im in db.read_all_images() if im.name not in set(extra_images)}
+    extra = set(extra_images)
+    by_name = {im.name: im for im in db.read_all_images() if im.name not in extra}
     known = {im.name: (model.cameras[im.camera_id], im.cam_from_world) for im in model.images.values()}
     cams, imgs = {}, {}
     for name, dbim in by_name.items():

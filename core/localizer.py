@@ -93,10 +93,10 @@ class Localizer:
         queries = list(self.ds.queries)
         if self.lc.get("conditions"):
             want, have = [str(c) for c in self.lc.conditions], {q.condition for q in queries}
-            unknown = sorted(set(want) - have)
+            unknown = sorted(k for k in want if not any(condition_matches(c, k) for c in have))
             if unknown:
                 raise ConfigError(f"localize.conditions={unknown}: {self.ds.root} has queries of {sorted(have)} only")
-            queries = [q for q in queries if q.condition in want]
+            queries = [q for q in queries if any(condition_matches(q.condition, k) for k in want)]
         if self.lc.get("max_queries"):
             queries = queries[: int(self.lc.max_queries)]
         with self.stores():

@@ -108,6 +108,9 @@ def test_localize_conditions_selects_queries_and_rejects_unknown_ones(tiny_map):
     res = pipeline.Localizer(sub, comps).run({"run": True})["run"]
     want = {q.name for q in Dataset.open(cfg.dataset.path).queries if q.condition in ("night", "fog")}
     assert len(want) == 5 and {r.name for r in res} == want
+    sub.localize.conditions = ["nig"]          # a prefix is no condition: only `night`, `night-*`, `night_*`
+    with pytest.raises(ConfigError, match="nig"):
+        pipeline.Localizer(sub, comps).run({"run": True})
     sub.localize.conditions = ["rain"]
     with pytest.raises(ConfigError, match=r"rain.*'day'.*'night'"):
         pipeline.Localizer(sub, comps).run({"run": True})
