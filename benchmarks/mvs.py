@@ -7,7 +7,8 @@ Depth maps are computed for the `num_refs` database images (default 8) nearest t
 its way, and for their source views; each reference is filtered against its sources' maps, as map=mvs does
 (with geom_iterations > 0, every map is first refined against the photometric maps of those of its sources
 computed here). Source views and depth ranges come from the world's sparse/ points, which are ground
-truth (map=mvs triangulates its own from the images); accuracy = median relative error of kept pixels, completeness = share of textured
+truth and reach the near road (map=mvs triangulates its own from the images, which do not:
+benchmarks/mvs_coverage.py measures a built map); accuracy = median relative error of kept pixels, completeness = share of textured
 static pixels (ground truth > 0, not sky/dynamic, local grey std > 0.02) kept AND within 1% of the truth;
 keypoint coverage = share of the database SIFT keypoints (conf/features/sift.yaml) with a true depth that
 get a depth within 5% of it by the lookup lifting uses (core.lift.sample_depth), the issue-16 target;
@@ -58,7 +59,7 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
         r = db[k]
         z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2] if tracks[k] else np.zeros(0)
         t = time.perf_counter()
-        raw[k], normals[k], costs[k] = P.estimate(pm, views[k], [views[j] for j in srcs[k]], P.depth_range(z, conf.depth_margin, (0.5, 200.0)))
+        raw[k], normals[k], costs[k] = P.estimate(pm, views[k], [views[j] for j in srcs[k]], P.depth_range(z, conf.depth_margin, (0.5, 200.0), conf.depth_near))
         times.append(time.perf_counter() - t)
     depths = dict(raw)
     if conf.geom_iterations > 0:              # sources without a map here (outside `need`) are left out of the pass

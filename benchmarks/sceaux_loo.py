@@ -2,7 +2,7 @@
 3D points from map=mvs's depth maps (lifting by depth lookup) or from triangulation with the known poses
 (pycolmap's point triangulator + PnP, what hloc does). The model's poses are the ground truth.
 
-    python benchmarks/sceaux_loo.py [scales=0.125,0.25] [folds=0,1,...] [work=DIR]
+    python benchmarks/sceaux_loo.py [scales=0.125,0.25] [folds=0,1,...] [near=0.5] [work=DIR]
 
 Per fold, on the ten database images: COLMAP SIFT (max side 1600, 4096 features) and exhaustive matching,
 the point triangulator with the model's poses held fixed (`core.colmap.triangulate_known_poses`; the
@@ -21,7 +21,8 @@ matches give every variant its 2D-3D correspondences:
 Pose: pycolmap LO-RANSAC P3P + refinement, 12 px threshold. Prints per variant the queries localized
 (>= 12 inliers), the median position error (scene units) and rotation error over all queries (a
 failure counts as infinite); fold results are cached in
-WORK (default /tmp/sceaux_loo).
+WORK (default /tmp/sceaux_loo). `near` is PatchMatchConf.depth_near (default map=mvs's; 0 = COLMAP's
+depth range rule alone).
 """
 from __future__ import annotations
 
@@ -71,7 +72,7 @@ def mutual_ratio_matches(a: np.ndarray, b: np.ndarray, ratio: float = 0.8) -> np
     return torch.stack([i[ok], top.indices[ok, 0]], 1).numpy()
 
 
-def mvs_depths(model, tri, scale: float, cache: Path) -> dict[str, np.ndarray]:
+def mvs_depths(model, tri, scale: float, cache: Path, near: float) -> dict[str, np.ndarray]:
     """Filtered depth per database image on its camera grid, computed as map=mvs does."""
     import cv2
 
@@ -80,7 +81,7 @@ def mvs_depths(model, tri, scale: float, cache: Path) -> dict[str, np.ndarray]:
     if cache.exists():
         z = np.load(cache)
         return {k: z[k] for k in z.files}
-    conf = P.PatchMatchConf(scale=scale)
+    conf = P.PatchMatchConf(scale=scale, depth_near=near)
     dev = torch.device("cpu")
     pm = P.PatchMatch(conf, dev)
     names, tracks, centers, axes = P.sparse_neighbourhood(tri)
@@ -97,7 +98,7 @@ def mvs_depths(model, tri, scale: float, cache: Path) -> dict[str, np.ndarray]:
         z = (tri.xyz[list(tracks[k])] @ R.T + t)[:, 2] if tracks[k] else np.zeros(0)
         with torch.no_grad():
             raw[k], normals[k], costs[k] = P.estimate(pm, views[k], [views[j] for j in srcs[k]],
-                                                      P.depth_range(z, conf.depth_margin, (0.1, 100.0)))
+                                                      P.depth_range(z, conf.depth_margin, (0.1, 100.0), conf.depth_near))
     depths = dict(raw)
     if conf.geom_iterations > 0:
         for k in range(len(names)):
@@ -133,7 +134,7 @@ def localize(q2d: np.ndarray, X: np.ndarray, camera, seed: int = 0):
     return res[0], int(res[1].sum())
 
 
-def run_fold(full, held_out: int, scales: list[float], work: Path) -> dict:
+def run_fold(full, held_out: int, scales: list[float], work: Path, near: float) -> dict:
     from semloc.core import colmap, colmap_model
     from semloc.core.lift import lift
 
@@ -187,7 +188,7 @@ def run_fold(full, held_out: int, scales: list[float], work: Path) -> dict:
     row("triangulated", *corr(triangulated))
     for s in scales:
         t0 = time.perf_counter()
-        depth = mvs_depths(model, tri, s, fdir / f"mvs_{s}.npz")
+        depth = mvs_depths(model, tri, s, fdir / f"mvs_{s}_near{near:g}.npz", near)
         t_mvs = time.perf_counter() - t0
 
         def by_depth(im, idx, kp):
@@ -209,6 +210,9 @@ def main() -> None:
     args = dict(a.split("=", 1) for a in sys.argv[1:])
     scales = [float(s) for s in args.get("scales", "0.125,0.25").split(",")]
     work = Path(args.get("work", "/tmp/sceaux_loo"))
+    from semloc.plugins.mapping.patchmatch import PatchMatchConf
+
+    near = float(args.get("near", PatchMatchConf().depth_near))   # 0: COLMAP's depth range rule alone
     work.mkdir(parents=True, exist_ok=True)
     if not ROOT.exists():
         sys.exit(f"{ROOT} is missing: the study needs ../shared/data/sceaux_castle beside the clone")
@@ -217,11 +221,11 @@ def main() -> None:
     folds = [ids[int(i)] for i in args["folds"].split(",")] if "folds" in args else ids
     results = []
     for iid in folds:
-        path = work / f"fold_{iid}.json"
+        path = work / f"fold_{iid}_near{near:g}.json"
         if path.exists():
             res = json.loads(path.read_text())
         else:
-            res = run_fold(full, iid, scales, work)
+            res = run_fold(full, iid, scales, work, near)
             tmp = path.with_suffix(".tmp")
             tmp.write_text(json.dumps(res, indent=1))
             tmp.replace(path)
@@ -229,7 +233,7 @@ def main() -> None:
         print(f"{res['query']}: " + ", ".join(f"{k} {v.get('position_error', float('nan')):.4f} ({v['inliers']} inl)"
                                           for k, v in res["rows"].items()), flush=True)
     names = list(results[0]["rows"])
-    print(f"\nSceaux castle, leave-one-out over {len(results)} photos (position error in model units; "
+    print(f"\nSceaux castle, leave-one-out over {len(results)} photos, depth_near={near:g} (position error in model units; "
           f"the model spans {np.ptp(full.xyz, axis=0).max():.1f})")
     print(f"{'3D points from':<26} {'localized':>9} {'median pos. err':>16} {'median rot. err':>16} {'median inliers':>15}")
     for n in names:

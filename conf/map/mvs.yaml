@@ -17,6 +17,7 @@ patchmatch:
   warp: first_order       # the patch's homography linearized about each pixel; exact: divided per sample (docs/mvs.md)
   geom_iterations: 2      # > 0: rounds with the forward-backward reprojection error through neighbour depths (COLMAP's geom_consistency)
   scale: 1.0
+  depth_near: 0.5         # hypotheses reach down to half the nearest sparse point (0: COLMAP's 1st-percentile rule alone)
   max_cost: 0.7
   min_views: 1            # N: the paper's permissive choice
   tau: 0.01

@@ -132,7 +132,7 @@ class MVSSemanticMap(DepthSemanticMap):
                 rec = recs[name]
                 pts = self._model.xyz[list(tracks[k])] if tracks[k] else np.zeros((0, 3))
                 z = (pts @ rec.cam_from_world.R.T + rec.cam_from_world.tvec)[:, 2]
-                rng = P.depth_range(z, pc.depth_margin, (0.5, 200.0))
+                rng = P.depth_range(z, pc.depth_margin, (0.5, 200.0), pc.depth_near)
                 with torch.no_grad():
                     depth, normal, cost = P.estimate(pm, view(k), [view(j) for j in srcs], rng)
                 md.put_array(f, "", name + "|depth", depth.astype(c.depth_dtype))

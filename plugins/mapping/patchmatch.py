@@ -47,7 +47,9 @@ class PatchMatchConf:
     sigma_spatial: float = 3.0      # bilateral weight on distance to the centre (pixels)
     best_views: int | None = None   # views aggregated per pixel (None = ceil(sources / 2))
     min_tri_angle_deg: float = 1.0  # view selection: points seen under less parallax do not count
-    depth_margin: float = 0.25      # depth range = sparse points' 1st..99th percentile widened by this
+    depth_margin: float = 0.25      # depth range = sparse points' 1st..99th percentile widened by this (COLMAP's rule)
+    depth_near: float = 0.5         # ... and starting no farther than this times the nearest sparse point (0 = COLMAP's
+                                    # rule alone: the near road of a street capture has no sparse points, docs/mvs.md)
     scale: float = 1.0              # run on images resized by this factor (depth returned at full size)
     max_cost: float = 0.7           # filter: photometric cost above this is dropped (cost in [0, 2])
     min_views: int = 1              # filter: N
@@ -395,12 +397,21 @@ def select_sources(centers: np.ndarray, axes: np.ndarray, tracks_by_image: list[
     return [int(j) for j in order[:count] if score[j] > 0]
 
 
-def depth_range(points_cam_z: np.ndarray, margin: float, fallback: tuple[float, float]) -> tuple[float, float]:
+def depth_range(points_cam_z: np.ndarray, margin: float, fallback: tuple[float, float], near: float = 0.0) -> tuple[float, float]:
+    """(min, max) depth of a view's hypotheses from its sparse points' depths: COLMAP's rule (1st..99th
+    percentile, widened by `margin`), and with `near` > 0 down to `near` times the nearest point at least
+    (for near < 1 - margin that is always the nearer bound).
+    PatchMatch never leaves this range, and a street capture's sparse points stop well short of the road at
+    the bottom of the image (no SIFT track survives its foreshortening): db/0030 of the default world has
+    its nearest point at 4.2 m, COLMAP's bound at 6.9 m and road down to 3.4 m."""
     z = points_cam_z[points_cam_z > 0]
     if len(z) < 10:
         return fallback
     lo, hi = np.percentile(z, 1), np.percentile(z, 99)
-    return float(lo * (1 - margin)), float(hi * (1 + margin))
+    lo = lo * (1 - margin)
+    if near > 0:
+        lo = min(lo, near * float(z.min()))
+    return float(lo), float(hi * (1 + margin))
 
 
 def _world_points(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, mask: np.ndarray) -> np.ndarray:

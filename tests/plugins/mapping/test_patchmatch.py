@@ -55,6 +55,64 @@ def test_recovers_a_textured_plane_and_its_normal():
     assert np.median(cost[inner]) < 0.3
 
 
+def test_depth_range_is_colmaps_rule_reaching_down_to_half_the_nearest_point():
+    z = np.r_[4.0, np.linspace(8.0, 40.0, 199)]
+    lo, hi = np.percentile(z, 1), np.percentile(z, 99)          # COLMAP: 1st..99th percentile, widened 25 %
+    assert P.depth_range(z, 0.25, (0.5, 200)) == pytest.approx((0.75 * lo, 1.25 * hi))
+    assert P.depth_range(z, 0.25, (0.5, 200), near=0.5) == pytest.approx((2.0, 1.25 * hi))
+    tight = np.linspace(10.0, 11.0, 200)                        # COLMAP's bound is nearer than 0.9 x 10 m
+    assert P.depth_range(np.r_[tight, -1.0], 0.25, (0.5, 200), near=0.9)[0] == pytest.approx(0.75 * np.percentile(tight, 1))
+    assert P.depth_range(z[:5], 0.25, (0.5, 200), near=0.5) == (0.5, 200)                          # too few points
+
+
+def _ground_views():
+    """A street's road: the reference camera 1.7 m above a textured ground plane, pitched 35 degrees down,
+    four source views up to 3 m behind it on the same road, as a forward-moving capture has them."""
+    rng = np.random.default_rng(1)
+    tex = cv2.GaussianBlur(rng.random((1200, 400)).astype(np.float32), (0, 0), 2.0)
+    tex = (tex - tex.min()) / (tex.max() - tex.min())
+    a = np.radians(35)
+    n, c = np.array([0.0, -np.cos(a), -np.sin(a)]), -1.7            # n.X = c in the reference frame
+    fwd = np.array([0.0, -np.sin(a), np.cos(a)])                     # the road's forward direction
+
+    def render(C):
+        t = -C                                                      # same orientation as the reference
+        v, u = np.mgrid[0:H, 0:W]
+        rays = np.stack([u + 0.5, v + 0.5, np.ones_like(u)], -1) @ np.linalg.inv(K).T
+        X = C + ((c - n @ C) / (rays @ n))[..., None] * rays
+        img = cv2.remap(tex, (X[..., 0] * 50 + 200).astype(np.float32), ((X @ fwd) * 50 + 100).astype(np.float32), cv2.INTER_LINEAR)
+        return (img * 255).astype(np.uint8), (X + t)[..., 2]
+
+    views, depths = [], []
+    for back, side in ((0, 0), (0.8, 0.1), (1.6, -0.1), (2.3, 0.1), (3.0, 0)):
+        img, d = render(-back * fwd + np.array([side, 0, 0]))
+        views.append((img, K, np.eye(3), back * fwd - np.array([side, 0, 0])))
+        depths.append(d)
+    return views, depths[0]
+
+
+def test_the_near_road_without_sparse_points_is_recovered():
+    """SIFT tracks stop short of a street capture's near road (in the default world the nearest sparse
+    point of db/0030 is at 4.2 m, COLMAP's range starts at 6.9 m and the road reaches 3.4 m). Here the sparse
+    points are the plane's upper rows only; the lower rows' true depths lie below COLMAP's range, and the
+    range reaching down to half the nearest point recovers them (the truth is the plane, analytically)."""
+    views, gt = _ground_views()
+    sparse = gt[: 2 * H // 5].ravel()[::7]                           # points only in the upper 40 %
+    rng0 = P.depth_range(sparse, 0.25, (0.5, 200))
+    near = (gt < 0.9 * rng0[0])[8:-8, 8:-8]                          # rows the COLMAP range cannot hold
+    assert near.mean() > 0.1
+    out = {}
+    for f in (0.0, 0.5):
+        torch.manual_seed(0)
+        pm = P.PatchMatch(P.PatchMatchConf(levels=2), torch.device("cpu"))
+        depth, _, _ = P.estimate(pm, views[0], views[1:], P.depth_range(sparse, 0.25, (0.5, 200), near=f))
+        rel = (np.abs(depth - gt) / gt)[8:-8, 8:-8]
+        out[f] = (float(np.mean(rel[near] < 0.05)), float(np.mean(rel[~near] < 0.05)))
+    print(f"\nwithin 5 % (near rows, other rows): COLMAP's range {out[0.0]}, down to half the nearest point {out[0.5]}")
+    assert out[0.0][0] == 0.0                                        # clamped to the range: never within 5 %
+    assert out[0.5][0] > 0.8 and out[0.5][1] > 0.8
+
+
 def _exact_positions(n: np.ndarray, c: float, R: np.ndarray, t: np.ndarray, offsets: np.ndarray) -> np.ndarray:
     """(K, H, W, 2) source pixels of p + o for every reference pixel p of a 128x96 view (calibration K,
     identity pose) on the plane n.X = c, by intersecting each sample's own ray with the plane."""
@@ -237,13 +295,14 @@ def test_real_images_agree_with_their_sfm_points(shared):
     for _, im in items:
         rgb = cv2.cvtColor(cv2.imread(str(root / "images" / im.name)), cv2.COLOR_BGR2RGB)
         views.append(P.undistorted(rgb, m.cameras[im.camera_id], 0.08) + (im.cam_from_world.R, im.cam_from_world.tvec))
-    pm = P.PatchMatch(P.PatchMatchConf(levels=2, iterations=3), torch.device("cpu"))
+    conf = P.PatchMatchConf(levels=2, iterations=3)
+    pm = P.PatchMatch(conf, torch.device("cpu"))
     depths = {}
     for k in (5, 6):
         srcs = P.select_sources(centers, axes, tracks, m.xyz, k, 4)
         im = items[k][1]
         X = m.xyz[list(tracks[k])] @ im.cam_from_world.R.T + im.cam_from_world.tvec
-        d, _, c = P.estimate(pm, views[k], [views[j] for j in srcs], P.depth_range(X[:, 2], 0.25, (0.1, 100)))
+        d, _, c = P.estimate(pm, views[k], [views[j] for j in srcs], P.depth_range(X[:, 2], 0.25, (0.1, 100), conf.depth_near))
         d = np.where(c < 0.7, d, 0)
         depths[k] = d
         Kk = views[k][1]
@@ -289,7 +348,7 @@ def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
         r = db[k]
         z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2]
         raw[k] = P.estimate(pm, views[k], [views[j] for j in P.select_sources(centers, axes, tracks, model.xyz, k, 4)],
-                            P.depth_range(z, 0.25, (0.5, 200)))
+                            P.depth_range(z, 0.25, (0.5, 200), conf.depth_near))
     depths = {}
     for k in refs:
         d, _, c = P.refine_geometric(conf, torch.device("cpu"), views[k], [views[j] for j in srcs[k]], raw[k][0], raw[k][1],

@@ -1,0 +1,84 @@
+"""Keypoint coverage of a built map=mvs map against a synthetic world's true depth, where it counts.
+
+    python benchmarks/mvs_coverage.py WORLD MAP_DIR [step]
+
+MAP_DIR was built by `semloc build-map dataset.path=WORLD map=mvs ...` (SfM points triangulated from the
+images, every database image's PatchMatch map). For every `step`-th database image (default 8), the map's
+own database SIFT keypoints (features.h5) with a true depth count as covered when the depth the localizer
+lifts them by (depth.h5 through core.lift.sample_depth) is within 5 % of the truth: the issue-16 target, on
+the map itself rather than on benchmarks/mvs.py's six references with ground-truth sparse points. Rows:
+the filtered map (what lifts), and the raw geometric-round PatchMatch maps with only the cost threshold
+(the ceiling any filter or lift-only tolerance could reach); then the split by class and by true depth,
+and the PatchMatch depth range of each image against its true nearest depth.
+"""
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+
+
+def main() -> None:
+    if len(sys.argv) < 3:
+        sys.exit(__doc__)
+    from semloc.core import colmap_model
+    from semloc.core.dataset import Dataset
+    from semloc.core.labels import NAMES
+    from semloc.core.lift import sample_depth
+    from semloc.core.mapdir import MapDir
+    from semloc.plugins.mapping import patchmatch as P
+
+    ds, md = Dataset.open(sys.argv[1]), MapDir.open_existing(sys.argv[2])
+    step = int(sys.argv[3]) if len(sys.argv) > 3 else 8
+    import json
+
+    with md.h5("mvs_raw.h5") as f:   # the PatchMatch options the raw maps were made with (maps older than
+        raw_conf = json.loads(f.attrs["conf"])["patchmatch"]   # depth_near used COLMAP's range: 0)
+    conf = P.PatchMatchConf(**{"depth_near": 0.0, **{k: v for k, v in raw_conf.items() if k in P.PatchMatchConf.__dataclass_fields__}})
+    model = colmap_model.read_text(Path(sys.argv[2]) / "sfm" / "triangulated")
+    names, tracks, _, _ = P.sparse_neighbourhood(model)
+    recs = {r.name: r for r in ds.database}
+    kinds = ("filtered", "raw")
+    ok = {k: [] for k in kinds}
+    cls, zt_all, below = [], [], 0
+    with md.h5("depth.h5") as fd, md.h5("mvs_raw.h5") as fr, md.h5("features.h5") as ff:
+        for k, n in enumerate(names[::step]):
+            kidx = names.index(n)
+            rec = recs[n]
+            kp = MapDir.get_features(ff, "sift", n).keypoints
+            gt, lab = ds.depth(n), ds.semantics(n)
+            zt = sample_depth(gt, kp)
+            has = zt > 0
+            raw = np.where(MapDir.get_array(fr, "geometric", n + "|cost").astype(np.float32) <= conf.max_cost,
+                           MapDir.get_array(fr, "geometric", n + "|depth").astype(np.float32), 0)
+            for kind, dmap in (("filtered", MapDir.get_array(fd, "", n).astype(np.float32)), ("raw", raw)):
+                z = sample_depth(dmap, kp)[has]
+                ok[kind].append(np.abs(z - zt[has]) < 0.05 * zt[has])
+            u = np.clip(kp[has, 0].astype(int), 0, gt.shape[1] - 1)
+            v = np.clip(kp[has, 1].astype(int), 0, gt.shape[0] - 1)
+            cls.append(lab[v, u])
+            zt_all.append(zt[has])
+            z = (model.xyz[list(tracks[kidx])] @ rec.cam_from_world.R.T + rec.cam_from_world.tvec)[:, 2]
+            lo = P.depth_range(z, conf.depth_margin, (0.5, 200.0), conf.depth_near)[0]
+            below += int(np.sum(zt[has] < lo))
+    ok = {k: np.concatenate(v) for k, v in ok.items()}
+    cls, zt_all = np.concatenate(cls), np.concatenate(zt_all)
+    n_img = len(names[::step])
+    print(f"{sys.argv[2]} (depth_near={conf.depth_near:g}): {n_img} database images, {len(zt_all)} SIFT keypoints with a "
+          f"true depth; {100 * below / len(zt_all):.1f} % of them nearer than their image's PatchMatch depth range")
+    print(f"{'keypoints':<22} {'share':>7} " + " ".join(f"{k + ' within 5%':>18}" for k in kinds))
+    print(f"{'all':<22} {100.0:>6.1f}% " + " ".join(f"{100 * ok[k].mean():>17.1f}%" for k in kinds))
+    for c in np.unique(cls):
+        m = cls == c
+        if m.mean() >= 0.01:
+            name = NAMES[c] if c < len(NAMES) else "void"
+            print(f"{'  ' + name:<22} {100 * m.mean():>6.1f}% " + " ".join(f"{100 * ok[k][m].mean():>17.1f}%" for k in kinds))
+    for lo, hi in ((0, 5), (5, 10), (10, 30), (30, 1e9)):
+        m = (zt_all >= lo) & (zt_all < hi)
+        label = f"  true depth {lo:g}-{hi:g} m" if hi < 1e9 else f"  true depth >= {lo:g} m"
+        print(f"{label:<22} {100 * m.mean():>6.1f}% " + " ".join(f"{100 * ok[k][m].mean():>17.1f}%" for k in kinds))
+
+
+if __name__ == "__main__":
+    main()
