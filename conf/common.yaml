@@ -24,6 +24,10 @@ localize:
   min_matches: 12                 # 2D-3D matches a retrieved image needs for its temporary pose
   min_temp_inliers: 10            # a temporary pose with fewer inliers is not scored (score 0)
   depth_tolerance: 0.1            # neighbours within this relative inverse depth are interpolated (else left out)
+  lift: depth                     # 2D-3D of a database keypoint: depth (the paper: its image's depth map) | sfm_then_depth
+                                  # (the map's triangulated SfM point of an observation within lift_radius px, else the
+                                  # depth map; map=mvs maps; measured in docs/mvs.md)
+  lift_radius: 1.0                # pixels (sfm_then_depth)
   distance_margin: 0.0            # widen eq. (1): d_min (1 - m) < |C_Q - X| < d_max (1 + m)
   cone_margin_deg: 0.0            # widen eq. (2) by this many degrees
   visibility: paper               # eq. (2)'s cone: paper (bisector of the extreme lines of sight, half-angle = their

@@ -51,3 +51,21 @@ def lift(points2d: np.ndarray, depth: np.ndarray, camera: Camera, cam_from_world
     if valid.any():
         out[valid] = backproject(np.asarray(points2d)[valid], z[valid], camera, cam_from_world)
     return out, valid
+
+
+def snap(points2d: np.ndarray, obs2d: np.ndarray, obs_xyz: np.ndarray, radius: float) -> tuple[np.ndarray, np.ndarray]:
+    """(points3d (N, 3), found (N,)): each keypoint takes the 3D point of the nearest observation (obs2d,
+    pixels, with its triangulated obs_xyz) within `radius` pixels (ties: the first); found is False where
+    none is that close. localize.lift=sfm_then_depth uses it before the depth lookup."""
+    p = np.asarray(points2d, np.float64).reshape(-1, 2)
+    out, found = np.zeros((len(p), 3)), np.zeros(len(p), bool)
+    if not len(p) or not len(obs2d):
+        return out, found
+    o = np.asarray(obs2d, np.float64)
+    for s in range(0, len(p), 1024):                       # (1024, M) distances at a time
+        d2 = ((p[s : s + 1024, None, :] - o[None]) ** 2).sum(-1)
+        j = np.argmin(d2, 1)
+        ok = d2[np.arange(len(j)), j] <= radius * radius
+        found[s : s + 1024] = ok
+        out[s : s + 1024][ok] = obs_xyz[j[ok]]
+    return out, found

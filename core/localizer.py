@@ -82,6 +82,10 @@ class Localizer:
             raise SemlocError(f"localize.visibility must be one of {VISIBILITY}, got {self.lc.visibility!r}")
         if self.lc.get("projected_points", "all") not in PROJECTED_POINTS:
             raise SemlocError(f"localize.projected_points must be one of {PROJECTED_POINTS}, got {self.lc.projected_points!r}")
+        if self.lc.get("lift", "depth") not in LIFT:
+            raise SemlocError(f"localize.lift must be one of {LIFT}, got {self.lc.lift!r}")
+        #: {database image: (2D observations with a triangulated point, their 3D points)} for lift=sfm_then_depth
+        self._sfm_obs = self._sfm_observations() if self.lc.get("lift", "depth") == "sfm_then_depth" else None
         #: database pixels of these classes give no 2D-3D match (the paper removes them from the map)
         self.dynamic = ids_of(list(cfg.map.get("dynamic_classes", DEFAULT_DYNAMIC))) \
             if self.lc.get("drop_dynamic_matches", True) else np.zeros(0, np.uint8)
@@ -208,6 +212,11 @@ class Localizer:
             m = self.c.matchers[label].match(fq, fdb)
             kp = fdb.keypoints[m.indices[:, 1]]
             X, valid = lift.lift(kp, depth, rec.camera, rec.cam_from_world, float(self.lc.depth_tolerance))
+            if self._sfm_obs is not None and db_name in self._sfm_obs:   # lift=sfm_then_depth
+                Xs, found = lift.snap(kp, *self._sfm_obs[db_name], float(self.lc.get("lift_radius", 1.0)))
+                X, valid = np.where(found[:, None], Xs, X), valid | found
+                if entry is not None:
+                    entry["sfm_lifted"] = entry.get("sfm_lifted", 0) + int(found.sum())
             if len(self.dynamic) and len(kp):
                 if db_labels.shape != depth.shape:
                     raise SemlocError(f"the map's label map of {db_name!r} is {db_labels.shape[::-1]}, its depth map "
@@ -304,6 +313,32 @@ class Localizer:
         return provenance.of_components(self.cfg, self.c, self.ds, semantic)
 
     # -- data of the map and the queries --------------------------------------------------------------
+    def _sfm_observations(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:
+        """The SfM points map=mvs built on (MAP/sfm/triangulated, or the dataset's sparse/ model when it
+        used those), as {database image: (observations (M, 2) px, their 3D points (M, 3))}."""
+        from . import colmap_model
+        from .provenance import mvs_uses_dataset_points
+
+        m = self.cfg.map
+        if m.name != "mvs":
+            raise SemlocError(f"localize.lift=sfm_then_depth needs a map=mvs map (its SfM points); this one is map={m.name}")
+        if mvs_uses_dataset_points(m.get("sfm", "auto"), self.ds):
+            model = self.ds.model
+        else:
+            folder = self.md.path / "sfm" / "triangulated"
+            if not (folder / "points3D.txt").exists():
+                raise SemlocError(f"localize.lift=sfm_then_depth: {folder} has no SfM points; rebuild the map with "
+                                  "`semloc build-map ... map=mvs`")
+            model = colmap_model.read_text(folder)
+        index = {int(p): i for i, p in enumerate(model.point_ids)}
+        out = {}
+        for im in model.images.values():
+            has = np.array([int(p) in index for p in im.point3d_ids], bool) if len(im.point3d_ids) else np.zeros(0, bool)
+            rows = [index[int(p)] for p in im.point3d_ids[has]]
+            out[im.name] = (np.asarray(im.points2d)[has], model.xyz[rows] if rows else np.zeros((0, 3)))
+        logger.info("lift=sfm_then_depth: %d SfM points observed %d times", len(model.xyz), sum(len(v[0]) for v in out.values()))
+        return out
+
     def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray, np.ndarray | None]:
         """(depth, {kind: features}, visible point indices, label map or None when the dynamic-class
         filter is off) of a database image, LRU-cached: retrieved images repeat across queries."""
@@ -369,6 +404,7 @@ class Localizer:
 
 
 PROJECTED_POINTS = ("all", "retrieved_image")
+LIFT = ("depth", "sfm_then_depth")
 #: stages only the semantic variant needs; a variant without semantics is timed without them
 SEMANTIC_STAGES = ("segmentation", "temporary_poses", "semantic_scoring", "semantic_weights")
 

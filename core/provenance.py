@@ -64,7 +64,7 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
     if getattr(comps.segmentation, "random_weights", False):
         random.append(f"segmentation {seg.name}")
     return {
-        "depth": depth_source(cfg, dataset),
+        "depth": {**depth_source(cfg, dataset), "lift": str(cfg.localize.get("lift", "depth"))},
         "segmentation": {"name": str(seg.name), "oracle": bool(seg.get("oracle", False)),
                          "weights": str(seg.get("weights")) if seg.get("weights") else None,
                          "used_for": ", ".join(["map labels"] + (["query scores"] if semantic else [])
@@ -97,6 +97,8 @@ def flags(block: dict[str, Any]) -> list[str]:
         out.append("GT sparse points")
     if "sfm_points" in gt:
         out.append("MVS seeded by GT SfM points")
+    if block.get("depth", {}).get("lift", "depth") != "depth":   # not the paper's depth lookup
+        out.append(f"lift={block['depth']['lift']}")
     seg = block.get("segmentation", {})
     if seg.get("oracle"):
         out.append("oracle labels")

@@ -54,3 +54,19 @@ def test_lift_checks_depth_size():
         assert "depth map is (4, 4)" in str(exc)
     else:
         raise AssertionError("size mismatch not caught")
+
+
+def test_snap_takes_the_nearest_observation_within_the_radius():
+    from semloc.core.lift import snap
+
+    obs = np.array([[10.0, 10.0], [12.0, 10.0], [50.0, 40.0]])
+    xyz = np.array([[1.0, 2.0, 3.0], [4.0, 5.0, 6.0], [7.0, 8.0, 9.0]])
+    kp = np.array([[10.4, 10.3],    # 0.5 px from the first, 1.7 from the second
+                   [11.6, 10.0],    # nearer the second
+                   [30.0, 30.0],    # none within 1 px
+                   [50.0, 41.0]])   # exactly 1 px: inside
+    X, found = snap(kp, obs, xyz, 1.0)
+    assert found.tolist() == [True, True, False, True]
+    np.testing.assert_array_equal(X[[0, 1, 3]], xyz[[0, 1, 2]])
+    np.testing.assert_array_equal(X[2], 0)
+    assert not snap(kp, np.zeros((0, 2)), np.zeros((0, 3)), 1.0)[1].any()

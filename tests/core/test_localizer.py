@@ -114,3 +114,18 @@ def test_localize_conditions_selects_queries_and_rejects_unknown_ones(tiny_map):
     sub.localize.conditions = ["rain"]
     with pytest.raises(ConfigError, match=r"rain.*'day'.*'night'"):
         pipeline.Localizer(sub, comps).run({"run": True})
+
+
+def test_lift_option_is_checked_and_needs_a_map_with_sfm_points(tiny_map):
+    """localize.lift: an unknown value and sfm_then_depth on a map=depth map (no SfM points of its own)
+    are errors that say what is wrong."""
+    from semloc.core.errors import SemlocError
+
+    cfg, comps = tiny_map
+    sub = cfg.copy()
+    sub.localize.lift = "nearest"
+    with pytest.raises(SemlocError, match=r"localize.lift must be one of \('depth', 'sfm_then_depth'\)"):
+        pipeline.Localizer(sub, comps)
+    sub.localize.lift = "sfm_then_depth"
+    with pytest.raises(SemlocError, match="needs a map=mvs map"):
+        pipeline.Localizer(sub, comps)

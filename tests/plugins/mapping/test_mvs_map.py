@@ -133,3 +133,29 @@ def test_localizes_from_a_map_built_from_the_images_alone(tiny_world, tmp_path):
     # images alone happens, on depth close to the truth.
     assert hits["all"][2] >= 2
     assert np.median(e) < 0.03 and np.mean(kept) > 0.05
+    # localize.lift=sfm_then_depth on the same map: database keypoints on a triangulated observation take its
+    # SfM point, and every such point is one of the map's triangulated points
+    from semloc.core import colmap_model
+
+    c2 = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={tmp_path / 'map'}", f"out={tmp_path / 'out2'}",
+                                     "map=mvs", "map.sfm=triangulate", "localize.lift=sfm_then_depth", "localize.max_queries=3"])
+    loc2 = pipeline.Localizer(c2, semloc.api.components(c2))
+    sfm = colmap_model.read_text(tmp_path / "map" / "sfm" / "triangulated")
+    lifted = 0
+    with loc2.stores():
+        for q in loc2.ds.queries[:3]:
+            feats_q, _ = loc2._query_features(q.name, loc2.ds.image(q.name, q.camera))
+            for name in list(loc2.db)[:6]:
+                entry = {"dynamic_dropped": 0}
+                corr = loc2.match_and_lift(feats_q, name, entry)
+                n = entry.get("sfm_lifted", 0)
+                lifted += n
+                if n:   # the snapped 3D points are SfM points, not depth lookups
+                    d = np.linalg.norm(corr.points3d[:, None] - sfm.xyz[None], axis=2).min(1)
+                    assert np.sum(d < 1e-9) >= n - entry["dynamic_dropped"]
+    assert lifted > 0
+    res2 = loc2.run({"semantic": True})["semantic"]
+    assert len(res2) == 3 and not any(r.error for r in res2)
+    from semloc.core.provenance import flags
+
+    assert "lift=sfm_then_depth" in flags(loc2.provenance(True)) and "lift=depth" not in " ".join(flags(loc.provenance(True)))
