@@ -50,8 +50,10 @@ def main() -> None:
             gt, lab = ds.depth(n), ds.semantics(n)
             zt = sample_depth(gt, kp)
             has = zt > 0
-            raw = np.where(MapDir.get_array(fr, "geometric", n + "|cost").astype(np.float32) <= conf.max_cost,
-                           MapDir.get_array(fr, "geometric", n + "|depth").astype(np.float32), 0)
+            g = "geometric" if "geometric" in fr else ""
+            raw = np.where(MapDir.get_array(fr, g, n + "|cost").astype(np.float32) <= conf.max_cost,
+                           MapDir.get_array(fr, g, n + "|depth").astype(np.float32), 0)
+            raw = P.depth_to_camera_grid(raw, P.scaled_K(rec.camera, conf.scale), rec.camera)   # as load_depth
             for kind, dmap in (("filtered", MapDir.get_array(fd, "", n).astype(np.float32)), ("raw", raw)):
                 z = sample_depth(dmap, kp)[has]
                 ok[kind].append(np.abs(z - zt[has]) < 0.05 * zt[has])

@@ -84,6 +84,8 @@ class Localizer:
             raise SemlocError(f"localize.projected_points must be one of {PROJECTED_POINTS}, got {self.lc.projected_points!r}")
         if self.lc.get("lift", "depth") not in LIFT:
             raise SemlocError(f"localize.lift must be one of {LIFT}, got {self.lc.lift!r}")
+        if float(self.lc.get("lift_radius", 1.0)) < 0:
+            raise SemlocError(f"localize.lift_radius must be >= 0 pixels, got {self.lc.lift_radius}")
         #: {database image: (2D observations with a triangulated point, their 3D points)} for lift=sfm_then_depth
         self._sfm_obs = self._sfm_observations() if self.lc.get("lift", "depth") == "sfm_then_depth" else None
         #: database pixels of these classes give no 2D-3D match (the paper removes them from the map)

@@ -64,7 +64,8 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
     if getattr(comps.segmentation, "random_weights", False):
         random.append(f"segmentation {seg.name}")
     return {
-        "depth": {**depth_source(cfg, dataset), "lift": str(cfg.localize.get("lift", "depth"))},
+        "depth": {**depth_source(cfg, dataset), "lift": str(cfg.localize.get("lift", "depth")),
+                  "lift_radius": float(cfg.localize.get("lift_radius", 1.0))},
         "segmentation": {"name": str(seg.name), "oracle": bool(seg.get("oracle", False)),
                          "weights": str(seg.get("weights")) if seg.get("weights") else None,
                          "used_for": ", ".join(["map labels"] + (["query scores"] if semantic else [])
@@ -98,7 +99,9 @@ def flags(block: dict[str, Any]) -> list[str]:
     if "sfm_points" in gt:
         out.append("MVS seeded by GT SfM points")
     if block.get("depth", {}).get("lift", "depth") != "depth":   # not the paper's depth lookup
-        out.append(f"lift={block['depth']['lift']}")
+        out.append(f"lift={block['depth']['lift']} (r={block['depth'].get('lift_radius', 1.0):g} px)")
+        if "sfm_points" in gt:
+            out.append("lifted on GT SfM points")
     seg = block.get("segmentation", {})
     if seg.get("oracle"):
         out.append("oracle labels")

@@ -55,7 +55,10 @@ def raw_options(pc: P.PatchMatchConf) -> dict:
     """The PatchMatch options the photometric depth maps depend on: the filter's (N, tau, max cost), the
     device and the geometric pass's do not, so sweeping N (the paper's trade-off), filtering on CPU what a
     GPU computed or trying geometric rounds reuses mvs_raw.h5's photometric maps."""
-    return {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS + GEOM_OPTIONS}
+    out = {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS + GEOM_OPTIONS}
+    if not out.get("depth_near"):   # 0 is the range before the option existed: those maps stay valid
+        out.pop("depth_near", None)
+    return out
 
 
 class MVSSemanticMap(DepthSemanticMap):

@@ -409,8 +409,8 @@ def depth_range(points_cam_z: np.ndarray, margin: float, fallback: tuple[float, 
         return fallback
     lo, hi = np.percentile(z, 1), np.percentile(z, 99)
     lo = lo * (1 - margin)
-    if near > 0:
-        lo = min(lo, near * float(z.min()))
+    if near > 0:   # one close outlier can pull it down, never below the fallback's minimum
+        lo = max(min(lo, near * float(z.min())), min(fallback[0], lo))
     return float(lo), float(hi * (1 + margin))
 
 

@@ -129,3 +129,6 @@ def test_lift_option_is_checked_and_needs_a_map_with_sfm_points(tiny_map):
     sub.localize.lift = "sfm_then_depth"
     with pytest.raises(SemlocError, match="needs a map=mvs map"):
         pipeline.Localizer(sub, comps)
+    sub.localize.lift_radius = -1
+    with pytest.raises(SemlocError, match="lift_radius must be >= 0"):
+        pipeline.Localizer(sub, comps)

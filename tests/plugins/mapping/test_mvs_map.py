@@ -158,4 +158,14 @@ def test_localizes_from_a_map_built_from_the_images_alone(tiny_world, tmp_path):
     assert len(res2) == 3 and not any(r.error for r in res2)
     from semloc.core.provenance import flags
 
-    assert "lift=sfm_then_depth" in flags(loc2.provenance(True)) and "lift=depth" not in " ".join(flags(loc.provenance(True)))
+    assert any(f.startswith("lift=sfm_then_depth (r=1 px)") for f in flags(loc2.provenance(True)))
+    assert not any(f.startswith("lift=") for f in flags(loc.provenance(True)))
+
+
+def test_raw_maps_made_before_depth_near_stay_valid_with_depth_near_0():
+    """The raw PatchMatch maps' key: depth_near=0 (COLMAP's range, what every map had before the option)
+    keys as those maps did, so opting out reuses them; the default keys anew."""
+    from semloc.plugins.mapping.mvs_map import raw_options
+
+    assert "depth_near" not in raw_options(P.PatchMatchConf(depth_near=0.0))
+    assert raw_options(P.PatchMatchConf())["depth_near"] == 0.5

@@ -56,12 +56,14 @@ def test_recovers_a_textured_plane_and_its_normal():
 
 
 def test_depth_range_is_colmaps_rule_reaching_down_to_half_the_nearest_point():
-    z = np.r_[4.0, np.linspace(8.0, 40.0, 199)]
-    lo, hi = np.percentile(z, 1), np.percentile(z, 99)          # COLMAP: 1st..99th percentile, widened 25 %
-    assert P.depth_range(z, 0.25, (0.5, 200)) == pytest.approx((0.75 * lo, 1.25 * hi))
-    assert P.depth_range(z, 0.25, (0.5, 200), near=0.5) == pytest.approx((2.0, 1.25 * hi))
-    tight = np.linspace(10.0, 11.0, 200)                        # COLMAP's bound is nearer than 0.9 x 10 m
-    assert P.depth_range(np.r_[tight, -1.0], 0.25, (0.5, 200), near=0.9)[0] == pytest.approx(0.75 * np.percentile(tight, 1))
+    z = np.r_[4.0, np.linspace(8.0, 40.0, 199)]   # steps of 32/198 m after the 4 m point
+    # COLMAP: 1st..99th percentile (linear, positions 1.99 and 197.01 of 0..199), widened 25 %:
+    # 0.75 (8 + 0.99 * 32/198) = 6.12 and 1.25 (8 + 196.01 * 32/198) = 49.598
+    assert P.depth_range(z, 0.25, (0.5, 200)) == pytest.approx((6.12, 49.598), abs=1e-3)
+    assert P.depth_range(z, 0.25, (0.5, 200), near=0.5) == pytest.approx((2.0, 49.598), abs=1e-3)
+    tight = np.linspace(10.0, 11.0, 200)          # 0.75 (10 + 1.99 / 199) = 7.5075 is nearer than 0.9 x 10 m
+    assert P.depth_range(np.r_[tight, -1.0], 0.25, (0.5, 200), near=0.9)[0] == pytest.approx(7.5075)
+    assert P.depth_range(np.r_[0.3, z], 0.25, (0.5, 200), near=0.5)[0] == 0.5   # never nearer than the fallback's
     assert P.depth_range(z[:5], 0.25, (0.5, 200), near=0.5) == (0.5, 200)                          # too few points
 
 
@@ -109,7 +111,7 @@ def test_the_near_road_without_sparse_points_is_recovered():
         rel = (np.abs(depth - gt) / gt)[8:-8, 8:-8]
         out[f] = (float(np.mean(rel[near] < 0.05)), float(np.mean(rel[~near] < 0.05)))
     print(f"\nwithin 5 % (near rows, other rows): COLMAP's range {out[0.0]}, down to half the nearest point {out[0.5]}")
-    assert out[0.0][0] == 0.0                                        # clamped to the range: never within 5 %
+    assert out[0.0][0] == 0.0   # sanity check of the scene: clamped to the range, these rows cannot be within 5 %
     assert out[0.5][0] > 0.8 and out[0.5][1] > 0.8
 
 
