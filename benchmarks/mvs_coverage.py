@@ -43,8 +43,8 @@ def main() -> None:
     ok = {k: [] for k in kinds}
     cls, zt_all, below = [], [], 0
     with md.h5("depth.h5") as fd, md.h5("mvs_raw.h5") as fr, md.h5("features.h5") as ff:
-        for k, n in enumerate(names[::step]):
-            kidx = names.index(n)
+        for kidx in range(0, len(names), step):
+            n = names[kidx]
             rec = recs[n]
             kp = MapDir.get_features(ff, "sift", n).keypoints
             gt, lab = ds.depth(n), ds.semantics(n)

@@ -332,12 +332,14 @@ class Localizer:
                 raise SemlocError(f"localize.lift=sfm_then_depth: {folder} has no SfM points; rebuild the map with "
                                   "`semloc build-map ... map=mvs`")
             model = colmap_model.read_text(folder)
-        index = {int(p): i for i, p in enumerate(model.point_ids)}
+        order = np.argsort(model.point_ids)
+        ids = np.asarray(model.point_ids)[order]
         out = {}
         for im in model.images.values():
-            has = np.array([int(p) in index for p in im.point3d_ids], bool) if len(im.point3d_ids) else np.zeros(0, bool)
-            rows = [index[int(p)] for p in im.point3d_ids[has]]
-            out[im.name] = (np.asarray(im.points2d)[has], model.xyz[rows] if rows else np.zeros((0, 3)))
+            pid = np.asarray(im.point3d_ids, np.int64)
+            pos = np.clip(np.searchsorted(ids, pid), 0, max(len(ids) - 1, 0))
+            has = (ids[pos] == pid) & (pid >= 0) if len(ids) else np.zeros(len(pid), bool)   # -1: no point
+            out[im.name] = (np.asarray(im.points2d)[has], model.xyz[order[pos[has]]])
         logger.info("lift=sfm_then_depth: %d SfM points observed %d times", len(model.xyz), sum(len(v[0]) for v in out.values()))
         return out
 
