@@ -1,11 +1,12 @@
 """Retrieval benchmarks.
 
     python benchmarks/retrieval.py scaling                 # index build and query time, faiss vs numpy
-    python benchmarks/retrieval.py recall WORLD_DIR [NAME ...]   # recall@k per condition on a synthetic world
+    python benchmarks/retrieval.py recall WORLD_DIR [NAME ...] [netvlad=MODEL.pt]   # recall@k per condition
 
 `scaling`: random L2-normalized 4096-D descriptors (the NetVLAD size) for 1k, 10k, 100k database images,
-100 queries, top 30. `recall`: DenseVLAD, vocabulary tree, NetVLAD (RANDOM weights: flagged) and the hybrid
-of DenseVLAD + vocabulary tree; a database image counts when it is within 10 m and 45 degrees of the query.
+100 queries, top 30. `recall`: DenseVLAD, vocabulary tree, NetVLAD (RANDOM weights: flagged), NetVLAD with the
+shipped synthetic-world model (`semloc:netvlad_synth`, or netvlad=MODEL.pt from `semloc train-retrieval`) and the
+hybrid of DenseVLAD + vocabulary tree; a database image counts when it is within 10 m and 45 degrees of the query.
 """
 from __future__ import annotations
 
@@ -37,7 +38,7 @@ def scaling() -> None:
         del db
 
 
-def recall(world: Path, only: list[str] | None = None) -> None:
+def recall(world: Path, only: list[str] | None = None, netvlad: str = "semloc:netvlad_synth") -> None:
     import semloc
     from semloc.core.dataset import Dataset
     from semloc.core.evaluation import retrieval_recall
@@ -50,11 +51,12 @@ def recall(world: Path, only: list[str] | None = None) -> None:
         "DenseVLAD": {"name": "densevlad"},
         "vocabulary tree (re-ranked)": {"name": "vocab_tree"},
         "NetVLAD (RANDOM weights)": {"name": "netvlad", "resize_max": 640},
+        f"NetVLAD {netvlad.split('/')[-1]}": {"name": "netvlad", "weights": netvlad, "resize_max": 320},
         "hybrid DenseVLAD + vocab tree": {"name": "hybrid", "first": {"name": "densevlad"}, "second": {"name": "vocab_tree"}},
     }
     if only:
-        methods = {k: v for k, v in methods.items() if any(o.lower() in k.lower() for o in only)}
-    order = sorted(set(conds.values()))
+        methods = {k: v for k, v in methods.items() if any(k.lower().startswith(o.lower()) for o in only)}
+    order = sorted(set(conds.values())) + ["all"]
     print(f"retrieval recall @1/5/10/20/30 (%) on {world}")
     print(f"{'method':<32} " + " ".join(f"{c:>24}" for c in order))
     for name, node in methods.items():
@@ -74,6 +76,8 @@ if __name__ == "__main__":
     if len(sys.argv) >= 2 and sys.argv[1] == "scaling":
         scaling()
     elif len(sys.argv) >= 3 and sys.argv[1] == "recall":
-        recall(Path(sys.argv[2]), sys.argv[3:] or None)  # optional method-name filters, e.g. hybrid netvlad
+        names = [a for a in sys.argv[3:] if not a.startswith("netvlad=")]
+        model = next((a.split("=", 1)[1] for a in sys.argv[3:] if a.startswith("netvlad=")), "semloc:netvlad_synth")
+        recall(Path(sys.argv[2]), names or None, model)  # optional method-name prefixes, e.g. DenseVLAD "NetVLAD m"
     else:
         sys.exit(__doc__)

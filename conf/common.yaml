@@ -16,6 +16,8 @@ seed: 0                   # every random choice (RANSAC, codebooks) derives from
 semantic: true            # false = the paper's "without semantic" ablation (uniform RANSAC sampling)
 device: cpu               # cpu | cuda | auto, for the learned components
 num_threads: null         # torch threads; null = torch's default
+weights: default          # default: each component's weights option | synth: semloc's models trained on synthetic
+                          # worlds for every learned component that has one (NetVLAD; README "Shipped models")
 
 localize:
   top_k: 20                       # retrieved database images per query (paper: 20 day)

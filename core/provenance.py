@@ -70,11 +70,21 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
                          "weights": str(seg.get("weights")) if seg.get("weights") else None,
                          "used_for": ", ".join(["map labels"] + (["query scores"] if semantic else [])
                                                + (["dynamic-class filter"] if cfg.localize.get("drop_dynamic_matches") else []))},
+        "retrieval": {"name": str(cfg.retrieval.name), "weights": _weights_of(cfg.retrieval)},
+        "weights": str(cfg.get("weights", "default")),
         "random_weights": random,
         "features": list(comps.features),
         "dropped_features": [str(f) for f in (cfg.get("dropped_features") or [])],
         "semantic": semantic,
     }
+
+
+def _weights_of(node) -> str | None:
+    """The weight file(s) a retrieval node names (retrieval=hybrid: its members')."""
+    if node.get("weights"):
+        return str(node.weights)
+    inner = [w for k in ("first", "second") if k in node and (w := _weights_of(node[k]))]
+    return ", ".join(inner) or None
 
 
 def counts(results: Iterable) -> dict[str, Any]:

@@ -23,6 +23,8 @@ COMMAND_CONFIGS: dict[str, str] = {
     "synth": "synth",
     "build-map": "build_map",
     "train-segmenter": "train_segmenter",
+    "train-retrieval": "train_retrieval",
+    "train-features": "train_features",
     "localize": "localize",
     "evaluate": "evaluate",
     "compare": "compare",
@@ -92,7 +94,50 @@ def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
     with _lock:
         GlobalHydra.instance().clear()
         with initialize_config_module(config_module="semloc.conf", version_base=None):
-            return hydra_compose(config_name=config_name, overrides=list(overrides))
+            return apply_weight_set(hydra_compose(config_name=config_name, overrides=list(overrides)))
+
+
+#: weights=synth: (kind, component name) -> the options of semloc's model trained on synthetic worlds.
+SYNTH_WEIGHTS: dict[tuple[str, str], dict[str, Any]] = {
+    ("retrieval", "netvlad"): {"weights": "semloc:netvlad_synth", "resize_max": 320},
+}
+
+
+def apply_weight_set(cfg: DictConfig) -> DictConfig:
+    """`weights=synth`: every learned component that semloc ships a synthetic-world model for uses it
+    (NetVLAD, also inside retrieval=hybrid); `weights=default` (the default) leaves each component's own
+    `weights` option. Components without a shipped model (R2D2: the official weights) are left alone."""
+    from omegaconf import OmegaConf, open_dict
+
+    from .core.errors import ConfigError, MissingWeightsError
+    from .plugins.segmentation.deeplab import shipped_model_path
+
+    choice = cfg.get("weights", "default") if OmegaConf.is_dict(cfg) else "default"
+    if choice in (None, "default"):
+        return cfg
+    if choice != "synth":
+        raise ConfigError(f"weights={choice!r}: choose weights=default (each component's own weights option) or "
+                          "weights=synth (the models semloc trained on synthetic worlds)")
+
+    def patch(kind: str, node, label: str | None = None) -> None:
+        if not OmegaConf.is_dict(node):
+            return
+        opts = SYNTH_WEIGHTS.get((kind, str(node.get("name", label))))
+        if opts:
+            path = shipped_model_path(opts["weights"].split(":", 1)[1])
+            if not path.is_file():
+                raise MissingWeightsError(f"weights=synth: the shipped model {path} is missing (reinstall semloc)")
+            with open_dict(node):
+                node.update(opts)
+        for key in ("first", "second"):   # retrieval=hybrid's members
+            if kind == "retrieval" and key in node:
+                patch(kind, node[key])
+
+    if "retrieval" in cfg:
+        patch("retrieval", cfg.retrieval)
+    for label, node in (cfg.get("features") or {}).items():
+        patch("features", node, str(label))
+    return cfg
 
 
 def build_components(cfg: DictConfig) -> dict[str, Any]:

@@ -66,6 +66,16 @@ COMMANDS: dict[str, Command] = {
         _lazy("semloc.commands", "train_segmenter"),
         "semloc train-segmenter data=[DATASET,...] out=DIR [recipe=day|night_finetune init=CKPT]",
     ),
+    "train-retrieval": Command(
+        "Train NetVLAD on posed synthetic worlds (triplets from ground-truth poses); resumes, recall@k per condition.",
+        _lazy("semloc.commands", "train_retrieval"),
+        "semloc train-retrieval data=[WORLD,...] val=[WORLD,...] out=DIR [init=SEGMENTER epochs=N ...]",
+    ),
+    "train-features": Command(
+        "Train SuperPoint on synthetic worlds from ground-truth correspondences (depth + poses, all conditions); resumes.",
+        _lazy("semloc.commands", "train_features"),
+        "semloc train-features data=[WORLD,...] val=[WORLD,...] out=DIR [model=superpoint epochs=N ...]",
+    ),
     "compare": Command(
         "Run several pipelines on one dataset, reusing shared stages; one table (console, Markdown, CSV).",
         _lazy("semloc.commands", "compare"),

@@ -187,6 +187,54 @@ def train_segmenter(cfg: DictConfig) -> int:
     return 0
 
 
+def train_retrieval(cfg: DictConfig) -> int:
+    from omegaconf import OmegaConf
+
+    from .core.config import conf_from_options
+    from .plugins.retrieval import netvlad_train
+
+    _threads(cfg)
+    opts = OmegaConf.to_container(cfg, resolve=True)
+    opts.pop("num_threads", None)
+    for key in ("data", "val"):
+        if isinstance(opts.get(key), str):
+            opts[key] = [opts[key]]
+    conf = conf_from_options(netvlad_train.TrainConf, opts, "train-retrieval")
+    result = netvlad_train.train(conf)
+    rep = result["report"]
+    for key in ("unwhitened", "whitened"):
+        if key in rep:
+            print(netvlad_train.format_report(rep[key], f"held-out retrieval recall (%), epoch {rep['epoch']}, {key}"))
+    print(f"model written to {conf.out}/model.pt (checkpoints: last.pt, best.pt; report.json)")
+    return 0
+
+
+def train_features(cfg: DictConfig) -> int:
+    from omegaconf import OmegaConf
+
+    from .core.config import conf_from_options
+    from .core.errors import ConfigError
+
+    _threads(cfg)
+    opts = OmegaConf.to_container(cfg, resolve=True)
+    opts.pop("num_threads", None)
+    model = opts.pop("model", "superpoint")
+    if model != "superpoint":
+        raise ConfigError(f"train-features model={model!r}: semloc trains model=superpoint (D2-Net's VGG16 does not "
+                          "train on 2 CPU cores in hours; README, Shipped models)")
+    from .plugins.features import superpoint_train as T
+
+    for key in ("data", "val"):
+        if isinstance(opts.get(key), str):
+            opts[key] = [opts[key]]
+    conf = conf_from_options(T.TrainConf, opts, "train-features")
+    result = T.train(conf)
+    if result["report"]:
+        print(T.format_report(result["report"], f"held-out matching (%), {conf.out}/model.pt"))
+    print(f"model written to {conf.out}/model.pt (official SuperPoint layout; checkpoints: last.pt, best.pt; report.json)")
+    return 0
+
+
 def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     """Each pipeline composed as `semloc localize pipeline=NAME <the other overrides>`, run by core.study."""
     from . import api

@@ -299,9 +299,11 @@ def _image_seed(seed: int, name: str) -> int:
     return int(np.random.SeedSequence([seed, *name.encode()]).generate_state(1)[0])
 
 
-def render_session(preset: str, seed: int, session: str, count: int | None = None) -> list[tuple[str, np.ndarray, np.ndarray]]:
-    """(name, RGB, train-id labels) of the first `count` images of one session (`db` or a query
-    condition) of a world, exactly as write_world renders them, without writing the whole world."""
+def render_session(preset: str, seed: int, session: str, count: int | None = None,
+                   names: list[str] | None = None) -> list[tuple[str, np.ndarray, np.ndarray]]:
+    """(name, RGB, train-id labels) of the first `count` images (or the images `names`) of one session
+    (`db` or a query condition) of a world, exactly as write_world renders them, without writing the
+    whole world."""
     world = make_world(preset, seed)
     if session != "db" and session not in QUERY_CONDITIONS:
         raise SemlocError(f"unknown session {session!r}; sessions are db and {list(QUERY_CONDITIONS)}")
@@ -309,7 +311,7 @@ def render_session(preset: str, seed: int, session: str, count: int | None = Non
     cam = db_camera(world.preset) if session == "db" else query_camera(world.preset)
     renderer, cond = world.renderer(session), CONDITIONS[session]
     out = []
-    for shot in shots[:count]:
+    for shot in (shots[:count] if names is None else [s for s in shots if s.name in set(names)]):
         rgb, _, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name),
                                          supersample=world.preset.supersample)
         ok, buf = cv2.imencode(".jpg", rgb[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, int(cond.jpeg_quality)])

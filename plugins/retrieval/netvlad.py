@@ -6,6 +6,11 @@ Loads Relja Arandjelovic's MATLAB checkpoints as hloc reads them (`Pitts30K_stru
 33, `meta.normalization.averageImage`), and torch state dicts in hloc's key layout (`backbone.N.*`,
 `netvlad.*`, `whiten.*`). Layer widths are taken from the file, so small test files load too.
 `weights=None` builds random weights for tests only; every descriptor it makes is flagged as random.
+
+`weights=semloc:netvlad_synth` (retrieval=netvlad_synth) is the model semloc trains itself on synthetic
+worlds (`semloc train-retrieval`, netvlad_train.py): the same NetVLAD layer and whitening on a MobileNetV2
+encoder (the shipped segmenter's, ImageNet normalization), in a semloc checkpoint
+`{"model_state", "arch": {"backbone": "mobilenetv2", ...}}`.
 """
 from __future__ import annotations
 
@@ -87,6 +92,74 @@ class NetVLADNet(nn.Module):
         return d
 
 
+class MobileNetVLADNet(nn.Module):
+    """NetVLAD on the MobileNetV2 encoder of semloc's DeepLabv3+ (`backbone.*` keys as the segmenter's, so
+    a segmenter's encoder initializes it): ImageNet-normalized input, pre-L2 local features, NetVLAD,
+    optional whitening (Linear + L2) as NetVLADNet."""
+
+    def __init__(self, arch: dict) -> None:
+        super().__init__()
+        from semloc.plugins.segmentation.deeplab import MobileNetV2Backbone
+
+        self.arch = dict(arch)
+        self.backbone = MobileNetV2Backbone(int(arch.get("output_stride", 16)), float(arch.get("width_mult", 0.5)))
+        self.netvlad = NetVLADLayer(self.backbone.out_channels, int(arch.get("clusters", 64)))
+        wh = arch.get("whiten")
+        self.whiten = nn.Linear(int(wh[0]), int(wh[1])) if wh else None
+
+    def local_features(self, image: torch.Tensor) -> torch.Tensor:
+        """(B, 3, H, W) RGB in [0, 1] -> (B, D, N) L2-normalized local features."""
+        from semloc.plugins.segmentation.deeplab import IMAGENET_MEAN, IMAGENET_STD
+
+        mean = torch.tensor(IMAGENET_MEAN, device=image.device).view(1, 3, 1, 1)
+        std = torch.tensor(IMAGENET_STD, device=image.device).view(1, 3, 1, 1)
+        f = self.backbone((image - mean) / std)["out"]
+        return F.normalize(f.reshape(f.shape[0], f.shape[1], -1), dim=1)
+
+    def forward(self, image: torch.Tensor, whiten: bool = True) -> torch.Tensor:
+        d = self.netvlad(self.local_features(image))
+        if whiten and self.whiten is not None:
+            d = F.normalize(self.whiten(d), dim=1)
+        return d
+
+
+SEMLOC_FORMAT = "semloc-netvlad-1"
+
+
+def load_semloc(path: Path, whiten: bool = True) -> MobileNetVLADNet:
+    """A model written by `semloc train-retrieval` (float16 weights are loaded back into float32)."""
+    ck = torch.load(path, map_location="cpu", weights_only=True)
+    if not isinstance(ck, dict) or ck.get("format") != SEMLOC_FORMAT:
+        raise ValueError(f"{path} is not a semloc NetVLAD model (format {SEMLOC_FORMAT!r}, written by semloc train-retrieval)")
+    arch = dict(ck["arch"])
+    state = {k: v.float() if v.is_floating_point() else v for k, v in ck["model_state"].items()}
+    if not whiten:
+        arch["whiten"] = None
+        state = {k: v for k, v in state.items() if not k.startswith("whiten.")}
+    net = MobileNetVLADNet(arch)
+    net.load_state_dict(state, strict=True)
+    return net.eval()
+
+
+def is_semloc_checkpoint(path: Path) -> bool:
+    if path.suffix == ".mat":
+        return False
+    ck = torch.load(path, map_location="cpu", weights_only=True)
+    return isinstance(ck, dict) and ck.get("format") == SEMLOC_FORMAT
+
+
+def resolve_weights(spec: str) -> Path:
+    """`semloc:NAME` = a model shipped with semloc (semloc/models/NAME.pt); anything else is a path."""
+    if spec.startswith("semloc:"):
+        from semloc.plugins.segmentation.deeplab import shipped_model_path, shipped_models
+
+        path = shipped_model_path(spec[len("semloc:"):])
+        if not path.is_file():
+            raise MissingWeightsError(f"no shipped NetVLAD model {spec!r} ({path}); shipped models: {shipped_models()}")
+        return path
+    return Path(spec).expanduser()
+
+
 def _mat_layers(path: Path):
     from scipy.io import loadmat
 
@@ -143,7 +216,8 @@ def load_state_dict(path: Path, whiten: bool, mean: tuple[float, float, float]) 
 
 @dataclass(frozen=True)
 class NetVLADConf:
-    weights: str | None = None      # Pitts30K_struct.mat / TokyoTM_struct.mat, or a .pth in hloc's layout; None = RANDOM (tests)
+    weights: str | None = None      # Pitts30K_struct.mat / TokyoTM_struct.mat, a .pth in hloc's layout, a semloc model
+                                    # (semloc:netvlad_synth = shipped); None = RANDOM (tests)
     whiten: bool = True             # PCA-whitening to 4096-D (not with random weights)
     resize_max: int = 1024          # longer image side fed to the network (hloc's setting)
     mean: tuple[float, float, float] = (122.6778, 116.6522, 104.0064)  # RGB mean for .pth files (the .mat carries its own)
@@ -165,11 +239,16 @@ class NetVLAD(Retriever):
             self.net = NetVLADNet(whiten=None).eval()
             self.net.mean.copy_(torch.tensor(c.mean))
         else:
-            path = Path(c.weights)
+            path = resolve_weights(str(c.weights))
             if not path.is_file():
                 raise MissingWeightsError(f"NetVLAD weight file {path} not found: set retrieval.weights=/path/to/"
-                                          f"Pitts30K_struct.mat ({OFFICIAL})")
-            self.net = load_mat(path, c.whiten) if path.suffix == ".mat" else load_state_dict(path, c.whiten, c.mean)
+                                          f"Pitts30K_struct.mat ({OFFICIAL}), or retrieval=netvlad_synth on synthetic worlds")
+            if path.suffix == ".mat":
+                self.net = load_mat(path, c.whiten)
+            elif is_semloc_checkpoint(path):
+                self.net = load_semloc(path, c.whiten)
+            else:
+                self.net = load_state_dict(path, c.whiten, c.mean)
         self.net.to(self.device)
 
     def describe(self, image: Image) -> np.ndarray:
