@@ -168,18 +168,25 @@ def import_dataset(cfg: DictConfig) -> int:
     return 0
 
 
-def train_segmenter(cfg: DictConfig) -> int:
+def _train_conf(cfg: DictConfig, conf_cls, where: str, lists=("data", "val")):
+    """A training command's config as its TrainConf (threads set; `data=DIR` taken as a one-item list)."""
     from omegaconf import OmegaConf
 
     from .core.config import conf_from_options
-    from .plugins.segmentation import deeplab_train
 
     _threads(cfg)
     opts = OmegaConf.to_container(cfg, resolve=True)
     opts.pop("num_threads", None)
-    if isinstance(opts.get("data"), str):
-        opts["data"] = [opts["data"]]
-    conf = conf_from_options(deeplab_train.TrainConf, opts, "train-segmenter")
+    for key in lists:
+        if isinstance(opts.get(key), str):
+            opts[key] = [opts[key]]
+    return conf_from_options(conf_cls, opts, where)
+
+
+def train_segmenter(cfg: DictConfig) -> int:
+    from .plugins.segmentation import deeplab_train
+
+    conf = _train_conf(cfg, deeplab_train.TrainConf, "train-segmenter", lists=("data",))
     result = deeplab_train.train(conf)
     if result["report"]:
         print(deeplab_train.format_report(result["report"], f"held-out mIoU, {conf.out}/model.pt"))
@@ -188,18 +195,9 @@ def train_segmenter(cfg: DictConfig) -> int:
 
 
 def train_retrieval(cfg: DictConfig) -> int:
-    from omegaconf import OmegaConf
-
-    from .core.config import conf_from_options
     from .plugins.retrieval import netvlad_train
 
-    _threads(cfg)
-    opts = OmegaConf.to_container(cfg, resolve=True)
-    opts.pop("num_threads", None)
-    for key in ("data", "val"):
-        if isinstance(opts.get(key), str):
-            opts[key] = [opts[key]]
-    conf = conf_from_options(netvlad_train.TrainConf, opts, "train-retrieval")
+    conf = _train_conf(cfg, netvlad_train.TrainConf, "train-retrieval")
     result = netvlad_train.train(conf)
     rep = result["report"]
     for key in ("unwhitened", "whitened"):
@@ -210,24 +208,18 @@ def train_retrieval(cfg: DictConfig) -> int:
 
 
 def train_features(cfg: DictConfig) -> int:
-    from omegaconf import OmegaConf
+    from omegaconf import open_dict
 
-    from .core.config import conf_from_options
     from .core.errors import ConfigError
-
-    _threads(cfg)
-    opts = OmegaConf.to_container(cfg, resolve=True)
-    opts.pop("num_threads", None)
-    model = opts.pop("model", "superpoint")
-    if model != "superpoint":
-        raise ConfigError(f"train-features model={model!r}: semloc trains model=superpoint (D2-Net's VGG16 does not "
-                          "train on 2 CPU cores in hours; README, Shipped models)")
     from .plugins.features import superpoint_train as T
 
-    for key in ("data", "val"):
-        if isinstance(opts.get(key), str):
-            opts[key] = [opts[key]]
-    conf = conf_from_options(T.TrainConf, opts, "train-features")
+    if cfg.get("model", "superpoint") != "superpoint":
+        raise ConfigError(f"train-features model={cfg.model!r}: only model=superpoint is implemented (D2-Net training "
+                          "is not written yet)")
+    cfg = cfg.copy()
+    with open_dict(cfg):
+        cfg.pop("model", None)
+    conf = _train_conf(cfg, T.TrainConf, "train-features")
     result = T.train(conf)
     if result["report"]:
         print(T.format_report(result["report"], f"held-out matching (%), {conf.out}/model.pt"))

@@ -43,6 +43,7 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from semloc.core.dataset import Dataset
+from semloc.core.training import atomic_save, resume, save_last
 from semloc.core.errors import DatasetError, SemlocError
 from semloc.core.types import Camera, Pose
 
@@ -313,12 +314,6 @@ def format_report(rep: dict, title: str) -> str:
 
 
 # -- training --------------------------------------------------------------------------------------------------
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def _conf_key(conf: TrainConf) -> str:
     """The options that determine each epoch's weights; the learning rate is constant, so a finished run
     continues with a larger epochs= (its first epochs are the same)."""
@@ -355,14 +350,9 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     steps = math.ceil(conf.pairs_per_epoch / conf.batch_size)
     start, history, best = 0, [], -1.0
     last = out / "last.pt"
-    if conf.resume and last.exists():
-        ck = torch.load(last, map_location="cpu", weights_only=True)
-        if ck.get("train_conf") != _conf_key(conf):
-            raise SemlocError(f"{last} was written by another training config; use another out= or resume=false")
-        net.load_state_dict(ck["model_state"])
-        opt.load_state_dict(ck["optimizer_state"])
-        start, history, best = int(ck["epoch"]) + 1, json.loads(ck["history"]), float(ck["best_score"])
-        logger.info("resuming %s from epoch %d", out, start)
+    resumed = resume(last, net, opt, _conf_key(conf)) if conf.resume else None
+    if resumed:
+        start, history, best = resumed
     for epoch in range(start, conf.epochs):
         rng = np.random.default_rng([conf.seed, 29, epoch])
         torch.manual_seed(int(np.random.default_rng([conf.seed, 13, epoch]).integers(2**62)))
@@ -400,18 +390,17 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
             stats["held_out"] = rep
             if score(rep) > best:
                 best = score(rep)
-                _atomic_save({k: v.clone() for k, v in net.state_dict().items()}, out / "best.pt")
+                atomic_save({k: v.clone() for k, v in net.state_dict().items()}, out / "best.pt")
         history.append(stats)
         logger.info("epoch %d: %s", epoch + 1, {k: v for k, v in stats.items() if k != "held_out"} |
                     ({"held_out all": stats["held_out"].get("all")} if vals else {}))
-        _atomic_save({"model_state": net.state_dict(), "optimizer_state": opt.state_dict(), "epoch": epoch,
-                      "best_score": best, "history": json.dumps(history), "train_conf": _conf_key(conf)}, last)
+        save_last(last, net, opt, epoch, best, history, _conf_key(conf))
         if on_epoch_end is not None:
             on_epoch_end(epoch, stats)
     if vals and (out / "best.pt").exists():
         net.load_state_dict(torch.load(out / "best.pt", map_location="cpu", weights_only=True))
     report = evaluate(net, vals, conf, device) if vals else {}
-    _atomic_save({k: v.float() for k, v in net.state_dict().items()}, out / "model.pt")   # the official layout
+    atomic_save({k: v.float() for k, v in net.state_dict().items()}, out / "model.pt")   # the official layout
     doc = {"conf": asdict(conf), "history": history, "held_out": report,
            "worlds": {"train": list(conf.data), "held_out": list(conf.val)}}
     tmp = out / "report.json.tmp"

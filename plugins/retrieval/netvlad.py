@@ -126,10 +126,11 @@ class MobileNetVLADNet(nn.Module):
 SEMLOC_FORMAT = "semloc-netvlad-1"
 
 
-def load_semloc(path: Path, whiten: bool = True) -> MobileNetVLADNet:
-    """A model written by `semloc train-retrieval` (float16 weights are loaded back into float32)."""
-    ck = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(ck, dict) or ck.get("format") != SEMLOC_FORMAT:
+def load_semloc(path: Path, whiten: bool = True, ck: dict | None = None) -> MobileNetVLADNet:
+    """A model written by `semloc train-retrieval` (float16 weights are loaded back into float32); `ck`:
+    the file's content when the caller has read it already."""
+    ck = torch.load(path, map_location="cpu", weights_only=True) if ck is None else ck
+    if not is_semloc_checkpoint(ck):
         raise ValueError(f"{path} is not a semloc NetVLAD model (format {SEMLOC_FORMAT!r}, written by semloc train-retrieval)")
     arch = dict(ck["arch"])
     state = {k: v.float() if v.is_floating_point() else v for k, v in ck["model_state"].items()}
@@ -141,10 +142,7 @@ def load_semloc(path: Path, whiten: bool = True) -> MobileNetVLADNet:
     return net.eval()
 
 
-def is_semloc_checkpoint(path: Path) -> bool:
-    if path.suffix == ".mat":
-        return False
-    ck = torch.load(path, map_location="cpu", weights_only=True)
+def is_semloc_checkpoint(ck) -> bool:
     return isinstance(ck, dict) and ck.get("format") == SEMLOC_FORMAT
 
 
@@ -203,8 +201,8 @@ def load_mat(path: Path, whiten: bool = True) -> NetVLADNet:
     return net.eval()
 
 
-def load_state_dict(path: Path, whiten: bool, mean: tuple[float, float, float]) -> NetVLADNet:
-    state = torch.load(path, map_location="cpu", weights_only=True)
+def load_state_dict(path: Path, whiten: bool, mean: tuple[float, float, float], state: dict | None = None) -> NetVLADNet:
+    state = torch.load(path, map_location="cpu", weights_only=True) if state is None else state
     has_white = "whiten.weight" in state
     net = NetVLADNet(whiten=tuple(state["whiten.weight"].shape[::-1]) if (whiten and has_white) else None)
     if not whiten:
@@ -245,10 +243,10 @@ class NetVLAD(Retriever):
                                           f"Pitts30K_struct.mat ({OFFICIAL}), or retrieval=netvlad_synth on synthetic worlds")
             if path.suffix == ".mat":
                 self.net = load_mat(path, c.whiten)
-            elif is_semloc_checkpoint(path):
-                self.net = load_semloc(path, c.whiten)
             else:
-                self.net = load_state_dict(path, c.whiten, c.mean)
+                ck = torch.load(path, map_location="cpu", weights_only=True)   # read once
+                self.net = (load_semloc(path, c.whiten, ck) if is_semloc_checkpoint(ck)
+                            else load_state_dict(path, c.whiten, c.mean, ck))
         self.net.to(self.device)
 
     def describe(self, image: Image) -> np.ndarray:

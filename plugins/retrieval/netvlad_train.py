@@ -37,9 +37,10 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from semloc.core.dataset import Dataset
+from semloc.core.training import atomic_save, resume, save_last
 from semloc.core.errors import DatasetError, SemlocError
 
-from .netvlad import SEMLOC_FORMAT, MobileNetVLADNet, resolve_weights
+from .netvlad import SEMLOC_FORMAT, MobileNetVLADNet
 
 logger = logging.getLogger(__name__)
 
@@ -295,12 +296,6 @@ def fit_whitening(net: MobileNetVLADNet, worlds: list[World], dim: int, device: 
 
 
 # -- training --------------------------------------------------------------------------------------------
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def _conf_key(conf: TrainConf) -> str:
     """The options that determine each epoch's weights. The learning rate is constant, so `epochs` is not
     one of them: a finished run continues with a larger epochs= (the first N epochs are the same)."""
@@ -312,7 +307,7 @@ def _conf_key(conf: TrainConf) -> str:
 
 def export(net: MobileNetVLADNet, path: Path, meta: dict) -> None:
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in net.state_dict().items()}
-    _atomic_save({"format": SEMLOC_FORMAT, "model_state": state, "arch": dict(net.arch),
+    atomic_save({"format": SEMLOC_FORMAT, "model_state": state, "arch": dict(net.arch),
                   "resize_max": meta.pop("resize_max"), **meta}, path)
 
 
@@ -351,14 +346,9 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     steps = math.ceil(len(items) / conf.batch_size)
     start, history, best = 0, [], -1.0
     last = out / "last.pt"
-    if conf.resume and last.exists():
-        ck = torch.load(last, map_location="cpu", weights_only=True)
-        if ck.get("train_conf") != _conf_key(conf):
-            raise SemlocError(f"{last} was written by another training config; use another out= or resume=false")
-        net.load_state_dict(ck["model_state"])
-        opt.load_state_dict(ck["optimizer_state"])
-        start, history, best = int(ck["epoch"]) + 1, json.loads(ck["history"]), float(ck["best_score"])
-        logger.info("resuming %s from epoch %d", out, start)
+    resumed = resume(last, net, opt, _conf_key(conf)) if conf.resume else None
+    if resumed:
+        start, history, best = resumed
     elif vals:
         rep = recall(net, vals, device, whiten=False)
         history.append({"epoch": 0, "held_out": rep})
@@ -406,12 +396,11 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
             stats["held_out"] = rep
             if score(rep) > best:
                 best = score(rep)
-                _atomic_save({"model_state": net.state_dict(), "epoch": epoch + 1, "score": best}, out / "best.pt")
+                atomic_save({"model_state": net.state_dict(), "epoch": epoch + 1, "score": best}, out / "best.pt")
         history.append(stats)
         logger.info("epoch %d: loss %.4f, held-out @5 %s", epoch + 1, stats["loss"],
                     {c: r["@5"] for c, r in stats.get("held_out", {}).items()})
-        _atomic_save({"model_state": net.state_dict(), "optimizer_state": opt.state_dict(), "epoch": epoch,
-                      "best_score": best, "history": json.dumps(history), "train_conf": _conf_key(conf)}, last)
+        save_last(last, net, opt, epoch, best, history, _conf_key(conf))
         if on_epoch_end is not None:
             on_epoch_end(epoch, stats)
     chosen = conf.epochs

@@ -28,7 +28,8 @@ from tqdm import tqdm
 
 from semloc.core import labels as L
 from semloc.core.dataset import Dataset
-from semloc.core.errors import DatasetError, SemlocError
+from semloc.core.training import atomic_save, resume, save_last
+from semloc.core.errors import DatasetError
 
 from .deeplab import Arch, DeepLabV3Plus, load_model, normalize, predict_logits
 
@@ -230,12 +231,6 @@ def format_report(report: dict, title: str) -> str:
 
 
 # -- training --------------------------------------------------------------------------------------------
-def _atomic_save(obj, path: Path) -> None:
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
-
-
 def _epoch_seed(seed: int, epoch: int) -> int:
     return int(np.random.default_rng([seed, 13, epoch]).integers(2**62))
 
@@ -243,7 +238,7 @@ def _epoch_seed(seed: int, epoch: int) -> int:
 def export(model: DeepLabV3Plus, path: Path, meta: dict) -> None:
     """The shippable file: float16 weights (loaded back into float32) + architecture + label set."""
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
-    _atomic_save({"model_state": state, "arch": model.arch.to_dict(), "label_set": "train_id", **meta}, path)
+    atomic_save({"model_state": state, "arch": model.arch.to_dict(), "label_set": "train_id", **meta}, path)
 
 
 def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = None) -> dict:
@@ -270,14 +265,9 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     crop_weights = balanced.numpy() ** conf.rare_crop_power if conf.rare_crop > 0 else None
     start, history, best = 0, [], -1.0
     last = out / "last.pt"
-    if conf.resume and last.exists():
-        ck = torch.load(last, map_location="cpu", weights_only=True)
-        if ck.get("train_conf") != _conf_key(conf):
-            raise SemlocError(f"{last} was written by another training config; use another out= or resume=false")
-        model.load_state_dict(ck["model_state"])
-        opt.load_state_dict(ck["optimizer_state"])
-        start, history, best = int(ck["epoch"]) + 1, json.loads(ck["history"]), float(ck["best_score"])
-        logger.info("resuming %s from epoch %d", out, start)
+    resumed = resume(last, model, opt, _conf_key(conf)) if conf.resume else None
+    if resumed:
+        start, history, best = resumed
     for epoch in range(start, conf.epochs):
         model.train()
         rng = np.random.default_rng([conf.seed, 29, epoch])
@@ -309,9 +299,7 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
                 export(model, out / "best.pt", {"best_score": best, "epoch": epoch + 1})
         history.append(stats)
         logger.info("epoch %d: %s", epoch + 1, stats)
-        _atomic_save({"model_state": model.state_dict(), "optimizer_state": opt.state_dict(), "epoch": epoch,
-                      "cur_itrs": (epoch + 1) * iters_per_epoch, "best_score": best, "history": json.dumps(history),
-                      "arch": model.arch.to_dict(), "train_conf": _conf_key(conf)}, last)
+        save_last(last, model, opt, epoch, best, history, _conf_key(conf), cur_itrs=(epoch + 1) * iters_per_epoch, arch=model.arch.to_dict())
         if on_epoch_end is not None:
             on_epoch_end(epoch, stats)
     report = evaluate(model, val_set, device) if val_set else {}

@@ -1,0 +1,40 @@
+"""What every `semloc train-*` command shares: crash-safe checkpoint files and resuming from them."""
+from __future__ import annotations
+
+import json
+import logging
+import os
+from pathlib import Path
+
+import torch
+
+from .errors import SemlocError
+
+logger = logging.getLogger(__name__)
+
+
+def atomic_save(obj, path: Path) -> None:
+    """torch.save through a temporary file and a rename: a killed run never leaves a half-written file."""
+    tmp = path.with_name(path.name + ".tmp")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def save_last(path: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, epoch: int, best: float,
+              history: list, conf_key: str, **extra) -> None:
+    atomic_save({"model_state": model.state_dict(), "optimizer_state": opt.state_dict(), "epoch": epoch,
+                 "best_score": best, "history": json.dumps(history), "train_conf": conf_key, **extra}, path)
+
+
+def resume(path: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, conf_key: str) -> tuple[int, list, float] | None:
+    """(next epoch, history, best score) from a `save_last` file, with the model and optimizer restored;
+    None when there is none. A file of another training config is an error naming it."""
+    if not path.exists():
+        return None
+    ck = torch.load(path, map_location="cpu", weights_only=True)
+    if ck.get("train_conf") != conf_key:
+        raise SemlocError(f"{path} was written by another training config; use another out= or resume=false")
+    model.load_state_dict(ck["model_state"])
+    opt.load_state_dict(ck["optimizer_state"])
+    logger.info("resuming %s from epoch %d", path.parent, int(ck["epoch"]) + 1)
+    return int(ck["epoch"]) + 1, json.loads(ck["history"]), float(ck["best_score"])
