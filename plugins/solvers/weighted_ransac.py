@@ -27,14 +27,19 @@ from .baselines import RansacConf, _checked, camera_dict
 class WeightedRansacConf(RansacConf):
     batch: int = 32                  # samples drawn and scored together (vectorized scoring)
     preemptive: int = 100            # candidates are first scored on this many random matches; the best few in full
+                                     # (0 = every candidate in full: slower, finds more at > 90 % outliers; docs/paper.md)
     local_optimization: bool = False # refine each new best on its inliers (LO-RANSAC; not in the paper)
     final_refinement: bool = True    # robust non-linear refinement of the winner on all its inliers
     score: str = "count"             # hypothesis score: count = inlier count (the paper); weighted = sum of inlier weights
+    refinement_accept: str = "support"  # the refined winner replaces it when: support = its inlier support does not
+                                     # drop | msac = its MSAC cost does not rise (PoseLib's rule; docs/paper.md measures both)
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.score not in ("weighted", "count"):
             raise ValueError("score must be 'weighted' or 'count'")
+        if self.refinement_accept not in ("support", "msac"):
+            raise ValueError("refinement_accept must be 'support' or 'msac'")
 
 
 def _to_poselib(pose: Pose):
@@ -106,7 +111,7 @@ class WeightedRansac(PoseSolver):
             if not Rs:
                 continue
             Rs, ts = np.array(Rs), np.array(ts)
-            if len(Rs) > 4 and n > 2 * c.preemptive:
+            if c.preemptive and len(Rs) > 4 and n > 2 * c.preemptive:
                 sub_mask, sub_cost = _score(Rs, ts, X[sub], xy[sub], f, thr2)
                 top = np.lexsort((sub_cost, -sub_mask.sum(1)))[:4]
                 Rs, ts = Rs[top], ts[top]
@@ -135,8 +140,12 @@ class WeightedRansac(PoseSolver):
             refined, _ = poselib.refine_absolute_pose(p2[best_mask], X[best_mask], _to_poselib(best_pose), cam_d,
                                                       {"loss_type": "CAUCHY", "loss_scale": 0.5 * c.max_reproj_error})
             pose = Pose.from_Rt(np.asarray(refined.R), np.asarray(refined.t))
-            mask, _ = _score(pose.R[None], pose.tvec[None], X, xy, f, thr2)
-            if mask[0] @ support_w >= best_support:
+            mask, cost = _score(pose.R[None], pose.tvec[None], X, xy, f, thr2)
+            if c.refinement_accept == "msac":
+                keep = cost[0] <= best_cost and mask[0].sum() >= c.min_inliers
+            else:
+                keep = mask[0] @ support_w >= best_support
+            if keep:
                 best_pose, best_mask = pose, mask[0]
         return PoseEstimate(best_pose, best_mask, it, "weighted_ransac")
 

@@ -10,9 +10,10 @@ from semloc.core.types import Camera
 CAM = Camera("SIMPLE_PINHOLE", 640, 480, [500, 320, 240])
 
 
-def test_recovers_pose_within_1cm_and_0_1deg(scene):
+@pytest.mark.parametrize("options", [{}, {"preemptive": 0, "refinement_accept": "msac"}], ids=["default", "full"])
+def test_recovers_pose_within_1cm_and_0_1deg(scene, options):
     px, world, pose, good = scene(CAM, 1000, 0.5, pose_jitter=0.05)
-    est = semloc.create("solver", "weighted_ransac", seed=0).solve(px, world, CAM)
+    est = semloc.create("solver", "weighted_ransac", seed=0, **options).solve(px, world, CAM)
     dpos, drot = est.cam_from_world.errors_to(pose)
     assert dpos < 0.01 and drot < 0.1 and est.solver == "weighted_ransac"
     assert (est.inlier_mask == good).mean() > 0.98
@@ -49,3 +50,31 @@ def test_degenerate_and_bad_input(scene):
         solver.solve(px, line, CAM, -np.ones(30))
     p2, X, pose, _ = scene(CAM, 100, 0.0, pose_jitter=0.05)
     assert solver.solve(p2, X, CAM, np.zeros(100)) is not None  # all-zero weights fall back to uniform
+
+
+def test_refinement_accept_rules_on_a_refinement_that_reaches_the_true_pose(scene, monkeypatch):
+    """The final refinement is replaced by one that returns the true pose. Matches just outside the
+    threshold under the true pose (12.1-12.6 px off, 15 %) fall inside it for the RANSAC winner, a little off
+    the true pose (2 px noise on the inliers), so the true pose has less support than the winner:
+    refinement_accept=support keeps the winner; msac (PoseLib's rule: the refined pose when its MSAC cost
+    is not higher) takes the true pose, whose inliers fit better (the same with 10-25 % such matches)."""
+    import poselib
+
+    rng = np.random.default_rng(4)
+    _, world, pose, _ = scene(CAM, 300, 0.0, seed=4, pose_jitter=0.05)
+    px = CAM.project(pose.transform(world)) + rng.normal(scale=2.0, size=(300, 2))
+    edge = rng.random(300) < 0.15
+    ang = rng.uniform(0, 2 * np.pi, edge.sum())
+    px[edge] = CAM.project(pose.transform(world[edge])) + rng.uniform(12.1, 12.6, edge.sum())[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+
+    def to_true_pose(*args, **kwargs):
+        p = poselib.CameraPose()
+        p.q, p.t = pose.qvec, pose.tvec
+        return p, {}
+
+    monkeypatch.setattr(poselib, "refine_absolute_pose", to_true_pose)
+    est = {rule: semloc.create("solver", "weighted_ransac", seed=0, refinement_accept=rule).solve(px, world, CAM)
+           for rule in ("support", "msac")}
+    assert est["msac"].cam_from_world.errors_to(pose)[0] < 1e-9
+    assert est["support"].cam_from_world.errors_to(pose)[0] > 1e-3          # the winner, kept
+    assert est["support"].num_inliers > est["msac"].num_inliers              # ... for its support
