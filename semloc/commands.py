@@ -208,22 +208,27 @@ def train_retrieval(cfg: DictConfig) -> int:
 
 
 def train_features(cfg: DictConfig) -> int:
-    from omegaconf import open_dict
+    from omegaconf import OmegaConf
 
     from .core.errors import ConfigError
-    from .plugins.features import superpoint_train as T
+    from .plugins.features import d2net_train, superpoint_train
 
-    if cfg.get("model", "superpoint") != "superpoint":
-        raise ConfigError(f"train-features model={cfg.model!r}: only model=superpoint is implemented (D2-Net training "
-                          "is not written yet)")
-    cfg = cfg.copy()
-    with open_dict(cfg):
-        cfg.pop("model", None)
-    conf = _train_conf(cfg, T.TrainConf, "train-features")
+    trainers = {"superpoint": superpoint_train, "d2net": d2net_train}
+    model = str(cfg.get("model", "superpoint"))
+    if model not in trainers:
+        raise ConfigError(f"train-features model={model!r}: choose one of {sorted(trainers)}")
+    opts = OmegaConf.to_container(cfg, resolve=True)
+    own = opts.pop(model) or {}
+    for other in trainers:
+        opts.pop(other, None)
+    opts.pop("model", None)
+    T = trainers[model]
+    conf = _train_conf(OmegaConf.create({**opts, **own}), T.TrainConf, f"train-features model={model}")
     result = T.train(conf)
     if result["report"]:
-        print(T.format_report(result["report"], f"held-out matching (%), {conf.out}/model.pt"))
-    print(f"model written to {conf.out}/model.pt (official SuperPoint layout; checkpoints: last.pt, best.pt; report.json)")
+        print(superpoint_train.format_report(result["report"], f"held-out matching (%), {conf.out}/model.pt"))
+    print(f"model written to {conf.out}/model.pt (official {'SuperPoint' if model == 'superpoint' else 'D2-Net'} layout; "
+          "checkpoints: last.pt, best.pt; report.json)")
     return 0
 
 

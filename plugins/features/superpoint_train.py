@@ -257,9 +257,23 @@ def descriptor_loss(da: torch.Tensor, db: torch.Tensor, target: torch.Tensor, va
 @torch.no_grad()
 def evaluate(net: SuperPointNet, worlds: list[tuple[list[View], list[Pair]]], conf: TrainConf, device) -> dict:
     """Repeatability and mutual-NN matching precision per condition of B, at full resolution with the
-    plugin's frontend; pairs chosen evenly over each world's pairs (the same ones every time)."""
+    plugin's frontend (evaluate_matching)."""
     net.eval()
     fc = SuperPointConf()
+
+    def extract(view: View):
+        pts, desc, _ = frontend(net, _gray(view.rgb), fc, device)
+        return pts[:2].T + 0.5, desc.T
+    return evaluate_matching(extract, worlds, conf)
+
+
+@torch.no_grad()
+def evaluate_matching(extract: Callable, worlds: list[tuple[list[View], list[Pair]]], conf) -> dict:
+    """Repeatability and mutual-NN matching precision per condition of B for a feature extractor
+    (view -> ((N, 2) COLMAP keypoints, (N, D) unit descriptors)), at full resolution; pairs chosen evenly
+    over each world's pairs (the same ones every time). Repeatability: share of A's keypoints visible in B
+    with a B keypoint within eval_px of their true position; precision: share of mutual nearest-neighbour
+    matches whose B keypoint lies within eval_px of the true position of A's."""
     stats: dict[str, dict[str, list]] = {}
     for views, pairs in worlds:
         by_cond: dict[str, list[Pair]] = {}
@@ -270,19 +284,20 @@ def evaluate(net: SuperPointNet, worlds: list[tuple[list[View], list[Pair]]], co
             for p in [ps[i] for i in np.linspace(0, len(ps) - 1, min(per, len(ps))).astype(int)]:
                 va, vb = views[p.a], views[p.b]
                 uv, ok = warp(va.depth, va.camera, va.pose, vb.depth, vb.camera, vb.pose, conf.occlusion_tol)
-                pa, da, _ = frontend(net, _gray(va.rgb), fc, device)
-                pb, dbb, _ = frontend(net, _gray(vb.rgb), fc, device)
-                ia = pa[:2].T.astype(np.int64)
+                ka, da = extract(va)
+                kb, dbb = extract(vb)
+                h, w = ok.shape
+                ia = np.floor(ka).astype(np.int64)
+                ia[:, 0], ia[:, 1] = np.clip(ia[:, 0], 0, w - 1), np.clip(ia[:, 1], 0, h - 1)
                 vis = ok[ia[:, 1], ia[:, 0]]
                 true = uv[ia[:, 1], ia[:, 0]]                      # COLMAP pixels in B
-                kb = pb[:2].T + 0.5
                 s = stats.setdefault(cond, {"repeatable": [], "visible": [], "correct": [], "matches": []})
                 if vis.any() and len(kb):
                     dmin = np.min(np.linalg.norm(true[vis][:, None] - kb[None], axis=-1), axis=1)
                     s["repeatable"].append(int((dmin <= conf.eval_px).sum()))
                 s["visible"].append(int(vis.sum()))
-                if da.shape[1] and dbb.shape[1]:
-                    sim = da.T @ dbb
+                if len(da) and len(dbb):
+                    sim = da @ dbb.T
                     ab, ba = sim.argmax(1), sim.argmax(0)
                     mutual = np.flatnonzero(ba[ab] == np.arange(len(ab)))
                     good = vis[mutual] & (np.linalg.norm(true[mutual] - kb[ab[mutual]], axis=1) <= conf.eval_px)
