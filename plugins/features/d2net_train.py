@@ -23,7 +23,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -34,7 +33,6 @@ import torch.nn as nn
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from semloc.core.errors import DatasetError, SemlocError
 from semloc.core.training import atomic_save, resume, save_last
 
 from . import superpoint_train as SP
@@ -175,11 +173,7 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     out = Path(conf.out)
     out.mkdir(parents=True, exist_ok=True)
     device = resolve_device(conf.device)
-    overlap = {str(Path(p).resolve()) for p in conf.data} & {str(Path(p).resolve()) for p in conf.val}
-    if overlap:
-        raise SemlocError(f"val worlds {sorted(overlap)} are also training worlds: the held-out report needs other worlds")
-    worlds = [SP.load_world(p, conf) for p in conf.data]
-    vals = [SP.load_world(p, conf) for p in conf.val]
+    worlds, vals = SP.load_worlds(conf)
     torch.manual_seed(conf.seed)
     if conf.init:
         net = load_d2net(conf.init)
@@ -188,11 +182,7 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
         vgg_init(net)
     net.to(device).train()
     opt = torch.optim.Adam(net.parameters(), lr=conf.lr)
-    items = [(wi, p) for wi, (_, pairs) in enumerate(worlds) for p in pairs]
-    if not items:
-        raise DatasetError("no training pair: no query or database image sees a database image's place")
-    q_items = [i for i, (_, p) in enumerate(items) if p.condition != "db"]
-    d_items = [i for i, (_, p) in enumerate(items) if p.condition == "db"]
+    items = SP.training_pairs(worlds)
     steps = math.ceil(conf.pairs_per_epoch / conf.batch_size)
     start, history, best = 0, [], -1.0
     last = out / "last.pt"
@@ -202,9 +192,7 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     for epoch in range(start, conf.epochs):
         rng = np.random.default_rng([conf.seed, 31, epoch])
         torch.manual_seed(int(np.random.default_rng([conf.seed, 17, epoch]).integers(2**62)))
-        n_db = int(round(conf.db_pairs * conf.pairs_per_epoch)) if d_items else 0
-        chosen = list(rng.choice(q_items or d_items, conf.pairs_per_epoch - n_db)) + (list(rng.choice(d_items, n_db)) if n_db else [])
-        chosen = [chosen[i] for i in rng.permutation(len(chosen))]
+        chosen = SP.epoch_pairs(items, conf, rng)
         net.train()
         losses = []
         bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{conf.epochs}", unit="step", leave=False)
@@ -248,9 +236,5 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     net.eval()
     report = SP.evaluate_matching(extractor(net, conf, device), vals, conf) if vals else {}
     atomic_save({"model": {k: v.float() for k, v in net.state_dict().items()}}, out / "model.pt")   # the official layout
-    doc = {"conf": asdict(conf), "history": history, "held_out": report,
-           "worlds": {"train": list(conf.data), "held_out": list(conf.val)}}
-    tmp = out / "report.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, out / "report.json")
+    SP.write_report(out, conf, history, report)
     return {"report": report, "history": history, "model": net}

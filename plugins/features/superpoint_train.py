@@ -328,6 +328,40 @@ def format_report(rep: dict, title: str) -> str:
     return "\n".join(lines)
 
 
+# -- what both feature trainers share (d2net_train uses these too) ---------------------------------------------
+def load_worlds(conf) -> tuple[list, list]:
+    """(training worlds, held-out worlds) as load_world gives them; a world in both is an error."""
+    overlap = {str(Path(p).resolve()) for p in conf.data} & {str(Path(p).resolve()) for p in conf.val}
+    if overlap:
+        raise SemlocError(f"val worlds {sorted(overlap)} are also training worlds: the held-out report needs other worlds")
+    return [load_world(p, conf) for p in conf.data], [load_world(p, conf) for p in conf.val]
+
+
+def training_pairs(worlds: list) -> list[tuple[int, Pair]]:
+    items = [(wi, p) for wi, (_, pairs) in enumerate(worlds) for p in pairs]
+    if not items:
+        raise DatasetError("no training pair: no query or database image sees a database image's place")
+    return items
+
+
+def epoch_pairs(items: list[tuple[int, Pair]], conf, rng: np.random.Generator) -> list[int]:
+    """One epoch's pairs (indices into items): a share db_pairs with a database image as B, the rest
+    queries, in random order."""
+    q_items = [i for i, (_, p) in enumerate(items) if p.condition != "db"]
+    d_items = [i for i, (_, p) in enumerate(items) if p.condition == "db"]
+    n_db = int(round(conf.db_pairs * conf.pairs_per_epoch)) if d_items else 0
+    chosen = list(rng.choice(q_items or d_items, conf.pairs_per_epoch - n_db)) + (list(rng.choice(d_items, n_db)) if n_db else [])
+    return [chosen[i] for i in rng.permutation(len(chosen))]
+
+
+def write_report(out: Path, conf, history: list, report: dict) -> None:
+    doc = {"conf": asdict(conf), "history": history, "held_out": report,
+           "worlds": {"train": list(conf.data), "held_out": list(conf.val)}}
+    tmp = out / "report.json.tmp"
+    tmp.write_text(json.dumps(doc, indent=1))
+    os.replace(tmp, out / "report.json")
+
+
 # -- training --------------------------------------------------------------------------------------------------
 def _conf_key(conf: TrainConf) -> str:
     """The options that determine each epoch's weights; the learning rate is constant, so a finished run
@@ -347,21 +381,13 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     out = Path(conf.out)
     out.mkdir(parents=True, exist_ok=True)
     device = resolve_device(conf.device)
-    overlap = {str(Path(p).resolve()) for p in conf.data} & {str(Path(p).resolve()) for p in conf.val}
-    if overlap:
-        raise SemlocError(f"val worlds {sorted(overlap)} are also training worlds: the held-out report needs other worlds")
-    worlds = [load_world(p, conf) for p in conf.data]
-    vals = [load_world(p, conf) for p in conf.val]
+    worlds, vals = load_worlds(conf)
     kps = [{i: corners(v.rgb, conf) for i, v in enumerate(views) if v.condition == "db"} for views, _ in worlds]
     torch.manual_seed(conf.seed)
     net = load_superpoint(conf.init) if conf.init else SuperPointNet()
     net.to(device).train()
     opt = torch.optim.Adam(net.parameters(), lr=conf.lr)
-    items = [(wi, p) for wi, (_, pairs) in enumerate(worlds) for p in pairs]
-    if not items:
-        raise DatasetError("no training pair: no query or database image sees a database image's place")
-    q_items = [i for i, (_, p) in enumerate(items) if p.condition != "db"]
-    d_items = [i for i, (_, p) in enumerate(items) if p.condition == "db"]
+    items = training_pairs(worlds)
     steps = math.ceil(conf.pairs_per_epoch / conf.batch_size)
     start, history, best = 0, [], -1.0
     last = out / "last.pt"
@@ -371,9 +397,7 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     for epoch in range(start, conf.epochs):
         rng = np.random.default_rng([conf.seed, 29, epoch])
         torch.manual_seed(int(np.random.default_rng([conf.seed, 13, epoch]).integers(2**62)))
-        n_db = int(round(conf.db_pairs * conf.pairs_per_epoch)) if d_items else 0
-        chosen = list(rng.choice(q_items or d_items, conf.pairs_per_epoch - n_db)) + (list(rng.choice(d_items, n_db)) if n_db else [])
-        chosen = [chosen[i] for i in rng.permutation(len(chosen))]
+        chosen = epoch_pairs(items, conf, rng)
         net.train()
         losses = []
         bar = tqdm(range(steps), desc=f"epoch {epoch + 1}/{conf.epochs}", unit="step", leave=False)
@@ -416,9 +440,5 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
         net.load_state_dict(torch.load(out / "best.pt", map_location="cpu", weights_only=True))
     report = evaluate(net, vals, conf, device) if vals else {}
     atomic_save({k: v.float() for k, v in net.state_dict().items()}, out / "model.pt")   # the official layout
-    doc = {"conf": asdict(conf), "history": history, "held_out": report,
-           "worlds": {"train": list(conf.data), "held_out": list(conf.val)}}
-    tmp = out / "report.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, out / "report.json")
+    write_report(out, conf, history, report)
     return {"report": report, "history": history, "model": net}
