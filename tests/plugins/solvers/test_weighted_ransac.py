@@ -78,3 +78,41 @@ def test_refinement_accept_rules_on_a_refinement_that_reaches_the_true_pose(scen
     assert est["msac"].cam_from_world.errors_to(pose)[0] < 1e-9
     assert est["support"].cam_from_world.errors_to(pose)[0] > 1e-3          # the winner, kept
     assert est["support"].num_inliers > est["msac"].num_inliers              # ... for its support
+
+
+def _two_kinds(seed: int = 0):
+    """Kind 0 (SIFT-like): 40 matches, 24 on the true pose. Kind 1 (R2D2-like): 400 matches, 10 on the true
+    pose and 60 on a wrong place (world points 3 m beside the true ones, seen at the same pixels), the rest
+    random pixels. By hand, per kind's worth n / (2 n_kind) = 5.5 and 0.55: true 24*5.5 + 10*0.55 = 137.5
+    against wrong 60*0.55 = 33 (balanced); plain counts 34 against 60."""
+    from semloc.core.types import Pose
+    from tests.plugins.solvers.conftest import make_scene
+
+    rng = np.random.default_rng(seed)
+    px, world, pose, _ = make_scene(CAM, 440, 0.0, seed, pose_jitter=0.05)
+    kinds = np.r_[np.zeros(40, int), np.ones(400, int)]
+    true = np.zeros(440, bool)
+    true[:24] = True
+    true[40:50] = True
+    wrong = np.zeros(440, bool)
+    wrong[50:110] = True
+    elsewhere = Pose(pose.qvec, pose.tvec + np.array([3.0, 0.0, 0.0]))     # the wrong place's points, same pixels
+    world[wrong] = elsewhere.inverse().transform(pose.transform(world[wrong]))
+    rand = ~(true | wrong)
+    px[rand] = rng.uniform([0, 0], [CAM.width, CAM.height], size=(rand.sum(), 2))
+    return px, world, pose, kinds, true
+
+
+def test_kind_balance_lets_the_kind_with_fewer_matches_outvote_a_wrong_place():
+    px, world, pose, kinds, true = _two_kinds()
+    plain = semloc.create("solver", "weighted_ransac", seed=0).solve(px, world, CAM, kinds=kinds)
+    balanced = semloc.create("solver", "weighted_ransac", seed=0, kind_balance=True).solve(px, world, CAM, kinds=kinds)
+    assert plain.cam_from_world.errors_to(pose)[0] > 2.0                  # the wrong place: 60 inliers beat 34
+    dpos, drot = balanced.cam_from_world.errors_to(pose)
+    assert dpos < 0.05 and drot < 0.5
+    assert (balanced.inlier_mask == true).mean() > 0.98
+    # without kinds (a caller that does not pass them) kind_balance has nothing to balance: the plain result
+    blind = semloc.create("solver", "weighted_ransac", seed=0, kind_balance=True).solve(px, world, CAM)
+    assert np.array_equal(blind.inlier_mask, plain.inlier_mask)
+    with pytest.raises(ValueError, match="one feature kind per match"):
+        semloc.create("solver", "weighted_ransac", kind_balance=True).solve(px, world, CAM, kinds=kinds[:10])
