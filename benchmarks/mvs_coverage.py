@@ -33,8 +33,12 @@ def main() -> None:
     step = int(sys.argv[3]) if len(sys.argv) > 3 else 8
     import json
 
-    with md.h5("mvs_raw.h5") as f:   # the PatchMatch options the raw maps were made with (maps older than
-        raw_conf = json.loads(f.attrs["conf"])["patchmatch"]   # depth_near used COLMAP's range: 0)
+    from semloc.core.mapdir import ImageStore
+
+    # the PatchMatch options the raw maps were made with (maps older than depth_near used COLMAP's range: 0)
+    raw_conf = json.loads((md.path / "mvs_raw" / "conf.json").read_text())["patchmatch"]
+    geometric = (md.path / "mvs_raw" / "geometric" / "conf.json").exists()
+    fr = ImageStore(md.path / "mvs_raw" / "geometric") if geometric else ImageStore(md.path / "mvs_raw")
     conf = P.PatchMatchConf(**{"depth_near": 0.0, **{k: v for k, v in raw_conf.items() if k in P.PatchMatchConf.__dataclass_fields__}})
     model = colmap_model.read_text(Path(sys.argv[2]) / "sfm" / "triangulated")
     names, tracks, _, _ = P.sparse_neighbourhood(model)
@@ -42,7 +46,7 @@ def main() -> None:
     kinds = ("filtered", "raw")
     ok = {k: [] for k in kinds}
     cls, zt_all, below = [], [], 0
-    with md.h5("depth.h5") as fd, md.h5("mvs_raw.h5") as fr, md.h5("features.h5") as ff:
+    with md.h5("depth.h5") as fd, md.h5("features.h5") as ff:
         for kidx in range(0, len(names), step):
             n = names[kidx]
             rec = recs[n]
@@ -50,9 +54,8 @@ def main() -> None:
             gt, lab = ds.depth(n), ds.semantics(n)
             zt = sample_depth(gt, kp)
             has = zt > 0
-            g = "geometric" if "geometric" in fr else ""
-            raw = np.where(MapDir.get_array(fr, g, n + "|cost").astype(np.float32) <= conf.max_cost,
-                           MapDir.get_array(fr, g, n + "|depth").astype(np.float32), 0)
+            r = fr.get(n)
+            raw = np.where(r["cost"].astype(np.float32) <= conf.max_cost, r["depth"].astype(np.float32), 0)
             raw = P.depth_to_camera_grid(raw, P.scaled_K(rec.camera, conf.scale), rec.camera)   # as load_depth
             for kind, dmap in (("filtered", MapDir.get_array(fd, "", n).astype(np.float32)), ("raw", raw)):
                 z = sample_depth(dmap, kp)[has]

@@ -24,7 +24,7 @@ import numpy as np
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from . import lift
+from . import fingerprint, lift
 from .components import Components, part_hashes
 from .dataset import Dataset, condition_matches
 from .errors import ConfigError, SemlocError
@@ -64,14 +64,27 @@ class Localizer:
         self.cfg, self.c = cfg, comps
         self.ds = Dataset.open(cfg.dataset.path)
         self.md = MapDir.open_existing(cfg.map_dir)
+        recorded = fingerprint.read(self.md.path / "database.json")
+        fp = fingerprint.of_dataset(self.ds, recorded)
         for part, digest in part_hashes(cfg).items():
             info = self.md.require(part)
             if info["hash"] != digest:
                 raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built with another config; "
                                   "rerun `semloc build-map` with the same pipeline")
-        data = np.load(self.md.path / "retrieval.npz")
-        comps.retrieval.load_state({k[6:]: data[k] for k in data.files if k.startswith("state_")})
-        comps.retrieval.index([str(n) for n in data["names"]], data["descriptors"])
+            if info.get("data") != fingerprint.digest(fp, part):
+                raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built from other data than "
+                                  f"{cfg.dataset.path}: {fingerprint.explain(recorded, fp, part)}; rerun `semloc build-map` "
+                                  "with this dataset.path (it rebuilds that part), or use another map_dir")
+        path = self.md.path / "retrieval.npz"
+        try:
+            with np.load(path) as data:
+                arrays = {k: data[k] for k in data.files}
+            names, descriptors = arrays["names"], arrays["descriptors"]
+        except Exception as exc:  # truncated zip, damaged member, missing array: all the same to the user
+            raise SemlocError(f"{path} is damaged ({type(exc).__name__}: {exc}); rerun `semloc build-map` with "
+                              f"map_dir={cfg.map_dir} (it rebuilds the damaged part)") from None
+        comps.retrieval.load_state({k[6:]: v for k, v in arrays.items() if k.startswith("state_")})
+        comps.retrieval.index([str(n) for n in names], descriptors)
         self.points = read_points_ply(self.md.path / "points.ply")
         self.db = {r.name: r for r in self.ds.database}
         self.lc = cfg.localize

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 import hashlib
 import json
+import logging
 import os
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -26,6 +27,8 @@ import numpy as np
 
 from .errors import SemlocError
 from .types import LocalFeatures
+
+logger = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 
@@ -92,12 +95,18 @@ def write_points_ply(path: Path, pts: SemanticPoints) -> None:
 
 def read_points_ply(path: Path) -> SemanticPoints:
     data = Path(path).read_bytes()
-    end = data.index(b"end_header\n") + len(b"end_header\n")
-    header = data[:end].decode().splitlines()
-    n = int(next(l for l in header if l.startswith("element vertex")).split()[-1])
+    try:
+        end = data.index(b"end_header\n") + len(b"end_header\n")
+        header = data[:end].decode().splitlines()
+        n = int(next(l for l in header if l.startswith("element vertex")).split()[-1])
+    except (ValueError, StopIteration, UnicodeDecodeError, IndexError):
+        raise SemlocError(f"{path} is damaged (no readable PLY header); rebuild the map with `semloc build-map`") from None
     names = [l.split()[-1] for l in header if l.startswith("property")]
     if names != [f for f, _ in POINT_FIELDS]:
         raise SemlocError(f"{path}: not a semloc semantic point file (properties {names}); rebuild the map")
+    if len(data) - end != n * POINT_DTYPE.itemsize:
+        raise SemlocError(f"{path} is truncated or damaged ({len(data) - end} bytes of points, {n} points need "
+                          f"{n * POINT_DTYPE.itemsize}); rebuild the map with `semloc build-map`")
     arr = np.frombuffer(data, POINT_DTYPE, count=n, offset=end)
     return SemanticPoints(
         np.stack([arr["x"], arr["y"], arr["z"]], 1).astype(np.float64), arr["label"].copy(), arr["d_min"].astype(np.float64),
@@ -122,11 +131,24 @@ def h5_key(name: str) -> str:
 class MapDir:
     """A map directory with per-part config hashes."""
 
-    def __init__(self, path: str | Path) -> None:
+    def __init__(self, path: str | Path, strict: bool = False) -> None:
+        """Open (or create) a map directory; a damaged map.json is an error when `strict` (localize),
+        else logged and the map is rebuilt (build-map)."""
         self.path = Path(path)
         self.path.mkdir(parents=True, exist_ok=True)
         self._meta_path = self.path / "map.json"
-        self.meta = json.loads(self._meta_path.read_text()) if self._meta_path.exists() else {"format_version": FORMAT_VERSION, "parts": {}}
+        self.meta = {"format_version": FORMAT_VERSION, "parts": {}}
+        if self._meta_path.exists():
+            try:
+                self.meta = json.loads(self._meta_path.read_text())
+                if not isinstance(self.meta.get("parts"), dict):
+                    raise ValueError("no 'parts' table")
+            except ValueError as exc:
+                if strict:
+                    raise SemlocError(f"{self._meta_path} is damaged ({exc}); rebuild the map with `semloc build-map` "
+                                      f"(map_dir={self.path}: every part is rebuilt)") from None
+                logger.warning("%s is damaged (%s): every part of the map is rebuilt", self._meta_path, exc)
+                self.meta = {"format_version": FORMAT_VERSION, "parts": {}}
         if self.meta.get("format_version") != FORMAT_VERSION:
             raise SemlocError(f"{self.path} has map format {self.meta.get('format_version')}, semloc reads {FORMAT_VERSION}: rebuild it")
 
@@ -134,28 +156,37 @@ class MapDir:
     def open_existing(cls, path: str | Path) -> "MapDir":
         if not (Path(path) / "map.json").exists():
             raise SemlocError(f"{path} is not a semloc map (no map.json); build it with `semloc build-map ... map_dir={path}`")
-        return cls(path)
+        return cls(path, strict=True)
 
     # -- parts --------------------------------------------------------------------------------------
-    def part_done(self, part: str, digest: str) -> bool:
+    def part_done(self, part: str, digest: str, data: str | None = None) -> bool:
+        """Whether `part` is finished with config hash `digest` (and, given, data digest `data`)."""
         p = self.meta["parts"].get(part)
-        return bool(p and p["hash"] == digest and p.get("done"))
+        return bool(p and p["hash"] == digest and p.get("done") and (data is None or p.get("data") == data))
 
-    def begin_part(self, part: str, digest: str) -> bool:
-        """Start (or resume) a part; returns True when earlier per-image output may be kept (same hash)."""
+    def begin_part(self, part: str, digest: str, data: str | None = None) -> bool:
+        """Start (or resume) a part; returns True when earlier per-image output may be kept (same config
+        hash and same data digest)."""
         p = self.meta["parts"].get(part)
-        resume = bool(p and p["hash"] == digest)
-        self.meta["parts"][part] = {"hash": digest, "done": False}
+        resume = bool(p and p["hash"] == digest and p.get("data") == data)
+        self.meta["parts"][part] = {"hash": digest, "data": data, "done": False}
         self._save()
         return resume
 
     def finish_part(self, part: str, info: dict | None = None) -> None:
         self.meta["parts"][part].update({"done": True, **(info or {})})
         self._save()
+        self.staging(part).clear()      # after map.json says done: a kill in between redoes only the packing
+
+    def reset_part(self, part: str) -> None:
+        """Forget a part (its files are rebuilt); its staged per-image results are dropped too."""
+        self.meta["parts"].pop(part, None)
+        self._save()
+        self.staging(part).clear()
 
     #: the files each part owns (features/<label> owns a group of features.h5)
     PART_FILES = {"retrieval": ("retrieval.npz",), "semantics": ("semantics.h5",),
-                  "map": ("depth.h5", "points.ply", "visibility.h5", "mvs_raw.h5")}
+                  "map": ("depth.h5", "points.ply", "visibility.h5", "mvs_raw")}
 
     def adopt_part(self, other: "MapDir", part: str) -> bool:
         """Copy a finished part from another map directory when it was built with the same config hash
@@ -163,7 +194,8 @@ class MapDir:
         import shutil
 
         mine, theirs = self.meta["parts"].get(part), other.meta["parts"].get(part)
-        if not theirs or not theirs.get("done") or (mine and mine.get("done") and mine["hash"] == theirs["hash"]):
+        if not theirs or not theirs.get("done") or (mine and mine.get("done") and mine["hash"] == theirs["hash"]
+                                                     and mine.get("data") == theirs.get("data")):
             return False
         if part.startswith("features/"):
             label = part.split("/", 1)[1]
@@ -173,7 +205,10 @@ class MapDir:
                 src.copy(src[label], dst, name=label)
         else:
             for name in self.PART_FILES[part]:
-                if (other.path / name).exists():
+                if (other.path / name).is_dir():
+                    shutil.rmtree(self.path / name, ignore_errors=True)
+                    shutil.copytree(other.path / name, self.path / name)
+                elif (other.path / name).exists():
                     tmp = self.path / (name + ".adopt")
                     shutil.copyfile(other.path / name, tmp)
                     os.replace(tmp, self.path / name)
@@ -182,6 +217,69 @@ class MapDir:
         self.meta["parts"][part] = dict(theirs)
         self._save()
         return True
+
+    @contextmanager
+    def lock(self) -> Iterator[None]:
+        """One writer at a time: an exclusive lock on MAP/.lock (fcntl.flock). The kernel releases it when
+        the process ends, however it ends, so a killed build never leaves the map locked."""
+        import fcntl
+        import socket
+        import time
+
+        fh = open(self.path / ".lock", "a+")
+        try:
+            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            fh.seek(0)
+            who = fh.read().strip() or "another process"
+            fh.close()
+            raise SemlocError(f"{self.path} is being built by {who}; wait until it finishes, or build into another "
+                              "map_dir") from None
+        try:
+            fh.seek(0)
+            fh.truncate()
+            fh.write(f"semloc pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
+            fh.flush()
+            yield
+        finally:
+            fh.close()       # closing the file releases the lock
+
+    #: the files of a map and the parts whose output they hold
+    FILE_PARTS = {"features.h5": "features/", "semantics.h5": "semantics", "depth.h5": "map", "visibility.h5": "map",
+                  "points.ply": "map", "retrieval.npz": "retrieval"}
+
+    def drop_damaged(self) -> list[str]:
+        """Damaged part files (an HDF5 file that does not open, a truncated PLY, an unreadable npz) are removed
+        and the parts they hold forgotten, so build-map rebuilds them. Returns one line per damaged file."""
+        found = []
+        for name, owner in self.FILE_PARTS.items():
+            path = self.path / name
+            if not path.exists():
+                continue
+            try:
+                if name.endswith(".h5"):
+                    with h5py.File(path, "r") as f:
+                        f.visit(lambda _: None)
+                elif name.endswith(".ply"):
+                    read_points_ply(path)
+                else:
+                    with np.load(path) as z:
+                        for k in z.files:
+                            z[k]
+            except Exception as exc:  # any failure to read is damage; the part is rebuilt
+                found.append(f"{path}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
+                path.unlink()
+                for part in [p for p in self.meta["parts"] if p == owner or (owner.endswith("/") and p.startswith(owner))]:
+                    self.reset_part(part)
+        return found
+
+    def part_data(self, part: str) -> str | None:
+        """The data digest a part is (being) built from (core.fingerprint), None when not recorded."""
+        return (self.meta["parts"].get(part) or {}).get("data")
+
+    def staging(self, part: str) -> ImageStore:
+        """The per-image store of a part being built (MAP/staging/<part>), cleared when the part finishes."""
+        return ImageStore(self.path / "staging" / part)
 
     def require(self, part: str) -> dict:
         p = self.meta["parts"].get(part)
@@ -198,7 +296,12 @@ class MapDir:
         path = self.path / name
         if mode == "r" and not path.exists():
             raise SemlocError(f"{path} is missing; rebuild the map")
-        with h5py.File(path, mode) as f:
+        try:
+            f = h5py.File(path, mode)
+        except OSError as exc:
+            raise SemlocError(f"{path} is damaged or truncated ({exc}); rerun `semloc build-map` with map_dir={self.path} "
+                              "(it rebuilds the parts in damaged files)") from None
+        with f:
             yield f
 
     def reset_file(self, name: str) -> None:
@@ -213,24 +316,35 @@ class MapDir:
         key = f"{group}/{h5_key(name)}" if group else h5_key(name)
         if key in f:
             del f[key]
-        f.create_dataset(key, data=arr, compression="gzip" if compress else None, compression_opts=1 if compress else None)
+        f.create_dataset(key, data=arr, compression="gzip" if compress else None, compression_opts=1 if compress else None,
+                         fletcher32=arr.size > 0)   # a checksum per chunk: damaged data is an error, never read silently
 
     @staticmethod
     def get_array(f: h5py.File, group: str, name: str) -> np.ndarray:
         key = f"{group}/{h5_key(name)}" if group else h5_key(name)
         if key not in f:
             raise SemlocError(f"{f.filename} has no entry for {name!r}; rebuild the map")
-        return f[key][()]
+        try:
+            return f[key][()]
+        except OSError as exc:
+            raise _damaged(f, name, exc) from None
 
     @staticmethod
     def put_features(f: h5py.File, kind: str, name: str, feats: LocalFeatures, half: bool = True) -> None:
+        """Features of an image under /<kind>/<name>; descriptors as float16 when `half` (half the size)."""
+        MapDir.put_feature_arrays(f, kind, name, feats.keypoints, feats.scores,
+                                  feats.descriptors.astype(np.float16) if half else feats.descriptors)
+
+    @staticmethod
+    def put_feature_arrays(f: h5py.File, kind: str, name: str, keypoints, scores, descriptors) -> None:
         key = f"{kind}/{h5_key(name)}"
         if key in f:
             del f[key]
         g = f.create_group(key)
-        g.create_dataset("keypoints", data=feats.keypoints)
-        g.create_dataset("scores", data=feats.scores)
-        g.create_dataset("descriptors", data=feats.descriptors.astype(np.float16 if half else np.float32))  # half: half the size
+        check = len(keypoints) > 0        # per-chunk checksums (HDF5 cannot checksum empty datasets)
+        g.create_dataset("keypoints", data=keypoints, fletcher32=check)
+        g.create_dataset("scores", data=scores, fletcher32=check)
+        g.create_dataset("descriptors", data=descriptors, fletcher32=check)
         g.attrs["complete"] = True  # written last: an interrupted write is redone on resume
 
     @staticmethod
@@ -244,7 +358,92 @@ class MapDir:
         if key not in f:
             raise SemlocError(f"{f.filename} has no {kind} features of {name!r}; rebuild the map")
         g = f[key]
-        return LocalFeatures(kind, g["keypoints"][()], g["scores"][()], g["descriptors"][()].astype(np.float32))
+        try:
+            return LocalFeatures(kind, g["keypoints"][()], g["scores"][()], g["descriptors"][()].astype(np.float32))
+        except OSError as exc:
+            raise _damaged(f, name, exc) from None
+
+
+def _damaged(f: h5py.File, name: str, exc: Exception) -> SemlocError:
+    return SemlocError(f"{f.filename}: the entry of {name!r} is damaged ({str(exc).splitlines()[0]}); delete the file "
+                       "and rerun `semloc build-map` (it rebuilds that part)")
+
+
+class ImageStore:
+    """Per-image arrays of a map part while it is built: one `.npz` per image under a folder of the map,
+    each written under a temporary name and renamed, so a killed build loses at most the image in flight.
+    (An HDF5 file written in place is not crash-safe: killed during PatchMatch, `mvs_raw.h5` was left
+    unreadable, "bad object header version number", three times out of three.) A finished part is packed
+    into its HDF5 file (`pack_arrays`, `pack_features`), also under a temporary name."""
+
+    def __init__(self, root: Path) -> None:
+        self.root = Path(root)
+
+    def _path(self, name: str) -> Path:
+        return self.root / (h5_key(name) + ".npz")
+
+    def has(self, name: str) -> bool:
+        return self._path(name).is_file()
+
+    def put(self, name: str, **arrays: np.ndarray) -> None:
+        path = self._path(name)
+        path.parent.mkdir(parents=True, exist_ok=True)
+        tmp = path.with_name(path.name + ".tmp")
+        with open(tmp, "wb") as fh:
+            np.savez(fh, **arrays)
+        os.replace(tmp, path)
+
+    def get(self, name: str) -> dict[str, np.ndarray]:
+        path = self._path(name)
+        try:
+            with np.load(path) as z:
+                return {k: z[k] for k in z.files}
+        except FileNotFoundError:
+            raise SemlocError(f"{path} is missing; rebuild the map") from None
+        except Exception as exc:   # a file damaged after it was renamed into place (disk, user)
+            raise SemlocError(f"{path} is damaged ({type(exc).__name__}: {exc}); delete it and rerun "
+                              "`semloc build-map` (that image is redone)") from None
+
+    def clear(self) -> None:
+        import shutil
+
+        shutil.rmtree(self.root, ignore_errors=True)
+
+
+def _atomic_h5(path: Path, fill, keep_from: Path | None = None) -> None:
+    """Write an HDF5 file under a temporary name (starting from a copy of `keep_from`), then rename."""
+    import shutil
+
+    tmp = path.with_name(path.name + ".tmp")
+    tmp.unlink(missing_ok=True)
+    if keep_from is not None and keep_from.exists():
+        shutil.copyfile(keep_from, tmp)
+    with h5py.File(tmp, "a") as f:
+        fill(f)
+    os.replace(tmp, path)
+
+
+def pack_arrays(md: MapDir, filename: str, names, store: ImageStore, key: str, compress: bool = True) -> None:
+    """MAP/<filename>: /<image name> = array `key` of each image's stored entry (the whole file is one part)."""
+    def fill(f):
+        for name in names:
+            md.put_array(f, "", name, store.get(name)[key], compress)
+
+    _atomic_h5(md.path / filename, fill)
+
+
+def pack_features(md: MapDir, kind: str, names, store: ImageStore) -> None:
+    """features.h5 with group `kind` replaced by the stored features (the other kinds kept)."""
+    path = md.path / "features.h5"
+
+    def fill(f):
+        if kind in f:
+            del f[kind]
+        for name in names:
+            a = store.get(name)
+            MapDir.put_feature_arrays(f, kind, name, a["keypoints"], a["scores"], a["descriptors"])
+
+    _atomic_h5(path, fill, keep_from=path)
 
 
 def write_semantic_points(md: MapDir, points: SemanticPoints, obs_pt: np.ndarray, obs_img: np.ndarray, names: list[str]) -> None:
@@ -262,10 +461,12 @@ def write_semantic_points(md: MapDir, points: SemanticPoints, obs_pt: np.ndarray
 
 
 def store_depths(md: MapDir, records, load, dtype: str) -> None:
-    """depth.h5: `load(record) -> (H, W) float32` for each database record not stored yet (resumable)."""
+    """depth.h5: `load(record) -> (H, W) float32` for each database record, one image at a time into the
+    staging store (resumable: a killed build redoes at most one image), then packed into depth.h5."""
     from tqdm import tqdm
 
-    with md.h5("depth.h5", "a") as f:
-        for rec in tqdm(records, desc="depth maps", unit="img"):
-            if not md.has(f, "", rec.name):
-                md.put_array(f, "", rec.name, np.asarray(load(rec), np.float32).astype(dtype))
+    store = md.staging("map/depth")
+    for rec in tqdm(records, desc="depth maps", unit="img"):
+        if not store.has(rec.name):
+            store.put(rec.name, depth=np.asarray(load(rec), np.float32).astype(dtype))
+    pack_arrays(md, "depth.h5", [r.name for r in records], store, "depth")

@@ -12,6 +12,7 @@ The query side, one function per step of the paper, is core.localizer; this modu
 from __future__ import annotations
 
 import logging
+import shutil
 import time
 
 import numpy as np
@@ -21,7 +22,8 @@ from tqdm import tqdm
 from .components import Components, part_hashes
 from .dataset import Dataset
 from .localizer import Localizer, hull_area, map_up
-from .mapdir import MapDir
+from . import fingerprint
+from .mapdir import ImageStore, MapDir, pack_arrays, pack_features
 from .results import QueryResult, write_results
 
 __all__ = ["Components", "Localizer", "QueryResult", "build_map", "hull_area", "map_up", "part_hashes", "write_results"]
@@ -30,48 +32,76 @@ logger = logging.getLogger(__name__)
 
 
 def build_map(cfg: DictConfig, comps: Components) -> MapDir:
+    """Build (or resume, or bring up to date) the map of `cfg.dataset.path` in `cfg.map_dir`.
+
+    One writer at a time (MapDir.lock). A part is rebuilt when its config or the data it reads changed
+    (core.fingerprint); per-image parts go one image at a time into MAP/staging/ and are packed into their
+    files at the end, so a killed build resumes where it stopped and finishes with the same map."""
     ds = Dataset.open(cfg.dataset.path)
     md = MapDir(cfg.map_dir)
-    hashes = part_hashes(cfg)
+    with md.lock():
+        for line in md.drop_damaged():
+            logger.warning("damaged map file, its part is rebuilt: %s", line)
+        fp = fingerprint.of_dataset(ds, fingerprint.read(md.path / "database.json"))
+        fingerprint.write(md.path / "database.json", fp)
+        hashes = part_hashes(cfg)
+        data = {part: fingerprint.digest(fp, part) for part in hashes}
+        _build_parts(ds, md, comps, hashes, data)
+        if not any(p.is_file() for p in (md.path / "staging").rglob("*")):
+            shutil.rmtree(md.path / "staging", ignore_errors=True)   # only the empty folders of finished parts
+    return md
+
+
+def _per_image(md: MapDir, part: str, hashes: dict, data: dict, db, desc: str, compute) -> ImageStore | None:
+    """Resume or start a per-image part: `compute(record) -> {array name: array}` for each image not stored
+    yet. Returns the store to pack, or None when the part is already done."""
+    if md.part_done(part, hashes[part], data[part]):
+        return None
+    store = md.staging(part)
+    if not md.begin_part(part, hashes[part], data[part]):
+        store.clear()                       # other config or data: earlier per-image results are not reused
+    for rec in tqdm(db, desc=desc, unit="img"):
+        if not store.has(rec.name):
+            store.put(rec.name, **compute(rec))
+    return store
+
+
+def _build_parts(ds: Dataset, md: MapDir, comps: Components, hashes: dict, data: dict) -> None:
     db = ds.database
+    names = [r.name for r in db]
     for label, extractor in comps.features.items():
         part = f"features/{label}"
-        if md.part_done(part, hashes[part]):
-            continue
         t0 = time.time()
-        if not md.begin_part(part, hashes[part]):
-            with md.h5("features.h5", "a") as f:
-                if label in f:
-                    del f[label]
-        with md.h5("features.h5", "a") as f:
-            for rec in tqdm(db, desc=f"features {label}", unit="img"):
-                if not md.has_features(f, label, rec.name):
-                    md.put_features(f, label, rec.name, extractor.extract(ds.image(rec.name)))
-        md.finish_part(part, {"seconds": round(time.time() - t0, 2)})
-    if not md.part_done("retrieval", hashes["retrieval"]):
-        md.begin_part("retrieval", hashes["retrieval"])
+
+        def extract(rec, extractor=extractor):
+            f = extractor.extract(ds.image(rec.name))
+            return {"keypoints": f.keypoints, "scores": f.scores, "descriptors": f.descriptors.astype(np.float16)}
+
+        store = _per_image(md, part, hashes, data, db, f"features {label}", extract)
+        if store is not None:
+            pack_features(md, label, names, store)
+            md.finish_part(part, {"seconds": round(time.time() - t0, 2)})
+    if not md.part_done("retrieval", hashes["retrieval"], data["retrieval"]):
+        md.begin_part("retrieval", hashes["retrieval"], data["retrieval"])
         t0 = time.time()
         images = [ds.image(r.name) for r in tqdm(db, desc="load database", unit="img")]
         descs = comps.retrieval.fit_describe(images)
         state = {f"state_{k}": v for k, v in comps.retrieval.state().items()}
         path = md.path / "retrieval.npz"
-        np.savez(path.with_name("retrieval.tmp.npz"), names=np.array([r.name for r in db]), descriptors=descs, **state)
+        np.savez(path.with_name("retrieval.tmp.npz"), names=np.array(names), descriptors=descs, **state)
         path.with_name("retrieval.tmp.npz").replace(path)
         md.finish_part("retrieval", {"seconds": round(time.time() - t0, 2)})
-    if not md.part_done("semantics", hashes["semantics"]):
-        if not md.begin_part("semantics", hashes["semantics"]):
-            md.reset_file("semantics.h5")
-        t0 = time.time()
-        with md.h5("semantics.h5", "a") as f:
-            for rec in tqdm(db, desc="segment database", unit="img"):
-                if not md.has(f, "", rec.name):
-                    md.put_array(f, "", rec.name, comps.segmentation.segment(ds.image(rec.name)).labels)
+    t0 = time.time()
+    store = _per_image(md, "semantics", hashes, data, db, "segment database",
+                       lambda rec: {"labels": comps.segmentation.segment(ds.image(rec.name)).labels})
+    if store is not None:
+        pack_arrays(md, "semantics.h5", names, store, "labels")
         md.finish_part("semantics", {"seconds": round(time.time() - t0, 2)})
-    if not md.part_done("map", hashes["map"]):
-        if not md.begin_part("map", hashes["map"]):
+    if not md.part_done("map", hashes["map"], data["map"]):
+        if not md.begin_part("map", hashes["map"], data["map"]):
+            md.staging("map").clear()
             for name in ("depth.h5", "points.ply", "visibility.h5"):
                 md.reset_file(name)
         t0 = time.time()
         handle = comps.map.build(ds, md.path)
         md.finish_part("map", {"builder": handle.builder, "seconds": round(time.time() - t0, 2)})
-    return md

@@ -4,6 +4,7 @@
 name: mvs
 sfm: auto                 # auto: the dataset's points, but triangulated when they are a synthetic world's (ground truth); triangulate; dataset
 sfm_pairs: 20             # triangulation matches each image with its 20 nearest cameras facing its way (0 = all pairs)
+sfm_threads: 1            # COLMAP threads for the triangulation: 1 = the same points on every run (2 varies them)
 depth_dtype: float16
 stride: 4
 voxel_size: 0.25

@@ -4,7 +4,9 @@ paper's consistency filter -> the same semantic fusion as `map=depth`.
 Parts inside the map directory, each resumable:
     MAP/sfm/            3D points of the database (the dataset's own model when it has points, else
                         SIFT + COLMAP's triangulator with the known poses)
-    MAP/mvs_raw.h5      /<image>/{depth, cost} PatchMatch output per database image (skipped when present)
+    MAP/mvs_raw/        <image>.npz {depth, normal, cost}: PatchMatch output per database image, one file
+                        each, written under a temporary name and renamed (a killed build loses at most the
+                        image in flight; skipped when present); geometric/ the same for the geometric pass
     MAP/depth.h5        filtered depth maps at each camera's resolution (then fused like map=depth)
 """
 from __future__ import annotations
@@ -23,7 +25,7 @@ from semloc.core import colmap, colmap_model
 from semloc.core.devices import resolve_device
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
-from semloc.core.mapdir import MapDir
+from semloc.core.mapdir import ImageStore, MapDir
 from semloc.core.provenance import mvs_uses_dataset_points
 from semloc.core.types import MapHandle
 
@@ -39,6 +41,9 @@ class MVSMapConf(DepthMapConf):
     sfm: str = "auto"                 # auto: the dataset's points if it has real ones, else triangulate; triangulate; dataset
     sfm_max_features: int = 4096
     sfm_pairs: int = 20               # triangulate: match each image with its 20 nearest cameras facing its way (0 = all pairs)
+    sfm_threads: int = 1              # COLMAP's threads for the triangulation: 1 gives the same points on every run;
+                                      # with 2 the extraction order varies and so do the points (tiny world: 3 runs,
+                                      # 3 different point sets), and with them every depth map
     filter_neighbours: int = 5        # neighbour depth maps the consistency filter compares with
 
     def __post_init__(self) -> None:
@@ -54,7 +59,7 @@ GEOM_OPTIONS = ("geom_iterations", "geom_weight", "geom_max_error")
 def raw_options(pc: P.PatchMatchConf) -> dict:
     """The PatchMatch options the photometric depth maps depend on: the filter's (N, tau, max cost), the
     device and the geometric pass's do not, so sweeping N (the paper's trade-off), filtering on CPU what a
-    GPU computed or trying geometric rounds reuses mvs_raw.h5's photometric maps."""
+    GPU computed or trying geometric rounds reuses mvs_raw/'s photometric maps."""
     out = {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS + GEOM_OPTIONS}
     if not out.get("depth_near"):   # 0 is the range before the option existed: those maps stay valid
         out.pop("depth_near", None)
@@ -80,7 +85,8 @@ class MVSSemanticMap(DepthSemanticMap):
                 raise DatasetError(f"{dataset.root / 'sparse'} has no 3D points; use map.sfm=triangulate")
             return dataset.model
         done = md.path / "sfm" / "triangulated" / "points3D.txt"
-        key = json.dumps({"max_features": c.sfm_max_features, "pairs": c.sfm_pairs, "images": len(dataset.database)})
+        key = json.dumps({"max_features": c.sfm_max_features, "pairs": c.sfm_pairs, "images": len(dataset.database),
+                          "data": md.part_data("map")})
         stamp = md.path / "sfm" / "conf.json"
         if done.exists() and stamp.exists() and stamp.read_text() == key:
             return colmap_model.read_text(done.parent)
@@ -93,7 +99,7 @@ class MVSSemanticMap(DepthSemanticMap):
         logger.info("triangulating SfM points of %d database images with their known poses (%s pairs)", len(db),
                     len(pairs) if pairs is not None else "all")
         model = colmap.triangulate_known_poses(dataset.model, dataset.root / "images", md.path / "sfm", pairs=pairs,
-                                               max_features=c.sfm_max_features)
+                                               max_features=c.sfm_max_features, threads=c.sfm_threads)
         stamp.write_text(key)
         return model
 
@@ -117,18 +123,15 @@ class MVSSemanticMap(DepthSemanticMap):
             return cache[name]
 
         self._sources = {}
-        key = json.dumps({"patchmatch": raw_options(pc), "sfm": c.sfm, "points": len(self._model.xyz)}, sort_keys=True)
-        if (md.path / "mvs_raw.h5").exists():
-            with md.h5("mvs_raw.h5") as f:
-                stale = f.attrs.get("conf") != key
-            if stale:
-                md.reset_file("mvs_raw.h5")   # other PatchMatch options: the raw depths are redone
-        with md.h5("mvs_raw.h5", "a") as f:
-            f.attrs["conf"] = key
+        key = json.dumps({"patchmatch": raw_options(pc), "sfm": c.sfm, "points": len(self._model.xyz),
+                          "data": md.part_data("map")}, sort_keys=True)
+        store, gstore = ImageStore(md.path / "mvs_raw"), ImageStore(md.path / "mvs_raw" / "geometric")
+        _keyed(store, key)                    # other PatchMatch options or data: the raw depths are redone
+        with torch.no_grad():
             for k, name in enumerate(tqdm(names, desc="patchmatch", unit="img")):
                 srcs = P.select_sources(centers, axes, tracks, self._model.xyz, k, pc.num_sources, pc.min_tri_angle_deg)
                 self._sources[name] = [names[j] for j in srcs]
-                if md.has(f, "", name + "|depth") and md.has(f, "", name + "|cost"):
+                if store.has(name):
                     continue
                 if not srcs:
                     raise DatasetError(f"no source view for {name!r}: no other database image shares its points or view")
@@ -138,19 +141,17 @@ class MVSSemanticMap(DepthSemanticMap):
                 rng = P.depth_range(z, pc.depth_margin, (0.5, 200.0), pc.depth_near)
                 with torch.no_grad():
                     depth, normal, cost = P.estimate(pm, view(k), [view(j) for j in srcs], rng)
-                md.put_array(f, "", name + "|depth", depth.astype(c.depth_dtype))
-                md.put_array(f, "", name + "|normal", normal.astype(np.float16))
-                md.put_array(f, "", name + "|cost", cost.astype(np.float16))
+                store.put(name, depth=depth.astype(c.depth_dtype), normal=normal.astype(np.float16),
+                          cost=cost.astype(np.float16))
                 if len(cache) > 4 * (pc.num_sources + 1):
                     cache.pop(next(iter(cache)))
             if pc.geom_iterations > 0:
                 gkey = json.dumps({k: getattr(pc, k) for k in GEOM_OPTIONS}, sort_keys=True)
-                if "geometric" in f and f["geometric"].attrs.get("conf") != gkey:
-                    del f["geometric"]   # other geometric options: those maps are redone, the photometric kept
-                f.require_group("geometric").attrs["conf"] = gkey
-                self._geometric_pass(f, md, pm, names, view, cache)
+                _keyed(gstore, gkey)   # other geometric options: those maps are redone, the photometric kept
+                self._geometric_pass(store, gstore, pm, names, view, cache)
 
-    def _geometric_pass(self, f, md: MapDir, pm: P.PatchMatch, names: list[str], view, images: dict) -> None:
+    def _geometric_pass(self, store: ImageStore, gstore: ImageStore, pm: P.PatchMatch, names: list[str], view,
+                        images: dict) -> None:
         """Geometric-consistency rounds at full resolution (COLMAP's geom_consistency): each depth map is
         refined with the forward-backward reprojection error through its sources' photometric depth maps.
         Stored beside the photometric maps (group `geometric`), so an interrupted pass resumes where it stopped
@@ -161,19 +162,18 @@ class MVSSemanticMap(DepthSemanticMap):
 
         def photometric(n: str) -> np.ndarray:
             if n not in raw:
-                raw[n] = md.get_array(f, "", n + "|depth").astype(np.float32)
+                raw[n] = store.get(n)["depth"].astype(np.float32)
             return raw[n]
 
         for name in tqdm(names, desc="patchmatch geometric", unit="img"):
-            if md.has(f, "geometric", name + "|depth") and md.has(f, "geometric", name + "|cost"):
+            if gstore.has(name):
                 continue
             srcs = self._sources[name]
-            normal = md.get_array(f, "", name + "|normal").astype(np.float32)
+            normal = store.get(name)["normal"].astype(np.float32)
             with torch.no_grad():
                 depth, _, cost = P.refine_geometric(pc, pm.device, view(index[name]), [view(index[s]) for s in srcs],
                                                     photometric(name), normal, [photometric(s) for s in srcs])
-            md.put_array(f, "geometric", name + "|depth", depth.astype(self.conf.depth_dtype))
-            md.put_array(f, "geometric", name + "|cost", cost.astype(np.float16))
+            gstore.put(name, depth=depth.astype(self.conf.depth_dtype), cost=cost.astype(np.float16))
             for cache in (images, raw):   # neighbours come in order: keep the recent ones only
                 while len(cache) > 4 * (pc.num_sources + 1):
                     cache.pop(next(iter(cache)))
@@ -183,20 +183,28 @@ class MVSSemanticMap(DepthSemanticMap):
         c, pc = self.conf, self.conf.patchmatch
         md = self._md
         rec = dataset.record(name)
-        with md.h5("mvs_raw.h5") as f:
-            g = "geometric" if pc.geom_iterations > 0 else ""
-            depth = md.get_array(f, g, name + "|depth").astype(np.float32)
-            cost = md.get_array(f, g, name + "|cost").astype(np.float32)
-            neigh = []
-            for other in self._sources.get(name, [])[: c.filter_neighbours]:
-                o = dataset.record(other)
-                Ko = P.scaled_K(o.camera, pc.scale)
-                neigh.append((md.get_array(f, g, other + "|depth").astype(np.float32), Ko, o.cam_from_world.R, o.cam_from_world.tvec))
+        store = ImageStore(md.path / "mvs_raw" / "geometric") if pc.geom_iterations > 0 else ImageStore(md.path / "mvs_raw")
+        raw = store.get(name)
+        depth, cost = raw["depth"].astype(np.float32), raw["cost"].astype(np.float32)
+        neigh = []
+        for other in self._sources.get(name, [])[: c.filter_neighbours]:
+            o = dataset.record(other)
+            Ko = P.scaled_K(o.camera, pc.scale)
+            neigh.append((store.get(other)["depth"].astype(np.float32), Ko, o.cam_from_world.R, o.cam_from_world.tvec))
         K = P.scaled_K(rec.camera, pc.scale)
         depth = np.where(cost <= pc.max_cost, depth, 0)
         agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau)
         depth = np.where(agree >= pc.min_views, depth, 0).astype(np.float32)
         return P.depth_to_camera_grid(depth, K, rec.camera)
+
+
+def _keyed(store: ImageStore, key: str) -> None:
+    """Empty `store` unless it was filled under `key` (its conf.json); then record `key`."""
+    stamp = store.root / "conf.json"
+    if not (stamp.exists() and stamp.read_text() == key):
+        store.clear()
+        store.root.mkdir(parents=True, exist_ok=True)
+        stamp.write_text(key)
 
 
 @hookimpl

@@ -88,7 +88,7 @@ def test_bad_queries_are_recorded_and_the_run_goes_on(tiny_map, tmp_path):
     cv2.imwrite(str(data / "images" / "query" / "night" / "0000.jpg"), noise)                     # no true match
     bcfg = cfg.copy()
     bcfg.dataset.path = str(data)
-    bcfg.segmentation.root = str(cfg.dataset.path)  # the map's segmentation config (hash) is unchanged
+    bcfg.segmentation.root = str(data)   # the same database in another folder: the same map (core.fingerprint)
     loc = pipeline.Localizer(bcfg, comps)
     res = {r.name: r for r in loc.run({"run": True})["run"]}
     assert len(res) == 12

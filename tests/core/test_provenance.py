@@ -74,8 +74,7 @@ def test_failed_queries_are_counted_and_localize_fails_when_all_do(tiny_map, tmp
     data = tmp_path / "noqueries"
     shutil.copytree(cfg.dataset.path, data)
     shutil.rmtree(data / "images" / "query")
-    rc = main(["localize", f"dataset.path={data}", f"map_dir={cfg.map_dir}", f"out={tmp_path / 'out'}",
-               f"segmentation.root={cfg.dataset.path}"])
+    rc = main(["localize", f"dataset.path={data}", f"map_dir={cfg.map_dir}", f"out={tmp_path / 'out'}"])
     captured = capsys.readouterr()
     assert rc == 1 and "every query failed" in captured.err
     doc = json.loads((tmp_path / "out" / "results.json").read_text())

@@ -1,0 +1,162 @@
+"""A map knows the data it was built from, one writer at a time, and damaged map files are errors that
+name the file (localize) or are rebuilt (build-map) — never a traceback, never a silent wrong result."""
+from __future__ import annotations
+
+import copy
+import json
+import os
+import shutil
+import subprocess
+import sys
+
+import cv2
+import h5py
+import numpy as np
+import pytest
+
+import semloc
+from semloc.cli import main
+from semloc.core import fingerprint, pipeline
+from semloc.core.dataset import Dataset
+from semloc.core.errors import SemlocError
+from semloc.core.mapdir import MapDir
+
+
+@pytest.fixture
+def copied(tiny_map, tiny_world, tmp_path):
+    """(world, map_dir, cfg, comps): copies of the tiny world (file times kept) and of its built map."""
+    cfg, comps = tiny_map
+    world, map_dir = tmp_path / "world", tmp_path / "map"
+    shutil.copytree(tiny_world, world)
+    shutil.copytree(cfg.map_dir, map_dir)
+    cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={map_dir}", f"out={tmp_path / 'res'}"])
+    return world, map_dir, cfg, comps
+
+
+def _one_line_error(capsys, argv) -> str:
+    assert main(argv) == 2
+    err = capsys.readouterr().err.strip()
+    assert "Traceback" not in err and len(err.splitlines()) == 1, err
+    return err
+
+
+def test_a_map_refuses_other_data_and_build_map_rebuilds_what_it_read(copied, capsys):
+    world, map_dir, cfg, comps = copied
+    args = ["localize", f"dataset.path={world}", f"map_dir={map_dir}", f"out={map_dir.parent / 'res'}"]
+    first = Dataset.open(world).database[0].name
+    pipeline.Localizer(cfg, comps)                   # the same content in another folder: the same map
+    path = world / "images" / first
+    os.utime(path, ns=(path.stat().st_atime_ns, path.stat().st_mtime_ns + 10**9))
+    pipeline.Localizer(cfg, comps)                   # touched, content unchanged: still the same map
+    img = cv2.imread(str(path))
+    cv2.imwrite(str(path), 255 - img)                # the same name, another image
+    err = _one_line_error(capsys, args)
+    assert "map part 'features/sift'" in err and "built from other data" in err
+    assert f"1 image file(s) changed (e.g. {first})" in err and "semloc build-map" in err
+    pipeline.build_map(cfg, comps)
+    md = MapDir.open_existing(map_dir)
+    with md.h5("features.h5") as f:
+        stored = MapDir.get_features(f, "sift", first)
+    fresh = comps.features["sift"].extract(Dataset.open(world).image(first))
+    assert np.array_equal(stored.keypoints, fresh.keypoints)        # the new image's features, not the old
+    pipeline.Localizer(cfg, comps)
+
+
+def test_which_parts_each_input_invalidates():
+    """By hand: an image file change reaches every part; a pose, camera, depth file or the SfM model only
+    the dense map; a label file the segmentation and the map."""
+    e = {"image": {"sha1": "a"}, "depth": {"sha1": "d"}, "semantics": {"sha1": "s"}, "camera": ["PINHOLE", 4, 3, 1.0],
+         "pose": [1.0, 0, 0, 0, 0, 0, 0]}
+    fp = {"version": fingerprint.VERSION, "images": {"db/1.png": e, "db/2.png": copy.deepcopy(e)}, "sparse": {"points3D.bin": {"sha1": "p"}}}
+    parts = ("features/sift", "retrieval", "semantics", "map")
+
+    def changed(mutate):
+        fp2 = copy.deepcopy(fp)
+        mutate(fp2)
+        return {p for p in parts if fingerprint.digest(fp, p) != fingerprint.digest(fp2, p)}
+
+    assert changed(lambda f: f["images"]["db/2.png"]["image"].update(sha1="b")) == set(parts)
+    assert changed(lambda f: f["images"]["db/2.png"]["pose"].__setitem__(4, 0.5)) == {"map"}
+    assert changed(lambda f: f["images"]["db/2.png"]["camera"].__setitem__(3, 2.0)) == {"map"}
+    assert changed(lambda f: f["images"]["db/1.png"]["depth"].update(sha1="x")) == {"map"}
+    assert changed(lambda f: f["sparse"]["points3D.bin"].update(sha1="q")) == {"map"}
+    assert changed(lambda f: f["images"]["db/1.png"]["semantics"].update(sha1="x")) == {"semantics", "map"}
+    assert changed(lambda f: f["images"]["db/1.png"]["image"].update(mtime_ns=5)) == set()   # content counts
+    assert changed(lambda f: f["images"].pop("db/2.png")) == set(parts)
+    fp2 = copy.deepcopy(fp)
+    fp2["images"]["db/2.png"]["pose"][4] = 0.5
+    fp2["images"]["db/3.png"] = e
+    assert fingerprint.explain(fp, fp2, "map") == ("1 database image(s) not in the map (e.g. db/3.png); "
+                                                   "1 pose(s) changed (e.g. db/2.png)")
+    assert "no fingerprint" in fingerprint.explain(None, fp2, "map")
+
+
+def test_one_writer_at_a_time_and_a_killed_writer_leaves_no_lock(copied, capsys):
+    world, map_dir, cfg, comps = copied
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom semloc.core.mapdir import MapDir\n"
+                               "with MapDir(sys.argv[1]).lock():\n    print('locked', flush=True)\n    time.sleep(120)",
+                               str(map_dir)], stdout=subprocess.PIPE, text=True)
+    try:
+        assert holder.stdout.readline().strip() == "locked"
+        err = _one_line_error(capsys, ["build-map", f"dataset.path={world}", f"map_dir={map_dir}"])
+        assert f"is being built by semloc pid {holder.pid}" in err and "another map_dir" in err
+    finally:
+        holder.kill()
+        holder.wait()
+        holder.stdout.close()
+    pipeline.build_map(cfg, comps)             # SIGKILLed holder: the kernel released its lock
+
+
+DAMAGE = {
+    "truncated": lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]),
+    "garbage": lambda p: p.write_bytes(np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes()),
+    "empty": lambda p: p.write_bytes(b""),
+}
+FILES = ["features.h5", "depth.h5", "semantics.h5", "visibility.h5", "points.ply", "retrieval.npz", "map.json"]
+
+
+def _arrays(map_dir) -> dict:
+    out = {}
+    for name in ("features.h5", "semantics.h5", "depth.h5", "visibility.h5"):
+        with h5py.File(map_dir / name, "r") as f:
+            f.visititems(lambda k, v: out.__setitem__(f"{name}/{k}", v[()]) if isinstance(v, h5py.Dataset) else None)
+    with np.load(map_dir / "retrieval.npz") as z:
+        out.update({f"retrieval/{k}": z[k] for k in z.files})
+    out["points.ply"] = np.frombuffer((map_dir / "points.ply").read_bytes(), np.uint8)
+    return out
+
+
+def test_damaged_map_files_are_named_by_localize_and_rebuilt_by_build_map(copied, capsys):
+    world, map_dir, cfg, comps = copied
+    args = ["localize", f"dataset.path={world}", f"map_dir={map_dir}", f"out={map_dir.parent / 'res'}"]
+    before = _arrays(map_dir)
+    for name in FILES:
+        saved = (map_dir / name).read_bytes()
+        for how, damage in DAMAGE.items():
+            damage(map_dir / name)
+            err = _one_line_error(capsys, args)
+            assert name in err and "damaged" in err and "semloc build-map" in err, (name, how, err)
+            (map_dir / name).write_bytes(saved)
+    for name in FILES:                       # all at once; build-map rebuilds each part to the same arrays
+        DAMAGE["truncated"](map_dir / name)
+    pipeline.build_map(cfg, comps)
+    after = _arrays(map_dir)
+    assert sorted(after) == sorted(before)
+    assert all(np.array_equal(before[k], after[k]) for k in before)
+    assert json.loads((map_dir / "map.json").read_text())["parts"]["map"]["done"]
+
+
+def test_damaged_data_inside_an_intact_file_is_an_error_not_a_value(copied):
+    """Every stored array carries a checksum (HDF5 fletcher32): flipped bytes in a depth map's data are
+    reported with the file and the image, not read as depths."""
+    world, map_dir, cfg, comps = copied
+    md = MapDir.open_existing(map_dir)
+    name = Dataset.open(world).database[0].name
+    with h5py.File(map_dir / "depth.h5", "r") as f:
+        offset = f[name.replace("/", "|")].id.get_offset() if f[name.replace("/", "|")].chunks is None else \
+            f[name.replace("/", "|")].id.get_chunk_info(0).byte_offset
+    raw = bytearray((map_dir / "depth.h5").read_bytes())
+    raw[offset + 10: offset + 20] = bytes(255 - b for b in raw[offset + 10: offset + 20])
+    (map_dir / "depth.h5").write_bytes(bytes(raw))
+    with md.h5("depth.h5") as f, pytest.raises(SemlocError, match=f"depth.h5: the entry of '{name}' is damaged"):
+        MapDir.get_array(f, "", name)

@@ -1,0 +1,94 @@
+"""A `semloc build-map` killed (SIGKILL, from outside) in every stage resumes to the same map.
+
+The build (tiny world, map=mvs at coarse settings, the shipped segmenter) is killed nine times: twice
+while extracting features, once while retrieval descriptors are computed, twice while segmenting, three
+times in PatchMatch (photometric and geometric) and once while the dense depth maps are staged. Each
+restart must find the map unlocked, keep what the killed run finished (PatchMatch depth maps are not
+redone), and the finished map must equal, array for array, a build that was never interrupted.
+"""
+from __future__ import annotations
+
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import h5py
+import numpy as np
+import pytest
+
+FAST = ["map=mvs", "map.patchmatch.scale=0.25", "map.patchmatch.levels=1", "map.patchmatch.iterations=2",
+        "map.patchmatch.fine_iterations=1", "map.patchmatch.num_sources=2", "map.patchmatch.tau=0.02",
+        "map.patchmatch.geom_iterations=1", "segmentation=synth"]   # about 35 s a build on 2 cores
+
+
+def _cmd(world: Path, map_dir: Path) -> list[str]:
+    return [sys.executable, "-c", "import sys; from semloc.cli import main; sys.exit(main())",
+            "build-map", f"dataset.path={world}", f"map_dir={map_dir}", *FAST]
+
+
+def _staged(map_dir: Path, folder: str) -> int:
+    d = map_dir / folder
+    return len(list(d.glob("*.npz"))) if d.is_dir() else 0
+
+
+def _part(map_dir: Path, part: str) -> dict | None:
+    try:
+        return json.loads((map_dir / "map.json").read_text())["parts"].get(part)
+    except (OSError, ValueError):
+        return None
+
+
+def _arrays(map_dir: Path) -> dict[str, np.ndarray]:
+    """Every array of the finished map: HDF5 datasets, npz members, the point file's bytes, the raw depth maps."""
+    out = {}
+    for name in ("features.h5", "semantics.h5", "depth.h5", "visibility.h5"):
+        with h5py.File(map_dir / name, "r") as f:
+            f.visititems(lambda k, v: out.__setitem__(f"{name}/{k}", v[()]) if isinstance(v, h5py.Dataset) else None)
+    with np.load(map_dir / "retrieval.npz") as z:
+        out.update({f"retrieval.npz/{k}": z[k] for k in z.files})
+    out["points.ply"] = np.frombuffer((map_dir / "points.ply").read_bytes(), np.uint8)
+    for f in sorted((map_dir / "mvs_raw").rglob("*.npz")):
+        with np.load(f) as z:
+            out.update({f"{f.relative_to(map_dir)}/{k}": z[k] for k in z.files})
+    return out
+
+
+@pytest.mark.slow
+def test_build_map_killed_in_every_stage_resumes_to_the_same_map(tiny_world, tmp_path):
+    ref, cut = tmp_path / "uninterrupted", tmp_path / "killed"
+    subprocess.run(_cmd(tiny_world, ref), check=True, capture_output=True)
+    # (what the kill waits for, a description); each condition is polled every 10 ms
+    plan = [
+        (lambda: _staged(cut, "staging/features/sift") >= 4, "features, 4 images stored"),
+        (lambda: _staged(cut, "staging/features/sift") >= 12, "features, 12 images stored"),
+        (lambda: (_part(cut, "retrieval") or {}).get("done") is False, "retrieval descriptors"),
+        (lambda: _staged(cut, "staging/semantics") >= 3, "segmentation, 3 images stored"),
+        (lambda: _staged(cut, "staging/semantics") >= 11, "segmentation, 11 images stored"),
+        (lambda: _staged(cut, "mvs_raw") >= 2, "PatchMatch, 2 depth maps"),
+        (lambda: _staged(cut, "mvs_raw") >= 9, "PatchMatch, 9 depth maps"),
+        (lambda: _staged(cut, "mvs_raw/geometric") >= 4, "PatchMatch geometric, 4 depth maps"),
+        (lambda: _staged(cut, "staging/map/depth") >= 6, "dense map, 6 filtered depth maps"),
+    ]
+    kept: dict[Path, int] = {}
+    for ready, what in plan:
+        proc = subprocess.Popen(_cmd(tiny_world, cut), stdout=subprocess.DEVNULL, stderr=subprocess.PIPE)
+        while proc.poll() is None and not ready():
+            time.sleep(0.01)
+        assert proc.poll() is None, f"the build finished before the kill during {what}: {proc.stderr.read()[-2000:]}"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+        proc.stderr.close()
+        if what.startswith("PatchMatch"):      # what a killed run finished is kept, not redone
+            kept.update({f: f.stat().st_mtime_ns for f in (cut / "mvs_raw").rglob("*.npz")})
+    done = subprocess.run(_cmd(tiny_world, cut), capture_output=True, text=True)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert all(f.stat().st_mtime_ns == t for f, t in kept.items()), "PatchMatch depth maps were redone after a kill"
+    assert not (cut / "staging").exists()
+    a, b = _arrays(ref), _arrays(cut)
+    assert sorted(a) == sorted(b)
+    different = [k for k in a if a[k].shape != b[k].shape or not np.array_equal(a[k], b[k])]
+    assert not different, different[:5]
