@@ -143,10 +143,6 @@ class PoseSolver(Component):
             points3d: (N, 3) world points.
             camera: the query's intrinsics.
             weights: (N,) non-negative sampling weights; None = uniform.
-
-        A solver that also declares a keyword argument `kinds` receives (N,) int, each match's feature kind
-        (an index into the run's feature kinds), as pluggy passes a hook only the arguments it names; the
-        localizer does not pass it to solvers that do not declare it.
         """
 
 

@@ -314,8 +314,7 @@ class Localizer:
                 w = weights if members is None else weights[np.isin(corr.db_ids, members)]
                 w = w / w.sum() if w.sum() > 0 else None
             fell_back = weights is not None and w is None
-            extra = {"kinds": sub.kind_ids} if _declares(self.c.solver.solve, "kinds") else {}
-            e = self.c.solver.solve(sub.points2d, sub.points3d, camera, w, **extra)
+            e = self.c.solver.solve(sub.points2d, sub.points3d, camera, w)
             if e is not None and (est is None or e.num_inliers > est.num_inliers):
                 est, used, uniform = e, sub, fell_back
             elif est is None and members is None:
@@ -477,13 +476,3 @@ def hull_area(points: np.ndarray) -> float:
     if len(points) < 3:
         return 0.0
     return float(cv2.contourArea(cv2.convexHull(np.asarray(points, np.float32))))
-
-
-def _declares(fn, name: str) -> bool:
-    """Whether callable `fn` takes a keyword argument `name` (optional solver inputs, see PoseSolver.solve)."""
-    import inspect
-
-    try:
-        return name in inspect.signature(fn).parameters
-    except (TypeError, ValueError):
-        return False

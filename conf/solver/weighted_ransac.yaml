@@ -5,5 +5,4 @@ score: count              # count: inlier count (the paper) | weighted: summed s
 local_optimization: false # LO-RANSAC: refine each new best on its inliers (a semloc option; docs/paper.md measures it)
 final_refinement: true    # robust non-linear refinement of the winner on its inliers
 refinement_accept: support # the refined pose replaces the winner: support = if its inliers do not drop | msac = if its MSAC cost does not rise (PoseLib)
-kind_balance: false       # true: each feature kind's matches worth the same in total in sampling and score (off: the paper's plain union)
 seed: ${seed}

@@ -8,10 +8,7 @@ semloc option: a hypothesis supported by semantically consistent images wins ove
 from inconsistent ones). Adaptive termination from the probability mass of the inliers, and a final
 robust refinement on the winner's inliers; `local_optimization` (off: not in the paper) also refines each
 new best (LO-RANSAC).
-`kind_balance` (off: the paper's plain union of the kinds' matches) makes each feature kind's matches
-worth the same in total, in sampling and in the score, whatever their number: R2D2 gives 5-7x SIFT's
-matches on the synthetic world, and a wrong place with 54 R2D2 inliers outvoted the right one with 21
-SIFT inliers (docs/paper.md). Deterministic under `seed`.
+Deterministic under `seed`.
 """
 from __future__ import annotations
 
@@ -36,8 +33,6 @@ class WeightedRansacConf(RansacConf):
     score: str = "count"             # hypothesis score: count = inlier count (the paper); weighted = sum of inlier weights
     refinement_accept: str = "support"  # the refined winner replaces it when: support = its inlier support does not
                                      # drop | msac = its MSAC cost does not rise (PoseLib's rule; docs/paper.md measures both)
-    kind_balance: bool = False       # each feature kind's matches worth 1/(its match count) in sampling and score
-                                     # (off: the paper's plain union; needs the localizer's `kinds`)
 
     def __post_init__(self) -> None:
         super().__post_init__()
@@ -76,7 +71,7 @@ def _degenerate(X: np.ndarray) -> bool:
 class WeightedRansac(PoseSolver):
     Conf = WeightedRansacConf
 
-    def solve(self, points2d, points3d, camera: Camera, weights=None, kinds=None) -> PoseEstimate | None:
+    def solve(self, points2d, points3d, camera: Camera, weights=None) -> PoseEstimate | None:
         import poselib
 
         c = self.conf
@@ -89,16 +84,6 @@ class WeightedRansac(PoseSolver):
             raise ValueError("weights must be finite and >= 0")
         if w.sum() <= 0:
             w = np.ones(n)
-        worth = np.ones(n)               # what one inlier adds to a hypothesis' count
-        if c.kind_balance and kinds is not None:
-            kinds = np.asarray(kinds)
-            if kinds.shape != (n,):
-                raise ValueError(f"kinds must hold one feature kind per match: shape {kinds.shape}, {n} matches")
-            _, inverse, counts = np.unique(kinds, return_inverse=True, return_counts=True)
-            worth = n / (len(counts) * counts[inverse])      # every kind sums to n / (number of kinds)
-            w = w * worth
-            if w.sum() <= 0:
-                w = worth
         prob = w / w.sum()
         cdf = np.cumsum(prob)
         xy = camera.pixel_rays(p2)
@@ -111,7 +96,7 @@ class WeightedRansac(PoseSolver):
         sub = rng.choice(n, min(n, c.preemptive), replace=False)
         best_mask, best_count, best_cost, best_pose = None, 0, np.inf, None
         best_support = -1.0
-        support_w = prob if c.score == "weighted" else worth  # what a hypothesis' inliers are worth
+        support_w = prob if c.score == "weighted" else np.ones(n)  # what a hypothesis' inliers are worth
         needed, it = c.max_iterations, 0
         log_fail = np.log(1.0 - c.success_prob)
         while it < c.min_iterations or it < min(needed, c.max_iterations):

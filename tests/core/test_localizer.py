@@ -132,33 +132,3 @@ def test_lift_option_is_checked_and_needs_a_map_with_sfm_points(tiny_map):
     sub.localize.lift_radius = -1
     with pytest.raises(SemlocError, match="lift_radius must be >= 0"):
         pipeline.Localizer(sub, comps)
-
-
-def test_final_pose_passes_feature_kinds_only_to_a_solver_that_declares_them():
-    """PoseSolver.solve's optional `kinds`: given (each match's kind id, as concatenate indexed them) to a
-    solver whose solve names it, never to an older solver written without it (which would raise)."""
-    from types import SimpleNamespace
-
-    from semloc.core.localizer import Localizer
-    from semloc.core.types import Camera, Correspondences2D3D
-
-    seen = {}
-
-    class Old:
-        def solve(self, points2d, points3d, camera, weights=None):
-            seen["old"] = len(points2d)
-
-    class New:
-        def solve(self, points2d, points3d, camera, weights=None, kinds=None):
-            seen["new"] = kinds
-
-    def part(kind, n):
-        return Correspondences2D3D(np.zeros((n, 2)), np.zeros((n, 3)), np.ones(n), np.zeros(n, np.int32),
-                                   np.zeros(n, np.int32), (kind,), ("db",))
-
-    corr = Correspondences2D3D.concatenate([part("sift", 3), part("r2d2", 2), part("sift", 1)])
-    cam = Camera("SIMPLE_PINHOLE", 10, 10, [5, 5, 5])
-    for solver in (Old(), New()):
-        Localizer.final_pose(SimpleNamespace(c=SimpleNamespace(solver=solver)), corr, cam, None, None)
-    assert seen["old"] == 6
-    assert seen["new"].tolist() == [0, 0, 0, 1, 1, 0]
