@@ -157,6 +157,18 @@ def write_labels(path: Path, labels: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
+def _complete(path: Path) -> bool:
+    """Whether a JPEG or PNG file ends as one must (JPEG's end-of-image marker in its last KB, PNG's IEND
+    chunk); other formats are taken as they come."""
+    suffix = path.suffix.lower()
+    if suffix not in (".jpg", ".jpeg", ".png"):
+        return True
+    with open(path, "rb") as fh:
+        fh.seek(max(0, path.stat().st_size - 1024))
+        tail = fh.read()
+    return (b"\xff\xd9" in tail) if suffix != ".png" else (b"IEND" in tail[-64:])
+
+
 @dataclass
 class Dataset:
     """A dataset in the benchmark layout, validated on open."""
@@ -208,6 +220,8 @@ class Dataset:
         bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if bgr is None:
             raise DatasetError(f"cannot read image {path}: missing or corrupt")
+        if not _complete(path):   # OpenCV decodes a cut JPEG with a grey bottom and only warns
+            raise DatasetError(f"cannot read image {path}: truncated (no end-of-image marker); copy the file again")
         camera = camera or self.record(name).camera
         try:
             return Image(name, cv2.cvtColor(bgr, cv2.COLOR_BGR2RGB), camera)

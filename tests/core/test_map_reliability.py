@@ -160,3 +160,15 @@ def test_damaged_data_inside_an_intact_file_is_an_error_not_a_value(copied):
     (map_dir / "depth.h5").write_bytes(bytes(raw))
     with md.h5("depth.h5") as f, pytest.raises(SemlocError, match=f"depth.h5: the entry of '{name}' is damaged"):
         MapDir.get_array(f, "", name)
+
+
+def test_a_truncated_image_is_refused_not_decoded_half_grey(copied):
+    """OpenCV decodes a JPEG cut at 60 % (it only warns, the rest comes out grey); the dataset refuses it."""
+    world, _, _, _ = copied
+    ds = Dataset.open(world)
+    name = ds.database[0].name
+    path = world / "images" / name
+    path.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.6)])
+    assert cv2.imread(str(path)) is not None                     # what a reader without the check would use
+    with pytest.raises(SemlocError, match=f"cannot read image .*{name}: truncated"):
+        ds.image(name)
