@@ -31,7 +31,13 @@ def resume(path: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, conf_
     None when there is none. A file of another training config is an error naming it."""
     if not path.exists():
         return None
-    ck = torch.load(path, map_location="cpu", weights_only=True)
+    try:
+        ck = torch.load(path, map_location="cpu", weights_only=True)
+        if not isinstance(ck, dict) or not {"model_state", "optimizer_state", "epoch", "history"} <= set(ck):
+            raise ValueError("not a semloc training checkpoint")
+    except Exception as exc:   # truncated zip, unpickling error, foreign file: all the same to the user
+        raise SemlocError(f"{path} is damaged ({type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}); "
+                          "delete it to train from the start, or use another out=") from None
     if ck.get("train_conf") != conf_key:
         raise SemlocError(f"{path} was written by another training config; use another out= or resume=false")
     model.load_state_dict(ck["model_state"])

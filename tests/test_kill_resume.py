@@ -92,3 +92,42 @@ def test_build_map_killed_in_every_stage_resumes_to_the_same_map(tiny_world, tmp
     assert sorted(a) == sorted(b)
     different = [k for k in a if a[k].shape != b[k].shape or not np.array_equal(a[k], b[k])]
     assert not different, different[:5]
+
+
+def _train(world: Path, val: Path, out: Path) -> list[str]:
+    return [sys.executable, "-c", "import sys; from semloc.cli import main; sys.exit(main())", "train-retrieval",
+            f"data=[{world}]", f"val=[{val}]", f"out={out}", "resize_max=128", "clusters=8", "negatives=3",
+            "batch_size=2", "freeze_until=14", "kmeans_images=8", "whiten_dim=8", "epochs=3", "num_threads=1"]
+
+
+@pytest.mark.slow
+def test_training_killed_twice_resumes_to_the_same_model(tiny_world, tmp_path):
+    """train-retrieval (the NetVLAD trainer; every train-* command shares core/training.py) SIGKILLed
+    0.3 s after its first checkpoint and again right after its second gives the uninterrupted model."""
+    import shutil
+
+    import torch
+
+    val = tmp_path / "val"
+    shutil.copytree(tiny_world, val)
+    subprocess.run(_train(tiny_world, val, tmp_path / "whole"), check=True, capture_output=True)
+    cut = tmp_path / "cut"
+    last = cut / "last.pt"
+    for nth in (1, 2):
+        seen = last.stat().st_mtime_ns if last.exists() else None
+        proc = subprocess.Popen(_train(tiny_world, val, cut), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        while proc.poll() is None and (not last.exists() or last.stat().st_mtime_ns == seen):
+            time.sleep(0.01)
+        if nth == 1:
+            time.sleep(0.3)
+        assert proc.poll() is None, "training finished before the kill"
+        os.kill(proc.pid, signal.SIGKILL)
+        proc.wait()
+    assert not (cut / "model.pt").exists()
+    subprocess.run(_train(tiny_world, val, cut), check=True, capture_output=True)
+    a = torch.load(tmp_path / "whole" / "model.pt", weights_only=True)["model_state"]
+    b = torch.load(cut / "model.pt", weights_only=True)["model_state"]
+    assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
+    last.write_bytes(last.read_bytes()[:1000])                  # a damaged checkpoint: one line naming it
+    res = subprocess.run(_train(tiny_world, val, cut), capture_output=True, text=True)
+    assert res.returncode == 2 and f"{last} is damaged" in res.stderr and "Traceback" not in res.stderr
