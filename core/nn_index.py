@@ -1,6 +1,7 @@
 """Nearest-neighbour search over global descriptors: faiss when installed (exact inner product by default,
 HNSW for very large databases), numpy brute force otherwise. Descriptors are L2-normalized, so inner
-product = cosine similarity."""
+product = cosine similarity. Exact search ranks in float64 with ties in index order whichever backend
+found the candidates: the same seed gives the same retrieved images with or without faiss."""
 from __future__ import annotations
 
 import logging
@@ -34,6 +35,7 @@ class NNIndex:
         if kind == "hnsw" and faiss is None:
             raise ImportError("an HNSW index needs faiss (pip install faiss-cpu)")
         self.backend = "faiss" if faiss is not None else "numpy"
+        self.kind = kind
         self.size, self.dim = x.shape
         if faiss is None:
             self._x = x
@@ -51,9 +53,19 @@ class NNIndex:
         k = max(0, min(int(k), self.size))
         if k == 0:
             return np.zeros((len(q), 0), np.float32), np.zeros((len(q), 0), np.int64)
-        if self.backend == "faiss":
+        if self.backend == "faiss" and self.kind == "hnsw":
             sims, idx = self._index.search(q, k)
             return sims, idx.astype(np.int64)
-        sims = q @ self._x.T
-        idx = np.argsort(-sims, axis=1, kind="stable")[:, :k]
-        return np.take_along_axis(sims, idx, 1), idx
+        if self.backend == "faiss":
+            # faiss finds the candidates; the ranking is numpy's in float64 with ties by index, so the same
+            # database images come back in the same order with or without faiss (float32 sums in another
+            # order swap near-equal similarities; 2k + 10 candidates leave room for that)
+            _, cand = self._index.search(q, min(self.size, 2 * k + 10))
+            cand = np.sort(cand, axis=1)
+            vecs = self._index.reconstruct_batch(cand.ravel()).reshape(*cand.shape, self.dim)   # no second copy
+            sims = np.einsum("qd,qcd->qc", q.astype(np.float64), vecs.astype(np.float64))
+        else:
+            cand = np.broadcast_to(np.arange(self.size), (len(q), self.size))
+            sims = q.astype(np.float64) @ self._x.T.astype(np.float64)
+        order = np.argsort(-sims, axis=1, kind="stable")[:, :k]     # stable: ties in index order
+        return np.take_along_axis(sims, order, 1).astype(np.float32), np.take_along_axis(cand, order, 1).astype(np.int64)

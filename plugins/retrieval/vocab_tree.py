@@ -2,7 +2,7 @@
 vote-and-verify): hierarchical k-means over RootSIFT, TF-IDF weighting, inverted-file scoring, then the
 top candidates re-ranked by the inliers of a fundamental matrix fitted to their unique-word matches.
 
-Written in numpy/scipy (faiss k-means when installed) instead of pycolmap's VisualIndex, which aborts the
+Written in numpy/scipy (numpy k-means whether or not faiss is installed: the same tree either way) instead of pycolmap's VisualIndex, which aborts the
 process on a missing vocabulary and returns no scores to Python. The tree is built from the database and
 saved in the map (`state`).
 """
@@ -42,14 +42,8 @@ class VocabTreeConf:
 
 
 def _kmeans(x: np.ndarray, k: int, iters: int, seed: int) -> np.ndarray:
-    try:
-        import faiss
-
-        km = faiss.Kmeans(x.shape[1], k, niter=iters, seed=seed, verbose=False)
-        km.train(np.ascontiguousarray(x, np.float32))
-        return km.centroids.astype(np.float32)
-    except ImportError:
-        return kmeans(x, k, iters, np.random.default_rng(seed))
+    """numpy's k-means, never faiss's: a tree (and the poses) must not depend on whether faiss is installed."""
+    return kmeans(x, k, iters, np.random.default_rng(seed))
 
 
 class VocabTree(Retriever):

@@ -25,3 +25,19 @@ def test_hnsw_finds_the_true_neighbours_and_kind_is_checked():
     assert np.mean(idx[:, 0] == np.arange(50)) > 0.95
     with pytest.raises(ValueError, match="'exact' or 'hnsw'"):
         NNIndex(db, "ivf")
+
+
+def test_faiss_and_numpy_rank_ties_and_near_ties_the_same_way():
+    """Duplicated descriptors (exact ties) and near-duplicates 1e-7 apart (below float32's summation
+    noise): the same indices in the same order from both backends, ties in index order (by hand: the
+    duplicate rows 3, 7, 11 of the query come back as 3, 7, 11)."""
+    rng = np.random.default_rng(2)
+    x = rng.normal(size=(40, 64)).astype(np.float32)
+    x /= np.linalg.norm(x, axis=1, keepdims=True)
+    x[7] = x[11] = x[3]
+    x[20] = x[5] + 1e-7
+    q = np.stack([x[3], x[5], rng.normal(size=64).astype(np.float32)])
+    a = NNIndex(x, backend="faiss").search(q, 6)
+    b = NNIndex(x, backend="numpy").search(q, 6)
+    assert np.array_equal(a[1], b[1]) and np.allclose(a[0], b[0])
+    assert a[1][0, :3].tolist() == [3, 7, 11]

@@ -8,6 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
+import semloc
 from semloc.cli import main
 from semloc.commands import evaluate_results
 from semloc.core import pipeline
@@ -196,3 +197,21 @@ def test_query_feature_cache_is_reused_and_invalidated_by_the_image_file(tiny_ma
         assert "extracted again" in changed[0].reason and changed[1].localized == first[1].localized
     finally:
         sift.extract = orig
+
+
+def test_same_seed_same_poses_on_a_rerun_and_without_faiss(localized, monkeypatch):
+    """A second run, with faiss hidden (numpy retrieval), gives bit-identical poses and inlier counts."""
+    from semloc.core import nn_index
+
+    cfg, _, runs = localized
+    monkeypatch.setattr(nn_index, "_faiss", lambda: None)
+    loc = pipeline.Localizer(cfg, semloc.api.components(cfg))
+    assert loc.c.retrieval._nn.backend == "numpy"
+    again = {r.name: r for r in loc.run({"semantic": True})["semantic"]}
+    for r in runs["semantic"]:
+        a = again[r.name]
+        assert [d["name"] for d in a.retrieved] == [d["name"] for d in r.retrieved]
+        assert a.localized == r.localized and a.num_inliers == r.num_inliers
+        if r.localized:
+            assert np.array_equal(a.cam_from_world.qvec, r.cam_from_world.qvec)
+            assert np.array_equal(a.cam_from_world.tvec, r.cam_from_world.tvec)
