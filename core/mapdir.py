@@ -7,9 +7,14 @@
     MAP/depth.h5                  /<image name> z-depth (float16 or float32, 0 = unknown)
     MAP/points.ply                fused semantic points: x y z label d_min d_max vx vy vz theta n_obs bx by bz spread
     MAP/visibility.h5             /<image name> int32 indices of the points each database image sees
+    MAP/database.json             fingerprint of the database the map was built from (core.fingerprint)
+    MAP/staging/<part>/           per-image results of an unfinished part, one .npz per image (ImageStore)
+    MAP/.lock                     held (flock) by the one build-map writing the map
 
-A part is rebuilt only when its config hash changed; per-image parts resume where they stopped
-(images already in the HDF5 file are skipped). Whole files are written to a temporary name, then renamed.
+A part is rebuilt when its config hash or the digest of the data it reads changed. Per-image parts
+resume where they stopped: each image's result is staged in its own file (temporary name, then rename),
+and the finished part is packed into its HDF5 file, also written under a temporary name and renamed.
+Every stored array carries an HDF5 fletcher32 checksum.
 """
 from __future__ import annotations
 
