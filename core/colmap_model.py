@@ -9,10 +9,11 @@ import os
 import struct
 from dataclasses import dataclass, field
 from pathlib import Path
+from typing import Callable
 
 import numpy as np
 
-from .errors import DatasetError
+from .errors import DatasetError, parsing, text_lines
 from .types import CAMERA_MODELS, Camera, Pose
 
 #: COLMAP's model ids and parameter counts (all models, so that any file can be parsed).
@@ -67,52 +68,174 @@ def _camera(cid: int, model: str, width: int, height: int, params, where: str) -
             f"{where}: camera {cid} uses model {model}, which semloc cannot use; supported: {sorted(CAMERA_MODELS)}. "
             "Undistort the images first (colmap image_undistorter) and use the undistorted model."
         )
-    return Camera(model, width, height, np.asarray(params, float))
+    try:
+        return Camera(model, width, height, np.asarray(params, float))
+    except ValueError as exc:
+        raise DatasetError(f"{where}: camera {cid}: {exc}") from None
+
+
+#: Image and camera ids are 32-bit in the binary format (read and written as int32 here).
+MAX_ID = 2**31 - 1
+
+
+def _id(token, what: str, lo: int = 0, hi: int = MAX_ID) -> int:
+    v = int(token)
+    if not lo <= v <= hi:
+        raise ValueError(f"{what} {v} is outside [{lo}, {hi}]")
+    return v
+
+
+def _ints(tokens, what: str, lo: int, hi: int) -> np.ndarray:
+    arr = np.array(tokens, np.int64).reshape(-1)
+    bad = (arr < lo) | (arr > hi)
+    if bad.any():
+        raise ValueError(f"{what} {int(arr[bad][0])} is outside [{lo}, {hi}]")
+    return arr
+
+
+def _finite(values, what: str) -> np.ndarray:
+    arr = np.asarray(values, float)
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{what} must be finite, got {arr[~np.isfinite(arr)][0]}")
+    return arr
+
+
+def _first_nonfinite(rows: list) -> int | None:
+    """Index of the first row of numbers (a list of equal-length tuples) with a NaN or inf."""
+    bad = np.flatnonzero(~np.isfinite(np.array(rows, float).reshape(len(rows), -1)).all(1)) if rows else []
+    return int(bad[0]) if len(bad) else None
+
+
+def _first_bad_row(rows: list[np.ndarray], ok) -> int | None:
+    """Index of the first of `rows` (arrays of any length) with an element failing `ok(flat array)`,
+    checked in one vectorized pass (a model has millions of points)."""
+    if not rows:
+        return None
+    flat = np.concatenate([r.reshape(-1) for r in rows])
+    bad = np.flatnonzero(~ok(flat))
+    if not len(bad):
+        return None
+    return int(np.searchsorted(np.cumsum([r.size for r in rows]), bad[0], side="right"))
+
+
+def _check_refs(model: "ColmapModel", where: dict[int, str]) -> None:
+    """Each image names a camera of the model (`where[image id]` locates the image)."""
+    for iid, im in model.images.items():
+        if im.camera_id not in model.cameras:
+            raise DatasetError(f"{where[iid]}: image {iid} ({im.name!r}) names camera {im.camera_id}, which the model "
+                               f"does not define (cameras: {sorted(model.cameras)[:10]})")
 
 
 # -- text ---------------------------------------------------------------------------------------------
 def _lines(path: Path):
-    for line in path.read_text().splitlines():
+    """(line number, tokens) of the data lines of a COLMAP text file."""
+    for k, line in enumerate(text_lines(path), 1):
         line = line.strip()
         if line and not line.startswith("#"):
-            yield line
+            yield k, line.split()
+
+
+CAMERAS_TXT = "`CAMERA_ID MODEL WIDTH HEIGHT PARAMS...`"
+IMAGES_TXT = "`IMAGE_ID QW QX QY QZ TX TY TZ CAMERA_ID NAME`, then a line of `X Y POINT3D_ID` triples"
+POINTS3D_TXT = "`POINT3D_ID X Y Z R G B ERROR (IMAGE_ID POINT2D_IDX)...`"
+
+
+def _read_cameras_txt(path: Path) -> dict[int, Camera]:
+    cameras: dict[int, Camera] = {}
+    for k, el in _lines(path):
+        where = f"{path}:{k}"
+        with parsing(where, CAMERAS_TXT):
+            if len(el) < 4:
+                raise ValueError(f"{len(el)} fields")
+            cid = _id(el[0], "camera id")
+            if cid in cameras:
+                raise DatasetError(f"{where}: camera {cid} is defined twice")
+            cameras[cid] = _camera(cid, el[1], int(el[2]), int(el[3]), [float(x) for x in el[4:]], where)
+    return cameras
+
+
+def _read_images_txt(path: Path) -> tuple[dict[int, ColmapImage], dict[int, str]]:
+    """Images and where each is (`path:line`). An image's POINTS2D line follows its line, empty when it
+    has none; blank lines between images are skipped."""
+    rows = [(k, l) for k, l in enumerate(text_lines(path), 1) if not l.lstrip().startswith("#")]
+    images, where = {}, {}
+    i = 0
+    while i < len(rows):
+        k, line = rows[i]
+        if not line.strip():
+            i += 1
+            continue
+        el = line.split()
+        k_pts, pts_line = rows[i + 1] if i + 1 < len(rows) else (k, "")
+        at = f"{path}:{k}"
+        with parsing(at, IMAGES_TXT):
+            if len(el) < 10:
+                raise ValueError(f"{len(el)} fields on the image line")
+            iid = _id(el[0], "image id")
+            if iid in images:
+                raise DatasetError(f"{at}: image {iid} is listed twice")
+            pose = Pose(np.array(el[1:5], float), np.array(el[5:8], float))
+            cid = _id(el[8], "camera id")
+        with parsing(f"{path}:{k_pts}", IMAGES_TXT):
+            pts = pts_line.split()
+            if len(pts) % 3:
+                raise ValueError(f"{len(pts)} numbers on the points line, not a multiple of 3")
+            xy = _finite(np.stack([np.array(pts[0::3], float), np.array(pts[1::3], float)], 1), f"image {iid}'s 2D points")
+            ids = _ints(pts[2::3], "POINT3D_ID", -1, 2**63 - 1)
+        images[iid] = ColmapImage(" ".join(el[9:]), cid, pose, xy.reshape(-1, 2), ids)
+        where[iid] = at
+        i += 2
+    return images, where
+
+
+def _read_points3d_txt(path: Path, model: "ColmapModel") -> None:
+    ids, xyz, rgb, err, tracks, lines = [], [], [], [], [], []
+    k = 0
+    with parsing(lambda: f"{path}:{k}", POINTS3D_TXT):   # one block for the loop: millions of lines
+        for k, el in _lines(path):
+            if len(el) < 8 or len(el) % 2:
+                raise ValueError(f"{len(el)} fields")
+            pid, c = int(el[0]), [int(x) for x in el[4:7]]
+            if not 0 <= pid < 2**63 or min(c) < 0 or max(c) > 255:
+                raise ValueError(f"point id {pid} must be in [0, 2^63) and colour {c} in 0..255")
+            ids.append(pid)
+            xyz.append([float(x) for x in el[1:4]])
+            rgb.append(c)
+            err.append(float(el[7]))
+            tracks.append(np.array(el[8:], np.int64).reshape(-1, 2))
+            lines.append(k)
+    bad = _first_nonfinite(xyz)
+    if bad is not None:
+        raise DatasetError(f"{path}:{lines[bad]}: point {ids[bad]}'s X Y Z must be finite, got {xyz[bad]}")
+    bad = _first_bad_row(tracks, lambda t: (t >= 0) & (t <= MAX_ID))
+    if bad is not None:
+        raise DatasetError(f"{path}:{lines[bad]}: point {ids[bad]}'s track entries must be in [0, {MAX_ID}], "
+                           f"got {tracks[bad].tolist()}")
+    _check_unique(ids, lambda j: f"{path}:{lines[j]}", "point")
+    _set_points(model, ids, xyz, rgb, err, tracks)
+
+
+def _check_unique(ids: list[int], where: Callable[[int], str], what: str) -> None:
+    """No id twice; `where(index)` locates an entry for the error."""
+    if len(set(ids)) != len(ids):
+        seen: set[int] = set()
+        for j, i in enumerate(ids):
+            if i in seen:
+                raise DatasetError(f"{where(j)}: {what} {i} is listed twice")
+            seen.add(i)
 
 
 def read_text(folder: Path) -> ColmapModel:
+    """A text model (cameras.txt, images.txt, optional points3D.txt); a malformed line is a DatasetError
+    naming the file and line."""
     folder = Path(folder)
-    cameras = {}
-    for line in _lines(folder / "cameras.txt"):
-        el = line.split()
-        cid = int(el[0])
-        cameras[cid] = _camera(cid, el[1], int(el[2]), int(el[3]), [float(x) for x in el[4:]], str(folder / "cameras.txt"))
-    images = {}
-    raw = (folder / "images.txt").read_text().splitlines()
-    rows = [l for l in raw if not l.startswith("#")]
-    i = 0
-    while i < len(rows):
-        if not rows[i].strip():
-            i += 1
-            continue
-        el = rows[i].split()
-        pts = rows[i + 1].split() if i + 1 < len(rows) else []
-        arr = np.array(pts, float).reshape(-1, 3) if pts else np.zeros((0, 3))
-        images[int(el[0])] = ColmapImage(
-            " ".join(el[9:]), int(el[8]), Pose(np.array(el[1:5], float), np.array(el[5:8], float)),
-            arr[:, :2], arr[:, 2].astype(np.int64),
-        )
-        i += 2
+    cameras = _read_cameras_txt(folder / "cameras.txt")
+    images, where = _read_images_txt(folder / "images.txt")
     model = ColmapModel(cameras, images)
+    _check_refs(model, where)
     p3 = folder / "points3D.txt"
     if p3.exists():
-        ids, xyz, rgb, err, tracks = [], [], [], [], []
-        for line in _lines(p3):
-            el = line.split()
-            ids.append(int(el[0]))
-            xyz.append([float(x) for x in el[1:4]])
-            rgb.append([int(x) for x in el[4:7]])
-            err.append(float(el[7]))
-            tracks.append(np.array(el[8:], np.int64).reshape(-1, 2))
-        _set_points(model, ids, xyz, rgb, err, tracks)
+        _read_points3d_txt(p3, model)
     return model
 
 
@@ -156,59 +279,145 @@ def write_text(model: ColmapModel, folder: Path) -> None:
 
 # -- binary -------------------------------------------------------------------------------------------
 class _Reader:
-    def __init__(self, data: bytes) -> None:
-        self.data, self.pos = data, 0
+    """Little-endian records of a binary file; running out of bytes is a DatasetError naming the file, the
+    byte offset and the record being read. `what` is a str.format template with `args`, formatted only for
+    an error: the reads run once per point of a model with millions."""
 
-    def read(self, fmt: str):
-        vals = struct.unpack_from("<" + fmt, self.data, self.pos)
-        self.pos += struct.calcsize("<" + fmt)
+    def __init__(self, path: Path) -> None:
+        self.path = path
+        if not path.is_file():
+            raise DatasetError(f"{path} is missing")
+        self.data, self.pos = path.read_bytes(), 0
+        self.structs: dict[str, struct.Struct] = {}
+
+    def where(self, what: str, *args) -> str:
+        return f"{self.path}, byte {self.pos} ({what.format(*args)})"
+
+    def need(self, nbytes: int, what: str, *args) -> None:
+        if nbytes < 0 or self.pos + nbytes > len(self.data):
+            raise DatasetError(f"{self.where(what, *args)}: the file ends at byte {len(self.data)}, {nbytes} bytes "
+                               "needed; it is truncated or a count before it is wrong")
+
+    def read(self, fmt: str, what: str, *args):
+        st = self.structs.get(fmt) or self.structs.setdefault(fmt, struct.Struct("<" + fmt))
+        if self.pos + st.size > len(self.data):
+            self.need(st.size, what, *args)
+        vals = st.unpack_from(self.data, self.pos)
+        self.pos += st.size
         return vals
 
-    def string(self) -> str:
-        end = self.data.index(b"\x00", self.pos)
-        s = self.data[self.pos : end].decode()
+    def string(self, what: str, *args) -> str:
+        end = self.data.find(b"\x00", self.pos)
+        if end < 0:
+            self.need(len(self.data) + 1 - self.pos, what, *args)
+        try:
+            s = self.data[self.pos : end].decode()
+        except UnicodeDecodeError as exc:
+            raise DatasetError(f"{self.where(what, *args)}: not UTF-8 ({exc.reason})") from None
         self.pos = end + 1
         return s
 
-    def array(self, dtype, count: int) -> np.ndarray:
+    def array(self, dtype: np.dtype, count: int, what: str, *args) -> np.ndarray:
+        nbytes = count * dtype.itemsize
+        if nbytes < 0 or self.pos + nbytes > len(self.data):
+            self.need(nbytes, what, *args)
         a = np.frombuffer(self.data, dtype=dtype, count=count, offset=self.pos)
-        self.pos += a.nbytes
+        self.pos += nbytes
         return a
+
+    def end(self, count: int, what: str) -> None:
+        if self.pos != len(self.data):
+            raise DatasetError(f"{self.where('end of data')}: {len(self.data) - self.pos} bytes follow the {count} "
+                               f"{what} the file declares; it is damaged or its count is wrong")
+
+
+def _check(r: _Reader, ok: bool, what: str, message: str) -> None:
+    if not ok:
+        raise DatasetError(f"{r.where(what)}: {message}")
+
+
+_POINT2D = np.dtype([("x", "<f8"), ("y", "<f8"), ("id", "<i8")])
+_INT32 = np.dtype("<i4")
+
+
+def _read_cameras_bin(path: Path) -> dict[int, Camera]:
+    r = _Reader(path)
+    cameras: dict[int, Camera] = {}
+    (count,) = r.read("Q", "camera count")
+    for k in range(count):
+        at = r.where("camera {} of {}", k + 1, count)
+        cid, mid, w, h = r.read("iiQQ", "camera {} of {}", k + 1, count)
+        _check(r, cid not in cameras and cid >= 0, "camera id", f"camera id {cid} is negative or repeats")
+        if mid not in MODEL_IDS:
+            raise DatasetError(f"{at}: camera {cid} has unknown camera model id {mid}")
+        name, n = MODEL_IDS[mid]
+        cameras[cid] = _camera(cid, name, w, h, r.read("d" * n, "camera {}'s parameters", cid), at)
+    r.end(count, "cameras")
+    return cameras
+
+
+def _read_images_bin(path: Path) -> tuple[dict[int, ColmapImage], dict[int, str]]:
+    r = _Reader(path)
+    images, where = {}, {}
+    (count,) = r.read("Q", "image count")
+    for k in range(count):
+        at = r.where("image {} of {}", k + 1, count)
+        iid, *qt, cid = r.read("i" + "d" * 7 + "i", "image {} of {}", k + 1, count)
+        _check(r, iid not in images and iid >= 0, "image id", f"image id {iid} is negative or repeats")
+        name = r.string("image {}'s name", iid)
+        _check(r, bool(name), "image name", f"image {iid} has an empty name")
+        (n,) = r.read("Q", "image {}'s 2D point count", iid)
+        rec = r.array(_POINT2D, n, "image {}'s {} 2D points", iid, n)
+        with parsing(at, "a finite pose"):
+            pose = Pose(np.array(qt[:4]), np.array(qt[4:]))
+        xy = np.stack([rec["x"], rec["y"]], 1)
+        _check(r, bool(np.isfinite(xy).all()) and bool((rec["id"] >= -1).all()), f"image {iid}'s 2D points",
+               "2D points must be finite and their POINT3D_ID -1 or a point id")
+        images[iid] = ColmapImage(name, cid, pose, xy, rec["id"].astype(np.int64))
+        where[iid] = at
+    r.end(count, "images")
+    return images, where
+
+
+def _read_points3d_bin(path: Path, model: ColmapModel) -> None:
+    r = _Reader(path)
+    ids, xyz, rgb, err, tracks, offsets = [], [], [], [], [], []
+    (count,) = r.read("Q", "point count")
+    for k in range(count):
+        offsets.append(r.pos)
+        pid, x, y, z, cr, cg, cb, e, n = r.read("QdddBBBdQ", "point {} of {}", k + 1, count)
+        tracks.append(r.array(_INT32, 2 * n, "point {}'s track of {}", pid, n).reshape(-1, 2).astype(np.int64))
+        ids.append(pid)
+        xyz.append((x, y, z))
+        rgb.append((cr, cg, cb))
+        err.append(e)
+    r.end(count, "points")
+
+    def where(k: int) -> str:
+        return f"{path}, byte {offsets[k]} (point {ids[k]})"
+
+    bad = _first_nonfinite(xyz)
+    if bad is not None:
+        raise DatasetError(f"{where(bad)}: X Y Z must be finite, got {list(xyz[bad])}")
+    bad = _first_bad_row(tracks, lambda t: t >= 0)
+    if bad is not None:
+        raise DatasetError(f"{where(bad)}: track entries must be >= 0, got {tracks[bad].tolist()}")
+    if ids and max(ids) >= 2**63:
+        raise DatasetError(f"{where(next(k for k, i in enumerate(ids) if i >= 2**63))}: the point id does not fit int64")
+    _check_unique(ids, where, "point")
+    _set_points(model, ids, xyz, rgb, err, tracks)
 
 
 def read_binary(folder: Path) -> ColmapModel:
+    """A binary model (cameras.bin, images.bin, optional points3D.bin); a truncated or damaged file is a
+    DatasetError naming the file and the byte offset."""
     folder = Path(folder)
-    r = _Reader((folder / "cameras.bin").read_bytes())
-    cameras = {}
-    for _ in range(r.read("Q")[0]):
-        cid, mid, w, h = r.read("iiQQ")
-        if mid not in MODEL_IDS:
-            raise DatasetError(f"{folder / 'cameras.bin'}: unknown camera model id {mid}")
-        name, n = MODEL_IDS[mid]
-        cameras[cid] = _camera(cid, name, w, h, r.read("d" * n), str(folder / "cameras.bin"))
-    r = _Reader((folder / "images.bin").read_bytes())
-    images = {}
-    for _ in range(r.read("Q")[0]):
-        iid, *qt, cid = r.read("i" + "d" * 7 + "i")
-        name = r.string()
-        n = r.read("Q")[0]
-        rec = np.frombuffer(r.data, dtype=np.dtype([("x", "<f8"), ("y", "<f8"), ("id", "<i8")]), count=n, offset=r.pos)
-        r.pos += rec.nbytes
-        images[iid] = ColmapImage(name, cid, Pose(np.array(qt[:4]), np.array(qt[4:])),
-                                  np.stack([rec["x"], rec["y"]], 1), rec["id"].astype(np.int64))
+    cameras = _read_cameras_bin(folder / "cameras.bin")
+    images, where = _read_images_bin(folder / "images.bin")
     model = ColmapModel(cameras, images)
-    p3 = folder / "points3D.bin"
-    if p3.exists():
-        r = _Reader(p3.read_bytes())
-        ids, xyz, rgb, err, tracks = [], [], [], [], []
-        for _ in range(r.read("Q")[0]):
-            pid, x, y, z, cr, cg, cb, e, n = r.read("QdddBBBdQ")
-            ids.append(pid)
-            xyz.append((x, y, z))
-            rgb.append((cr, cg, cb))
-            err.append(e)
-            tracks.append(r.array("<i4", 2 * n).reshape(-1, 2).astype(np.int64))
-        _set_points(model, ids, xyz, rgb, err, tracks)
+    _check_refs(model, where)
+    if (folder / "points3D.bin").exists():
+        _read_points3d_bin(folder / "points3D.bin", model)
     return model
 
 
@@ -248,14 +457,27 @@ def read_model(folder: Path) -> ColmapModel:
 # -- dense workspace arrays (stereo/depth_maps/*.bin, stereo/normal_maps/*.bin) --------------------------
 def read_array(path: Path) -> np.ndarray:
     """A COLMAP dense array: ASCII header `width&height&channels&`, then float32 in column-major order.
-    Returns (H, W) for one channel, else (H, W, C)."""
-    data = Path(path).read_bytes()
+    Returns (H, W) for one channel, else (H, W, C). A damaged header or a size that disagrees with it is a
+    DatasetError naming the file."""
+    path = Path(path)
+    if not path.is_file():
+        raise DatasetError(f"{path} is missing")
+    data = path.read_bytes()
     parts, pos = [], 0
-    for _ in range(3):
-        end = data.index(b"&", pos)
-        parts.append(int(data[pos:end]))
+    for what in ("width", "height", "channels"):
+        end = data.find(b"&", pos, pos + 21)   # a 20-digit number at most
+        with parsing(f"{path}, byte {pos} ({what})", "a header `WIDTH&HEIGHT&CHANNELS&` of positive integers"):
+            if end < 0:
+                raise ValueError("no '&' after it")
+            v = int(data[pos:end].decode("ascii"))
+            if v <= 0:
+                raise ValueError(f"{what} {v} is not positive")
+        parts.append(v)
         pos = end + 1
     w, h, c = parts
+    if len(data) - pos != 4 * w * h * c:
+        raise DatasetError(f"{path}: the header says {w}x{h}x{c} float32 ({4 * w * h * c} bytes) but {len(data) - pos} "
+                           "bytes follow it; the file is truncated or damaged")
     arr = np.frombuffer(data, "<f4", count=w * h * c, offset=pos).reshape((w, h, c), order="F")
     arr = np.transpose(arr, (1, 0, 2))
     return np.ascontiguousarray(arr[..., 0] if c == 1 else arr)

@@ -25,7 +25,7 @@ import cv2
 import numpy as np
 
 from . import colmap_model
-from .errors import DatasetError
+from .errors import PARSE_ERRORS, DatasetError, text_lines
 from .types import Camera, Image, ImageRecord, Pose
 
 logger = logging.getLogger(__name__)
@@ -37,7 +37,7 @@ BENCHMARK = "benchmark.txt"
 
 
 def _rows(path: Path) -> Iterable[tuple[int, list[str]]]:
-    for k, line in enumerate(path.read_text().splitlines(), 1):
+    for k, line in enumerate(text_lines(path), 1):
         line = line.strip()
         if line and not line.startswith("#"):
             yield k, line.split()
@@ -51,7 +51,7 @@ def read_queries(path: Path) -> list[ImageRecord]:
             raise DatasetError(f"{path}:{k}: expected `name MODEL WIDTH HEIGHT params...`, got {' '.join(el)!r}")
         try:
             cam = Camera(el[1], int(el[2]), int(el[3]), np.array(el[4:], float))
-        except ValueError as exc:
+        except PARSE_ERRORS as exc:
             raise DatasetError(f"{path}:{k}: query {el[0]!r}: {exc}") from None
         out.append(ImageRecord(el[0], cam))
     return out
@@ -65,13 +65,19 @@ def read_poses(path: Path) -> dict[str, Pose]:
             raise DatasetError(f"{path}:{k}: expected `name qw qx qy qz tx ty tz`, got {' '.join(el)!r}")
         try:
             out[el[0]] = Pose(np.array(el[1:5], float), np.array(el[5:8], float))
-        except ValueError as exc:
+        except PARSE_ERRORS as exc:
             raise DatasetError(f"{path}:{k}: {exc}") from None
     return out
 
 
 def read_conditions(path: Path) -> dict[str, str]:
-    return {el[0]: el[1] for _, el in _rows(path) if len(el) >= 2}
+    """`name condition` per line."""
+    out = {}
+    for k, el in _rows(path):
+        if len(el) != 2:
+            raise DatasetError(f"{path}:{k}: expected `name condition`, got {' '.join(el)!r}")
+        out[el[0]] = el[1]
+    return out
 
 
 def _atomic_text(path: Path, lines: Iterable[str]) -> None:
@@ -205,7 +211,8 @@ class Dataset:
             logger.warning("%d query image(s) not found under %s, e.g. %s", len(missing_q), root / "images", missing_q[:3])
         dup = {n for n in names if names.count(n) > 1} if len(set(names)) != len(names) else set()
         if dup:
-            raise DatasetError(f"image names listed twice (database and queries must be distinct): {sorted(dup)[:3]}")
+            raise DatasetError(f"{root}: image names listed more than once by {root / 'sparse'} and {root / QUERIES} "
+                               f"together (each image is listed once, as a database image or a query): {sorted(dup)[:3]}")
         return cls(root, database, queries, conditions, model)
 
     def record(self, name: str) -> ImageRecord:

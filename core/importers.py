@@ -26,21 +26,25 @@ from pathlib import Path
 import numpy as np
 
 from . import colmap_model, dataset, nvm
-from .errors import DatasetError
+from .errors import DatasetError, parsing, text_lines
 from .types import Camera, ImageRecord, Pose
 
 logger = logging.getLogger(__name__)
 
 
-def _rows(path: Path) -> list[list[str]]:
-    if not path.is_file():
-        raise DatasetError(f"{path} is missing")
+def _numbered_rows(path: Path) -> list[tuple[str, list[str]]]:
+    """(`path:line`, comma-separated fields) of the data lines of a kapture text file."""
     out = []
-    for line in path.read_text().splitlines():
+    for k, line in enumerate(text_lines(path), 1):
         line = line.strip()
         if line and not line.startswith("#"):
-            out.append([x.strip() for x in line.split(",")])
+            out.append((f"{path}:{k}", [x.strip() for x in line.split(",")]))
     return out
+
+
+def _rows(path: Path) -> list[list[str]]:
+    """The comma-separated fields of the data lines of a kapture text file."""
+    return [r for _, r in _numbered_rows(path)]
 
 
 @dataclass(frozen=True)
@@ -52,35 +56,59 @@ class KaptureImage:
     sensor: str
 
 
-def read_kapture(root: str | Path) -> list[KaptureImage]:
-    """Camera records of one kapture folder (the one holding sensors/), with their poses when known."""
-    sensors_dir = Path(root) / "sensors"
-    cams = {}
-    for r in _rows(sensors_dir / "sensors.txt"):
-        if len(r) >= 4 and r[2] == "camera":
-            model, w, h, params = r[3], int(r[4]), int(r[5]), [float(x) for x in r[6:]]
+KAPTURE_POSE = "`{}, qw, qx, qy, qz, tx, ty, tz`"
+
+
+def _kapture_pose(r: list[str]) -> Pose:
+    if len(r) != 9:
+        raise ValueError(f"{len(r)} fields")
+    return Pose(np.array(r[2:6], float), np.array(r[6:9], float))
+
+
+def _kapture_cameras(path: Path) -> dict[str, Camera]:
+    cams: dict[str, Camera] = {}
+    for where, r in _numbered_rows(path):
+        if len(r) < 3 or r[2] != "camera":
+            continue   # other sensors (gnss, lidar, ...)
+        with parsing(where, "`sensor_id, name, camera, MODEL, WIDTH, HEIGHT, params...`"):
+            if len(r) < 6:
+                raise ValueError(f"{len(r)} fields")
             try:
-                cams[r[0]] = Camera(model, w, h, params)
+                cams[r[0]] = Camera(r[3], int(r[4]), int(r[5]), [float(x) for x in r[6:]])
             except ValueError as exc:
-                raise DatasetError(f"{sensors_dir / 'sensors.txt'}: camera {r[0]!r}: {exc}") from None
+                raise DatasetError(f"{where}: camera {r[0]!r}: {exc}") from None
+    return cams
+
+
+def read_kapture(root: str | Path) -> list[KaptureImage]:
+    """Camera records of one kapture folder (the one holding sensors/), with their poses when known; a
+    malformed line is a DatasetError naming the file and line."""
+    sensors_dir = Path(root) / "sensors"
+    cams = _kapture_cameras(sensors_dir / "sensors.txt")
     rigs: dict[str, dict[str, Pose]] = {}
     if (sensors_dir / "rigs.txt").exists():
-        for r in _rows(sensors_dir / "rigs.txt"):
-            rigs.setdefault(r[0], {})[r[1]] = Pose(np.array(r[2:6], float), np.array(r[6:9], float))
+        for where, r in _numbered_rows(sensors_dir / "rigs.txt"):
+            with parsing(where, KAPTURE_POSE.format("rig_id, sensor_id")):
+                rigs.setdefault(r[0], {})[r[1]] = _kapture_pose(r)
     traj: dict[tuple[int, str], Pose] = {}
     if (sensors_dir / "trajectories.txt").exists():
-        for r in _rows(sensors_dir / "trajectories.txt"):
-            traj[(int(r[0]), r[1])] = Pose(np.array(r[2:6], float), np.array(r[6:9], float))
+        for where, r in _numbered_rows(sensors_dir / "trajectories.txt"):
+            with parsing(where, KAPTURE_POSE.format("timestamp, device_id")):
+                traj[(int(r[0]), r[1])] = _kapture_pose(r)
     out = []
-    for r in _rows(sensors_dir / "records_camera.txt"):
-        ts, sensor, path = int(r[0]), r[1], r[2]
+    for where, r in _numbered_rows(sensors_dir / "records_camera.txt"):
+        with parsing(where, "`timestamp, device_id, image_path`"):
+            if len(r) != 3 or not r[2]:
+                raise ValueError(f"{len(r)} fields")
+            ts, sensor, path = int(r[0]), r[1], r[2]
         if sensor not in cams:
-            raise DatasetError(f"{sensors_dir / 'records_camera.txt'}: record {path!r} names unknown camera {sensor!r}")
+            raise DatasetError(f"{where}: record {path!r} names unknown camera {sensor!r}")
         pose = traj.get((ts, sensor))
         if pose is None:
             for rig, members in rigs.items():
                 if sensor in members and (ts, rig) in traj:
-                    pose = members[sensor] * traj[(ts, rig)]   # sensor_from_rig * rig_from_world
+                    with parsing(where, "rig and trajectory poses whose product is finite"):
+                        pose = members[sensor] * traj[(ts, rig)]   # sensor_from_rig * rig_from_world
                     break
         out.append(KaptureImage(path, cams[sensor], pose, ts, sensor))
     return out
@@ -98,14 +126,17 @@ def _link(src: Path, dst: Path) -> None:
 
 def write_layout(out: Path, database: list[tuple[str, Path, Camera, Pose]], queries: list[tuple[str, Path, Camera, Pose | None]],
                  conditions: dict[str, str] | None = None, model: colmap_model.ColmapModel | None = None,
-                 benchmark: str | None = None) -> Path:
+                 benchmark: str | None = None, source: str | Path = "the input") -> Path:
     """The benchmark layout from (name, image file, camera, pose) lists; query poses (when given) become
     the ground truth. An existing sparse model (with points) may replace the pose-only one. `benchmark`
-    (aachen, robotcar, cmu) goes to DATASET/benchmark.txt: evaluation scores its conditions as it does."""
+    (aachen, robotcar, cmu) goes to DATASET/benchmark.txt: evaluation scores its conditions as it does.
+    `source` (the imported folder) starts the error messages."""
     out = Path(out)
     names = [n for n, *_ in database] + [n for n, *_ in queries]
     if len(set(names)) != len(names):
-        raise DatasetError("image names repeat between the database and the queries; import them with prefixes")
+        dup = sorted({n for n in names if names.count(n) > 1})
+        raise DatasetError(f"{source}: image names repeat within or between the database and the queries "
+                           f"({dup[:3]}); remove the repeated entries, or import the two parts with prefixes")
     for name, src, *_ in (*database, *queries):
         if not Path(src).is_file():
             raise DatasetError(f"image {src} is missing")
@@ -142,7 +173,7 @@ def import_kapture(mapping: str | Path, out: str | Path, query: str | Path | Non
         qs = [(prefix[1] + im.name, query / "sensors" / "records_data" / im.name, im.camera, im.cam_from_world)
               for im in read_kapture(query)]
     logger.info("kapture: %d database images, %d queries", len(db), len(qs))
-    return write_layout(Path(out), db, qs)
+    return write_layout(Path(out), db, qs, source=mapping)
 
 
 def import_colmap(model_dir: str | Path, images: str | Path, out: str | Path,
@@ -151,7 +182,7 @@ def import_colmap(model_dir: str | Path, images: str | Path, out: str | Path,
     model = colmap_model.read_model(Path(model_dir))
     db = [(im.name, Path(images) / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
     qs = [(q.name, Path(images) / q.name, q.camera, None) for q in (queries or [])]
-    return write_layout(Path(out), db, qs, model=model)
+    return write_layout(Path(out), db, qs, model=model, source=model_dir)
 
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")
@@ -207,7 +238,7 @@ def import_images(images: str | Path, out: str | Path, camera: Camera | None = N
             qs.append((prefix[1] + name, query / name, same[0], None))
     logger.info("images: %d of %d registered by SfM, %d queries; COLMAP database and model kept in %s", len(db), len(names),
                 len(qs), work)
-    return write_layout(out, db, qs, model=model)
+    return write_layout(out, db, qs, model=model, source=images)
 
 
 # -- the benchmarks of visuallocalization.net ---------------------------------------------------------------
@@ -260,7 +291,7 @@ def import_aachen(root: str | Path, out: str | Path, version: str = "auto", nvm_
             cams = {r.name: r.camera for r in dataset.read_queries(known)}
         else:
             cams = {c.name: nvm.nvm_camera(c, *_image_size(images / c.name)) for c in m.cameras}
-        model = nvm.to_colmap(m, cams)
+        model = nvm.to_colmap(m, cams, source=f"{v10} (intrinsics from {known if known.is_file() else images})")
     else:
         raise DatasetError(f"unknown Aachen version {version!r}; versions: 1.0, 1.1 (or auto)")
     lists = sorted((root / "queries").glob("*_time_queries_with_intrinsics.txt"))
@@ -270,7 +301,7 @@ def import_aachen(root: str | Path, out: str | Path, version: str = "auto", nvm_
     db = [(im.name, images / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
     qs = [(q.name, images / q.name, q.camera, None) for q in queries]
     logger.info("Aachen v%s: %d database images, %d points, %d queries", version, len(db), len(model.xyz), len(qs))
-    return write_layout(Path(out), db, qs, conditions, model=model, benchmark="aachen")
+    return write_layout(Path(out), db, qs, conditions, model=model, benchmark="aachen", source=root)
 
 
 ROBOTCAR_CAMERAS = ("left", "right", "rear")
@@ -283,13 +314,17 @@ def _robotcar_intrinsics(root: Path) -> dict[str, Camera]:
     for side in ROBOTCAR_CAMERAS:
         path = root / "intrinsics" / f"{side}_intrinsics.txt"
         vals = {}
-        for line in path.read_text().splitlines() if path.is_file() else []:
+        for k, line in enumerate(text_lines(path), 1) if path.is_file() else []:
             el = line.replace(":", " ").split()
-            if len(el) >= 2:
-                vals[el[0].lower()] = float(el[1])
+            if len(el) >= 2 and el[0].lower() in ("fx", "fy", "cx", "cy"):
+                with parsing(f"{path}:{k}", "`fx V`, `fy V`, `cx V`, `cy V` lines"):
+                    vals[el[0].lower()] = float(el[1])
         if not {"fx", "fy", "cx", "cy"} <= set(vals):
             raise DatasetError(f"{path}: expected fx, fy, cx, cy lines (RobotCar Seasons intrinsics/)")
-        cams[side] = Camera("PINHOLE", 1024, 1024, [vals["fx"], vals["fy"], vals["cx"], vals["cy"]])
+        try:
+            cams[side] = Camera("PINHOLE", 1024, 1024, [vals["fx"], vals["fy"], vals["cx"], vals["cy"]])
+        except ValueError as exc:
+            raise DatasetError(f"{path}: the {side} camera: {exc}") from None
     return cams
 
 
@@ -327,7 +362,7 @@ def import_robotcar(root: str | Path, out: str | Path) -> Path:
     db = [(im.name, images / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
     logger.info("RobotCar Seasons: %d database images, %d points, %d queries in %d conditions",
                 len(db), len(model.xyz), len(qs), len(set(conditions.values())))
-    return write_layout(Path(out), db, qs, conditions, model=model, benchmark="robotcar")
+    return write_layout(Path(out), db, qs, conditions, model=model, benchmark="robotcar", source=root)
 
 
 CMU_IMAGE = re.compile(r"img_(\d+)_(c\d+)_(\d+)us\.jpg$")
@@ -341,16 +376,16 @@ def cmu_region(slice_n: int) -> str:
 def _cmu_poses(path: Path) -> dict[str, Pose | None]:
     """`name [qw qx qy qz cx cy cz]` lines: R rotates world to camera, c is the camera centre."""
     out: dict[str, Pose | None] = {}
-    for line in path.read_text().splitlines():
+    for k, line in enumerate(text_lines(path), 1):
         el = line.split()
         if not el or el[0].startswith("#"):
             continue
         if len(el) not in (1, 8):
-            raise DatasetError(f"{path}: expected `name [qw qx qy qz cx cy cz]`, got {line!r}")
+            raise DatasetError(f"{path}:{k}: expected `name [qw qx qy qz cx cy cz]`, got {line!r}")
         if len(el) == 8:
-            q = np.array(el[1:5], float)
-            rot = Pose(q / np.linalg.norm(q), np.zeros(3))
-            out[el[0]] = Pose(rot.qvec, -rot.R @ np.array(el[5:8], float))
+            with parsing(f"{path}:{k}", "`name qw qx qy qz cx cy cz` with a non-zero quaternion, all finite"):
+                rot = Pose(np.array(el[1:5], float), np.zeros(3))
+                out[el[0]] = Pose(rot.qvec, -rot.R @ np.array(el[5:8], float))
         else:
             out[el[0]] = None
     return out
@@ -371,9 +406,10 @@ def import_cmu(root: str | Path, slice_n: int, out: str | Path) -> Path:
         return cams[m.group(2)]
 
     db = []
-    for name, pose in _cmu_poses(sl / f"ground-truth-database-images-slice{slice_n}.txt").items():
+    db_list = sl / f"ground-truth-database-images-slice{slice_n}.txt"
+    for name, pose in _cmu_poses(db_list).items():
         if pose is None:
-            raise DatasetError(f"database image {name!r} of slice {slice_n} has no pose")
+            raise DatasetError(f"{db_list}: database image {name!r} of slice {slice_n} has no pose")
         db.append(("database/" + name, sl / "database" / name, camera_of(name), pose))
     gt: dict[str, Pose | None] = {}
     for f in sorted((sl / "camera-poses").glob("*.txt")) if (sl / "camera-poses").is_dir() else []:
@@ -383,4 +419,4 @@ def import_cmu(root: str | Path, slice_n: int, out: str | Path) -> Path:
     conditions = {n: cmu_region(slice_n) for n, *_ in qs}
     logger.info("Extended CMU Seasons slice %d: %d database images, %d queries (%d with ground truth)",
                 slice_n, len(db), len(qs), sum(p is not None for *_, p in qs))
-    return write_layout(Path(out), db, qs, conditions, benchmark="cmu")
+    return write_layout(Path(out), db, qs, conditions, benchmark="cmu", source=root)

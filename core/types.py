@@ -57,12 +57,24 @@ class Camera:
             )
         n = len(CAMERA_MODELS[self.model])
         params = _frozen_array(self, "params", self.params, np.float64, (n,))
-        if int(self.width) <= 0 or int(self.height) <= 0:
+        try:
+            w, h = int(self.width), int(self.height)
+        except (TypeError, ValueError, OverflowError):
+            w = h = 0
+        if w <= 0 or h <= 0:
             raise ValueError(f"camera size must be positive, got {self.width}x{self.height}")
-        object.__setattr__(self, "width", int(self.width))
-        object.__setattr__(self, "height", int(self.height))
+        object.__setattr__(self, "width", w)
+        object.__setattr__(self, "height", h)
         if not np.all(np.isfinite(params)) or self.focal_lengths.min() <= 0:
-            raise ValueError(f"camera {self.model} has invalid params {params.tolist()}: focal lengths must be > 0")
+            raise ValueError(f"camera {self.model} has invalid params {params.tolist()}: focal lengths must be > 0 "
+                             "and every parameter finite")
+        # A principal point more than half an image outside the image is no real camera (a value for
+        # another image size or in other units, a typo); crops and off-centre lenses keep it far closer.
+        (cx, cy) = self.principal_point
+        if not (-0.5 * w <= cx <= 1.5 * w and -0.5 * h <= cy <= 1.5 * h):
+            raise ValueError(f"camera {self.model} {w}x{h} has its principal point ({cx:g}, {cy:g}) far outside the "
+                             f"image (allowed: x in [{-0.5 * w:g}, {1.5 * w:g}], y in [{-0.5 * h:g}, {1.5 * h:g}]); "
+                             "check cx, cy against the image size")
 
     @property
     def focal_lengths(self) -> np.ndarray:
