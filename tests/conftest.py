@@ -1,12 +1,18 @@
 """Shared fixtures. Tests that need ../shared find it beside the repository and fail loudly without it."""
 from __future__ import annotations
 
+import os
 from pathlib import Path
 
 import pytest
 
 REPO = Path(__file__).resolve().parents[1]
 SHARED = REPO.parent / "shared"
+
+if os.environ.get("PYTEST_XDIST_WORKER"):   # `pytest -n 2`: one torch thread per worker, not two each on two cores
+    import torch
+
+    torch.set_num_threads(1)
 
 
 @pytest.fixture(scope="session")
@@ -45,3 +51,22 @@ def tiny_map(tiny_world, tmp_path_factory):
     comps = semloc.api.components(cfg)
     pipeline.build_map(cfg, comps)
     return cfg, comps
+
+
+def map_arrays(map_dir: Path) -> dict:
+    """Every array of a finished map, by file and key: the HDF5 datasets, retrieval.npz's members, the
+    point file's bytes and PatchMatch's raw maps (map=mvs), for comparing two builds array for array."""
+    import h5py
+    import numpy as np
+
+    out = {}
+    for name in ("features.h5", "semantics.h5", "depth.h5", "visibility.h5"):
+        with h5py.File(map_dir / name, "r") as f:
+            f.visititems(lambda k, v: out.__setitem__(f"{name}/{k}", v[()]) if isinstance(v, h5py.Dataset) else None)
+    with np.load(map_dir / "retrieval.npz") as z:
+        out.update({f"retrieval.npz/{k}": z[k] for k in z.files})
+    out["points.ply"] = np.frombuffer((map_dir / "points.ply").read_bytes(), np.uint8)
+    for f in sorted((map_dir / "mvs_raw").rglob("*.npz")):
+        with np.load(f) as z:
+            out.update({f"{f.relative_to(map_dir)}/{k}": z[k] for k in z.files})
+    return out

@@ -16,9 +16,10 @@ import sys
 import time
 from pathlib import Path
 
-import h5py
 import numpy as np
 import pytest
+
+from tests.conftest import map_arrays
 
 FAST = ["map=mvs", "map.patchmatch.scale=0.25", "map.patchmatch.levels=1", "map.patchmatch.iterations=2",
         "map.patchmatch.fine_iterations=1", "map.patchmatch.num_sources=2", "map.patchmatch.tau=0.02",
@@ -40,21 +41,6 @@ def _part(map_dir: Path, part: str) -> dict | None:
         return json.loads((map_dir / "map.json").read_text())["parts"].get(part)
     except (OSError, ValueError):
         return None
-
-
-def _arrays(map_dir: Path) -> dict[str, np.ndarray]:
-    """Every array of the finished map: HDF5 datasets, npz members, the point file's bytes, the raw depth maps."""
-    out = {}
-    for name in ("features.h5", "semantics.h5", "depth.h5", "visibility.h5"):
-        with h5py.File(map_dir / name, "r") as f:
-            f.visititems(lambda k, v: out.__setitem__(f"{name}/{k}", v[()]) if isinstance(v, h5py.Dataset) else None)
-    with np.load(map_dir / "retrieval.npz") as z:
-        out.update({f"retrieval.npz/{k}": z[k] for k in z.files})
-    out["points.ply"] = np.frombuffer((map_dir / "points.ply").read_bytes(), np.uint8)
-    for f in sorted((map_dir / "mvs_raw").rglob("*.npz")):
-        with np.load(f) as z:
-            out.update({f"{f.relative_to(map_dir)}/{k}": z[k] for k in z.files})
-    return out
 
 
 @pytest.mark.slow
@@ -88,7 +74,7 @@ def test_build_map_killed_in_every_stage_resumes_to_the_same_map(tiny_world, tmp
     assert done.returncode == 0, done.stderr[-3000:]
     assert all(f.stat().st_mtime_ns == t for f, t in kept.items()), "PatchMatch depth maps were redone after a kill"
     assert not (cut / "staging").exists()
-    a, b = _arrays(ref), _arrays(cut)
+    a, b = map_arrays(ref), map_arrays(cut)
     assert sorted(a) == sorted(b)
     different = [k for k in a if a[k].shape != b[k].shape or not np.array_equal(a[k], b[k])]
     assert not different, different[:5]

@@ -5,7 +5,8 @@ weights, pyramid levels up to 400 px: 35 s per 1920x1080 image at the official 1
 the same map -> evaluate.
 
 Bound: every query within the benchmark's finest threshold, 25 cm / 2 degrees (SIFT measured 0.1-12.8 cm,
-0.0-1.16 degrees over five runs; pycolmap's multi-threaded SfM makes the map differ slightly per run). The depth
+0.0-1.16 degrees over five runs, when COLMAP's triangulation ran on 2 threads and its points differed per
+run; map.sfm_threads=1 now gives the same points every run). The depth
 maps are 240x135 (1/8 of the images): one depth pixel spans ~1.3 cm per metre of depth in a gallery
 2-6 m deep, so 3D points carry errors of a few centimetres; hundreds of inliers average them down."""
 from __future__ import annotations

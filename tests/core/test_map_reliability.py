@@ -20,6 +20,7 @@ from semloc.core import fingerprint, pipeline
 from semloc.core.dataset import Dataset
 from semloc.core.errors import SemlocError
 from semloc.core.mapdir import MapDir
+from tests.conftest import map_arrays
 
 
 @pytest.fixture
@@ -115,21 +116,10 @@ DAMAGE = {
 FILES = ["features.h5", "depth.h5", "semantics.h5", "visibility.h5", "points.ply", "retrieval.npz", "map.json"]
 
 
-def _arrays(map_dir) -> dict:
-    out = {}
-    for name in ("features.h5", "semantics.h5", "depth.h5", "visibility.h5"):
-        with h5py.File(map_dir / name, "r") as f:
-            f.visititems(lambda k, v: out.__setitem__(f"{name}/{k}", v[()]) if isinstance(v, h5py.Dataset) else None)
-    with np.load(map_dir / "retrieval.npz") as z:
-        out.update({f"retrieval/{k}": z[k] for k in z.files})
-    out["points.ply"] = np.frombuffer((map_dir / "points.ply").read_bytes(), np.uint8)
-    return out
-
-
 def test_damaged_map_files_are_named_by_localize_and_rebuilt_by_build_map(copied, capsys):
     world, map_dir, cfg, comps = copied
     args = ["localize", f"dataset.path={world}", f"map_dir={map_dir}", f"out={map_dir.parent / 'res'}"]
-    before = _arrays(map_dir)
+    before = map_arrays(map_dir)
     for name in FILES:
         saved = (map_dir / name).read_bytes()
         for how, damage in DAMAGE.items():
@@ -140,7 +130,7 @@ def test_damaged_map_files_are_named_by_localize_and_rebuilt_by_build_map(copied
     for name in FILES:                       # all at once; build-map rebuilds each part to the same arrays
         DAMAGE["truncated"](map_dir / name)
     pipeline.build_map(cfg, comps)
-    after = _arrays(map_dir)
+    after = map_arrays(map_dir)
     assert sorted(after) == sorted(before)
     assert all(np.array_equal(before[k], after[k]) for k in before)
     assert json.loads((map_dir / "map.json").read_text())["parts"]["map"]["done"]
