@@ -164,15 +164,17 @@ def write_labels(path: Path, labels: np.ndarray) -> None:
 
 
 def _complete(path: Path) -> bool:
-    """Whether a JPEG or PNG file ends as one must (JPEG's end-of-image marker in its last KB, PNG's IEND
-    chunk); other formats are taken as they come."""
+    """Whether a JPEG or PNG file holds its whole image: a JPEG's end-of-image marker after its last
+    start-of-scan (bytes appended after the image, as motion photos do, are allowed), a PNG's IEND chunk;
+    other formats are taken as they come."""
     suffix = path.suffix.lower()
     if suffix not in (".jpg", ".jpeg", ".png"):
         return True
-    with open(path, "rb") as fh:
-        fh.seek(max(0, path.stat().st_size - 1024))
-        tail = fh.read()
-    return (b"\xff\xd9" in tail) if suffix != ".png" else (b"IEND" in tail[-64:])
+    data = path.read_bytes()
+    if suffix == ".png":
+        return b"IEND" in data
+    sos = data.rfind(b"\xff\xda")
+    return sos >= 0 and data.find(b"\xff\xd9", sos) >= 0
 
 
 @dataclass

@@ -49,8 +49,10 @@ def _file(path: Path, old: dict | None) -> dict | None:
     return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha1": _sha1(path)}
 
 
-def of_dataset(ds: Dataset, previous: dict | None = None) -> dict:
-    """The database's fingerprint; hashes of `previous` (an earlier fingerprint) are reused for unchanged files."""
+def of_dataset(ds: Dataset, previous: dict | None = None, label_path=None) -> dict:
+    """The database's fingerprint; hashes of `previous` (an earlier fingerprint) are reused for unchanged files.
+    `label_path(name) -> Path`: where the segmenter reads an image's labels (a segmenter's `path_for`, as
+    segmentation=label_files has), instead of DATASET/semantics/."""
     prev = (previous or {}).get("images", {}) if (previous or {}).get("version") == VERSION else {}
     images = {}
     for rec in ds.database:
@@ -58,6 +60,8 @@ def of_dataset(ds: Dataset, previous: dict | None = None) -> dict:
         e = {}
         for key, (folder, suffix) in _FILES.items():
             path = ds.root / folder / rec.name if suffix is None else per_image_path(ds.root, folder, rec.name, suffix)
+            if key == "semantics" and label_path is not None:
+                path = Path(label_path(rec.name))
             e[key] = _file(path, old.get(key))
         cam = rec.camera
         e["camera"] = [cam.model, int(cam.width), int(cam.height), *map(float, cam.params)]
@@ -110,6 +114,11 @@ def explain(recorded: dict | None, current: dict, part: str) -> str:
             what = {"image": "image file", "depth": "depth file", "semantics": "label file"}.get(key, key)
             out.append(f"{len(changed)} {what}(s) changed (e.g. {changed[0]})")
     return "; ".join(out) or "its data fingerprint differs"
+
+
+def same_content(a: dict, b: dict) -> bool:
+    """Whether two fingerprints describe the same data (hashes, cameras, poses), whatever their file times."""
+    return all(digest(a, part) == digest(b, part) for part in PART_INPUTS) if a.get("version") == b.get("version") else False
 
 
 def read(path: Path) -> dict | None:

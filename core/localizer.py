@@ -65,7 +65,9 @@ class Localizer:
         self.ds = Dataset.open(cfg.dataset.path)
         self.md = MapDir.open_existing(cfg.map_dir)
         recorded = fingerprint.read(self.md.path / "database.json")
-        fp = fingerprint.of_dataset(self.ds, recorded)
+        fp = fingerprint.of_dataset(self.ds, recorded, getattr(comps.segmentation, "path_for", None))
+        if recorded and fingerprint.same_content(recorded, fp) and recorded != fp:
+            fingerprint.write(self.md.path / "database.json", fp)   # new file times, same content: hash once
         for part, digest in part_hashes(cfg).items():
             info = self.md.require(part)
             if info["hash"] != digest:
@@ -76,6 +78,8 @@ class Localizer:
                                   f"{cfg.dataset.path}: {fingerprint.explain(recorded, fp, part)}; rerun `semloc build-map` "
                                   "with this dataset.path (it rebuilds that part), or use another map_dir")
         path = self.md.path / "retrieval.npz"
+        if not path.exists():
+            raise SemlocError(f"{path} is missing; rerun `semloc build-map` with map_dir={cfg.map_dir} (it rebuilds it)")
         try:
             with np.load(path) as data:
                 arrays = {k: data[k] for k in data.files}

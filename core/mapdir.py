@@ -98,20 +98,32 @@ def write_points_ply(path: Path, pts: SemanticPoints) -> None:
     _atomic_bytes(path, ("\n".join(header) + "\n").encode() + arr.tobytes())
 
 
-def read_points_ply(path: Path) -> SemanticPoints:
-    data = Path(path).read_bytes()
+def _ply_header(path: Path) -> tuple[int, int]:
+    """(header length, point count) of a semloc point file, checked against the file's size."""
+    path = Path(path)
+    if not path.exists():
+        raise SemlocError(f"{path} is missing; rerun `semloc build-map` (it rebuilds the map part)")
+    with open(path, "rb") as fh:
+        head = fh.read(4096)
     try:
-        end = data.index(b"end_header\n") + len(b"end_header\n")
-        header = data[:end].decode().splitlines()
+        end = head.index(b"end_header\n") + len(b"end_header\n")
+        header = head[:end].decode().splitlines()
         n = int(next(l for l in header if l.startswith("element vertex")).split()[-1])
     except (ValueError, StopIteration, UnicodeDecodeError, IndexError):
-        raise SemlocError(f"{path} is damaged (no readable PLY header); rebuild the map with `semloc build-map`") from None
+        raise SemlocError(f"{path} is damaged (no readable PLY header); rerun `semloc build-map` (it rebuilds the map part)") from None
     names = [l.split()[-1] for l in header if l.startswith("property")]
     if names != [f for f, _ in POINT_FIELDS]:
         raise SemlocError(f"{path}: not a semloc semantic point file (properties {names}); rebuild the map")
-    if len(data) - end != n * POINT_DTYPE.itemsize:
-        raise SemlocError(f"{path} is truncated or damaged ({len(data) - end} bytes of points, {n} points need "
-                          f"{n * POINT_DTYPE.itemsize}); rebuild the map with `semloc build-map`")
+    size = path.stat().st_size
+    if size - end != n * POINT_DTYPE.itemsize:
+        raise SemlocError(f"{path} is truncated or damaged ({size - end} bytes of points, {n} points need "
+                          f"{n * POINT_DTYPE.itemsize}); rerun `semloc build-map` (it rebuilds the map part)")
+    return end, n
+
+
+def read_points_ply(path: Path) -> SemanticPoints:
+    end, n = _ply_header(path)
+    data = Path(path).read_bytes()
     arr = np.frombuffer(data, POINT_DTYPE, count=n, offset=end)
     return SemanticPoints(
         np.stack([arr["x"], arr["y"], arr["z"]], 1).astype(np.float64), arr["label"].copy(), arr["d_min"].astype(np.float64),
@@ -142,6 +154,11 @@ class MapDir:
         self.path = Path(path)
         self.path.mkdir(parents=True, exist_ok=True)
         self._meta_path = self.path / "map.json"
+        self._strict = strict
+        self._load()
+
+    def _load(self) -> None:
+        strict = self._strict
         self.meta = {"format_version": FORMAT_VERSION, "parts": {}}
         if self._meta_path.exists():
             try:
@@ -202,12 +219,17 @@ class MapDir:
         if not theirs or not theirs.get("done") or (mine and mine.get("done") and mine["hash"] == theirs["hash"]
                                                      and mine.get("data") == theirs.get("data")):
             return False
+        self.reset_part(part)       # not done while its files are swapped: a kill here leaves it to rebuild
         if part.startswith("features/"):
             label = part.split("/", 1)[1]
-            with h5py.File(other.path / "features.h5", "r") as src, h5py.File(self.path / "features.h5", "a") as dst:
+
+            def fill(dst):
                 if label in dst:
                     del dst[label]
-                src.copy(src[label], dst, name=label)
+                with h5py.File(other.path / "features.h5", "r") as src:
+                    src.copy(src[label], dst, name=label)
+
+            _atomic_h5(self.path / "features.h5", fill, keep_from=self.path / "features.h5")
         else:
             for name in self.PART_FILES[part]:
                 if (other.path / name).is_dir():
@@ -245,6 +267,7 @@ class MapDir:
             fh.truncate()
             fh.write(f"semloc pid {os.getpid()} on {socket.gethostname()} since {time.strftime('%Y-%m-%d %H:%M:%S')}\n")
             fh.flush()
+            self._load()        # what the previous writer left, not what was read before the lock
             yield
         finally:
             fh.close()       # closing the file releases the lock
@@ -254,27 +277,38 @@ class MapDir:
                   "points.ply": "map", "retrieval.npz": "retrieval"}
 
     def drop_damaged(self) -> list[str]:
-        """Damaged part files (an HDF5 file that does not open, a truncated PLY, an unreadable npz) are removed
-        and the parts they hold forgotten, so build-map rebuilds them. Returns one line per damaged file."""
+        """Damaged or missing part files (an HDF5 file that does not open, a PLY whose size disagrees with its
+        header, an npz that is not a readable zip, a finished part's file or feature group that is gone) are
+        removed and the parts they hold forgotten, so build-map rebuilds them. One line per finding."""
+        import zipfile
+
         found = []
         for name, owner in self.FILE_PARTS.items():
             path = self.path / name
+            owners = [p for p in self.meta["parts"] if p == owner or (owner.endswith("/") and p.startswith(owner))]
+            done = [p for p in owners if self.meta["parts"][p].get("done")]
             if not path.exists():
+                for part in done:       # a finished part without its file (deleted by hand): rebuilt
+                    found.append(f"{path} is missing: part {part!r} is rebuilt")
+                    self.reset_part(part)
                 continue
             try:
                 if name.endswith(".h5"):
                     with h5py.File(path, "r") as f:
                         f.visit(lambda _: None)
+                        gone = [p for p in done if p.startswith("features/") and p.split("/", 1)[1] not in f]
+                    for part in gone:
+                        found.append(f"{path} has no group for part {part!r}: it is rebuilt")
+                        self.reset_part(part)
                 elif name.endswith(".ply"):
-                    read_points_ply(path)
+                    _ply_header(path)
                 else:
-                    with np.load(path) as z:
-                        for k in z.files:
-                            z[k]
+                    with zipfile.ZipFile(path) as z:
+                        z.namelist()
             except Exception as exc:  # any failure to read is damage; the part is rebuilt
                 found.append(f"{path}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
                 path.unlink()
-                for part in [p for p in self.meta["parts"] if p == owner or (owner.endswith("/") and p.startswith(owner))]:
+                for part in owners:
                     self.reset_part(part)
         return found
 
@@ -300,7 +334,8 @@ class MapDir:
     def h5(self, name: str, mode: str = "r") -> Iterator[h5py.File]:
         path = self.path / name
         if mode == "r" and not path.exists():
-            raise SemlocError(f"{path} is missing; rebuild the map")
+            raise SemlocError(f"{path} is missing; rerun `semloc build-map` with map_dir={self.path} (it rebuilds "
+                              "the parts whose files are missing)")
         try:
             f = h5py.File(path, mode)
         except OSError as exc:
@@ -371,7 +406,7 @@ class MapDir:
 
 def _damaged(f: h5py.File, name: str, exc: Exception) -> SemlocError:
     return SemlocError(f"{f.filename}: the entry of {name!r} is damaged ({str(exc).splitlines()[0]}); delete the file "
-                       "and rerun `semloc build-map` (it rebuilds that part)")
+                       "and rerun `semloc build-map` (a finished part whose file is missing is rebuilt)")
 
 
 class ImageStore:

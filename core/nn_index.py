@@ -56,16 +56,23 @@ class NNIndex:
         if self.backend == "faiss" and self.kind == "hnsw":
             sims, idx = self._index.search(q, k)
             return sims, idx.astype(np.int64)
+        # the candidates (faiss, or numpy in float32), then the ranking in float64 with ties by index, so the
+        # same database images come back in the same order with or without faiss (float32 sums in another
+        # order swap near-equal similarities; 2k + 10 candidates leave room for that)
+        c = min(self.size, 2 * k + 10)
         if self.backend == "faiss":
-            # faiss finds the candidates; the ranking is numpy's in float64 with ties by index, so the same
-            # database images come back in the same order with or without faiss (float32 sums in another
-            # order swap near-equal similarities; 2k + 10 candidates leave room for that)
-            _, cand = self._index.search(q, min(self.size, 2 * k + 10))
-            cand = np.sort(cand, axis=1)
+            _, cand = self._index.search(q, c)
+            cand = np.where(cand < 0, 0, cand)              # faiss gives -1 for a query it cannot rank (NaN)
             vecs = self._index.reconstruct_batch(cand.ravel()).reshape(*cand.shape, self.dim)   # no second copy
-            sims = np.einsum("qd,qcd->qc", q.astype(np.float64), vecs.astype(np.float64))
         else:
-            cand = np.broadcast_to(np.arange(self.size), (len(q), self.size))
-            sims = q.astype(np.float64) @ self._x.T.astype(np.float64)
+            rough = q @ self._x.T
+            cand = np.argpartition(-rough, c - 1, axis=1)[:, :c] if c < self.size else \
+                np.broadcast_to(np.arange(self.size), rough.shape)
+            vecs = self._x[cand]
+        cand = np.asarray(cand)
+        order0 = np.argsort(cand, axis=1)                  # candidates in index order: stable ties below
+        cand = np.take_along_axis(cand, order0, 1)
+        vecs = np.take_along_axis(vecs, order0[..., None], 1)
+        sims = np.einsum("qd,qcd->qc", q.astype(np.float64), vecs.astype(np.float64))
         order = np.argsort(-sims, axis=1, kind="stable")[:, :k]     # stable: ties in index order
         return np.take_along_axis(sims, order, 1).astype(np.float32), np.take_along_axis(cand, order, 1).astype(np.int64)

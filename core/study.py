@@ -76,11 +76,12 @@ def run(configs: dict[str, DictConfig], dataset_path: str, out: str | Path,
         try:
             comps = components(cfg)
             md = MapDir(cfg.map_dir)
-            for part, digest in pipeline.part_hashes(cfg).items():
-                for other in built:
-                    if other.meta["parts"].get(part, {}).get("hash") == digest and md.adopt_part(other, part):
-                        logger.info("compare: %s reuses %s from %s", name, part, other.path.name)
-                        break
+            with md.lock():              # one writer, as build-map
+                for part, digest in pipeline.part_hashes(cfg).items():
+                    for other in built:
+                        if other.meta["parts"].get(part, {}).get("hash") == digest and md.adopt_part(other, part):
+                            logger.info("compare: %s reuses %s from %s", name, part, other.path.name)
+                            break
             built.append(pipeline.build_map(cfg, comps))
         except Exception as exc:  # the row says why; the other pipelines still run
             row.skipped = f"{type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}"

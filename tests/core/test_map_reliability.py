@@ -112,6 +112,7 @@ DAMAGE = {
     "truncated": lambda p: p.write_bytes(p.read_bytes()[: p.stat().st_size // 2]),
     "garbage": lambda p: p.write_bytes(np.random.default_rng(0).integers(0, 256, 4096, dtype=np.uint8).tobytes()),
     "empty": lambda p: p.write_bytes(b""),
+    "deleted": lambda p: p.unlink(),
 }
 FILES = ["features.h5", "depth.h5", "semantics.h5", "visibility.h5", "points.ply", "retrieval.npz", "map.json"]
 
@@ -125,14 +126,17 @@ def test_damaged_map_files_are_named_by_localize_and_rebuilt_by_build_map(copied
         for how, damage in DAMAGE.items():
             damage(map_dir / name)
             err = _one_line_error(capsys, args)
-            assert name in err and "damaged" in err and "semloc build-map" in err, (name, how, err)
+            assert name in err and ("damaged" in err or "missing" in err or "no map.json" in err) \
+                and "semloc build-map" in err, (name, how, err)
             (map_dir / name).write_bytes(saved)
-    for name in FILES:                       # all at once; build-map rebuilds each part to the same arrays
-        DAMAGE["truncated"](map_dir / name)
-    pipeline.build_map(cfg, comps)
-    after = map_arrays(map_dir)
-    assert sorted(after) == sorted(before)
-    assert all(np.array_equal(before[k], after[k]) for k in before)
+    for how in ("truncated", "deleted"):     # all at once; build-map rebuilds each part to the same arrays
+        for name in FILES:
+            if how != "deleted" or name != "map.json":
+                DAMAGE[how](map_dir / name)
+        pipeline.build_map(cfg, comps)
+        after = map_arrays(map_dir)
+        assert sorted(after) == sorted(before), how
+        assert all(np.array_equal(before[k], after[k]) for k in before), how
     assert json.loads((map_dir / "map.json").read_text())["parts"]["map"]["done"]
 
 
@@ -158,7 +162,27 @@ def test_a_truncated_image_is_refused_not_decoded_half_grey(copied):
     ds = Dataset.open(world)
     name = ds.database[0].name
     path = world / "images" / name
-    path.write_bytes(path.read_bytes()[: int(path.stat().st_size * 0.6)])
+    whole = path.read_bytes()
+    path.write_bytes(whole + bytes(4096))                        # bytes after the image (motion photos): fine
+    assert ds.image(name).pixels.shape[:2] == (ds.database[0].camera.height, ds.database[0].camera.width)
+    path.write_bytes(whole[: int(len(whole) * 0.6)])
     assert cv2.imread(str(path)) is not None                     # what a reader without the check would use
     with pytest.raises(SemlocError, match=f"cannot read image .*{name}: truncated"):
         ds.image(name)
+
+
+def test_label_files_read_elsewhere_are_fingerprinted_where_they_are_read(copied):
+    """segmentation=label_files with another folder: a changed label file there makes the map stale."""
+    world, map_dir, _, comps = copied
+    shutil.copytree(world / "semantics", world / "labels2")
+    cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={map_dir}", "out=unused", "+segmentation.folder=labels2"])
+    comps = semloc.api.components(cfg)
+    pipeline.build_map(cfg, comps)
+    name = Dataset.open(world).database[0].name
+    lab = world / "labels2" / name.replace(".jpg", ".png")
+    cv2.imwrite(str(lab), np.zeros_like(cv2.imread(str(lab), cv2.IMREAD_UNCHANGED)))
+    with pytest.raises(SemlocError, match=r"map part 'semantics' .* 1 label file\(s\) changed"):
+        pipeline.Localizer(cfg, comps)
+    pipeline.build_map(cfg, comps)
+    with MapDir.open_existing(map_dir).h5("semantics.h5") as f:
+        assert not MapDir.get_array(f, "", name).any()          # the new (all-zero) labels, not the old
