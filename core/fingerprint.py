@@ -26,6 +26,7 @@ PART_INPUTS = {
     "retrieval": ("image",),
     "semantics": ("image", "semantics"),
     "map": ("image", "depth", "semantics", "camera", "pose", "sparse"),
+    "mvs": ("image", "camera", "pose", "sparse"),     # what SfM triangulation and PatchMatch read (map=mvs's caches)
 }
 _FILES = {"image": ("images", None), "depth": ("depth", ".npy"), "semantics": ("semantics", ".png")}
 

@@ -86,7 +86,7 @@ class MVSSemanticMap(DepthSemanticMap):
             return dataset.model
         done = md.path / "sfm" / "triangulated" / "points3D.txt"
         key = json.dumps({"max_features": c.sfm_max_features, "pairs": c.sfm_pairs, "images": len(dataset.database),
-                          "data": md.part_data("map")})
+                          "data": _geometry_digest(md)})
         stamp = md.path / "sfm" / "conf.json"
         if done.exists() and stamp.exists() and stamp.read_text() == key:
             return colmap_model.read_text(done.parent)
@@ -124,7 +124,7 @@ class MVSSemanticMap(DepthSemanticMap):
 
         self._sources = {}
         key = json.dumps({"patchmatch": raw_options(pc), "sfm": c.sfm, "points": len(self._model.xyz),
-                          "data": md.part_data("map")}, sort_keys=True)
+                          "data": _geometry_digest(md)}, sort_keys=True)
         store, gstore = ImageStore(md.path / "mvs_raw"), ImageStore(md.path / "mvs_raw" / "geometric")
         _keyed(store, key)                    # other PatchMatch options or data: the raw depths are redone
         with torch.no_grad():
@@ -196,6 +196,15 @@ class MVSSemanticMap(DepthSemanticMap):
         agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau)
         depth = np.where(agree >= pc.min_views, depth, 0).astype(np.float32)
         return P.depth_to_camera_grid(depth, K, rec.camera)
+
+
+def _geometry_digest(md: MapDir) -> str | None:
+    """Digest of what triangulation and PatchMatch read (images, cameras, poses, the SfM model): label or
+    ground-truth depth files changing does not redo them."""
+    from semloc.core import fingerprint
+
+    fp = fingerprint.read(md.path / "database.json")
+    return fingerprint.digest(fp, "mvs") if fp else md.part_data("map")
 
 
 def _keyed(store: ImageStore, key: str) -> None:
