@@ -163,14 +163,13 @@ def write_labels(path: Path, labels: np.ndarray) -> None:
     os.replace(tmp, path)
 
 
-def _complete(path: Path) -> bool:
+def _complete(suffix: str, data: bytes) -> bool:
     """Whether a JPEG or PNG file holds its whole image: a JPEG's end-of-image marker after its last
     start-of-scan (bytes appended after the image, as motion photos do, are allowed), a PNG's IEND chunk;
     other formats are taken as they come."""
-    suffix = path.suffix.lower()
+    suffix = suffix.lower()
     if suffix not in (".jpg", ".jpeg", ".png"):
         return True
-    data = path.read_bytes()
     if suffix == ".png":
         return b"IEND" in data
     sos = data.rfind(b"\xff\xda")
@@ -226,10 +225,14 @@ class Dataset:
     def image(self, name: str, camera: Camera | None = None) -> Image:
         """Pixels of an image as RGB uint8; checks its size against its camera."""
         path = self.root / "images" / name
-        bgr = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        try:
+            data = path.read_bytes()
+        except OSError:
+            data = b""
+        bgr = cv2.imdecode(np.frombuffer(data, np.uint8), cv2.IMREAD_COLOR) if data else None
         if bgr is None:
             raise DatasetError(f"cannot read image {path}: missing or corrupt")
-        if not _complete(path):   # OpenCV decodes a cut JPEG with a grey bottom and only warns
+        if not _complete(path.suffix, data):   # OpenCV decodes a cut JPEG with a grey bottom and only warns
             raise DatasetError(f"cannot read image {path}: truncated (no end-of-image marker); copy the file again")
         camera = camera or self.record(name).camera
         try:

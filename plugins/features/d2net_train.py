@@ -89,28 +89,20 @@ def make_sample(views: list[SP.View], pair: SP.Pair, conf: TrainConf, rng: np.ra
     """(RGB crop A, RGB crop B, (2, N) A feature positions (row, col), (2, N) their true positions in B's
     feature map) or None when no crop of A sees enough of B."""
     va, vb = views[pair.a], views[pair.b]
-    uv, ok = SP.warp(va.depth, va.camera, va.pose, vb.depth, vb.camera, vb.pose, conf.occlusion_tol)
     ch, cw = conf.crop
-    h, w = va.depth.shape
-    hb, wb = vb.depth.shape
-    for _ in range(tries):
-        y0, x0 = int(rng.integers(0, h - ch + 1)), int(rng.integers(0, w - cw + 1))
-        m = ok[y0: y0 + ch, x0: x0 + cw]
-        if m.mean() < 0.3:
-            continue
-        centre = np.median(uv[y0: y0 + ch, x0: x0 + cw][m], axis=0)
-        by0 = int(np.clip(round(centre[1] - ch / 2), 0, hb - ch))
-        bx0 = int(np.clip(round(centre[0] - cw / 2), 0, wb - cw))
-        fi, fj = np.mgrid[0: ch // STRIDE - 1, 0: cw // STRIDE - 1]   # the stride-1 2x2 average pooling drops one
-        fi, fj = fi.ravel(), fj.ravel()
-        # the pixel of feature (i, j) is 4 i + 1.5: its warp is read at the nearer pixel 4 i + 2 (1/8 feature px)
-        pi, pj = fi * STRIDE + 2 + y0, fj * STRIDE + 2 + x0
-        vis = ok[pi, pj]
-        tb = uv[pi[vis], pj[vis]] - np.array([bx0, by0]) - 0.5          # array-index pixels of B's crop
-        pos_b = np.stack([(tb[:, 1] - 1.5) / STRIDE, (tb[:, 0] - 1.5) / STRIDE])
-        pos_a = np.stack([fi[vis], fj[vis]]).astype(np.float32)
-        return (va.rgb[y0: y0 + ch, x0: x0 + cw], vb.rgb[by0: by0 + ch, bx0: bx0 + cw], pos_a, pos_b.astype(np.float32))
-    return None
+    found = SP.covisible_crops(va, vb, conf, rng, tries)
+    if found is None:
+        return None
+    uv, ok, (y0, x0), (by0, bx0) = found
+    fi, fj = np.mgrid[0: ch // STRIDE - 1, 0: cw // STRIDE - 1]   # the stride-1 2x2 average pooling drops one
+    fi, fj = fi.ravel(), fj.ravel()
+    # the pixel of feature (i, j) is 4 i + 1.5: its warp is read at the nearer pixel 4 i + 2 (1/8 feature px)
+    pi, pj = fi * STRIDE + 2 + y0, fj * STRIDE + 2 + x0
+    vis = ok[pi, pj]
+    tb = uv[pi[vis], pj[vis]] - np.array([bx0, by0]) - 0.5          # array-index pixels of B's crop
+    pos_b = np.stack([(tb[:, 1] - 1.5) / STRIDE, (tb[:, 0] - 1.5) / STRIDE])
+    pos_a = np.stack([fi[vis], fj[vis]]).astype(np.float32)
+    return (va.rgb[y0: y0 + ch, x0: x0 + cw], vb.rgb[by0: by0 + ch, bx0: bx0 + cw], pos_a, pos_b.astype(np.float32))
 
 
 def d2_loss(fa: torch.Tensor, fb: torch.Tensor, pos_a: torch.Tensor, pos_b: torch.Tensor, conf: TrainConf) -> torch.Tensor | None:

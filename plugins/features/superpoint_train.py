@@ -202,11 +202,10 @@ def cell_labels(points: np.ndarray, h: int, w: int, rng: np.random.Generator) ->
     return lab
 
 
-def make_sample(views: list[View], pair: Pair, kps: dict[int, np.ndarray], conf: TrainConf, rng: np.random.Generator,
-                tries: int = 8):
-    """(gray A crop, gray B crop, labels A, labels B, (hc*wc, 2) A cell centres in B-crop pixels, (hc*wc,)
-    valid) or None when no crop of A sees enough of B."""
-    va, vb = views[pair.a], views[pair.b]
+def covisible_crops(va: View, vb: View, conf, rng: np.random.Generator, tries: int = 8):
+    """(warp of A into B (H, W, 2) pixels, its validity (H, W), A crop origin (y0, x0), B crop origin
+    (by0, bx0)) for a random `conf.crop` of A of which at least 30 % lands in B, B's crop centred on where
+    it lands; None after `tries` crops (shared by the SuperPoint and D2-Net trainers)."""
     uv, ok = warp(va.depth, va.camera, va.pose, vb.depth, vb.camera, vb.pose, conf.occlusion_tol)
     ch, cw = conf.crop
     h, w = va.depth.shape
@@ -219,19 +218,32 @@ def make_sample(views: list[View], pair: Pair, kps: dict[int, np.ndarray], conf:
         centre = np.median(uv[y0: y0 + ch, x0: x0 + cw][m], axis=0)
         by0 = int(np.clip(round(centre[1] - ch / 2), 0, hb - ch))
         bx0 = int(np.clip(round(centre[0] - cw / 2), 0, wb - cw))
-        off_a, off_b = np.array([x0, y0], np.float32), np.array([bx0, by0], np.float32)
-        k = kps[pair.a]
-        idx = np.floor(k - 0.5).astype(np.int64)
-        vis = ok[idx[:, 1], idx[:, 0]]
-        lab_a = cell_labels(k - off_a, ch, cw, rng)
-        lab_b = cell_labels(uv[idx[vis, 1], idx[vis, 0]] - off_b, ch, cw, rng)
-        cy, cx = np.mgrid[0: ch // 8, 0: cw // 8]
-        ci, cj = (cy * 8 + 4 + y0).ravel(), (cx * 8 + 4 + x0).ravel()   # A cell centres (array index; +0.5 below)
-        target = uv[ci, cj] - off_b
-        valid = ok[ci, cj]
-        return (_gray(va.rgb[y0: y0 + ch, x0: x0 + cw]), _gray(vb.rgb[by0: by0 + ch, bx0: bx0 + cw]), lab_a, lab_b,
-                target.astype(np.float32), valid)
+        return uv, ok, (y0, x0), (by0, bx0)
     return None
+
+
+def make_sample(views: list[View], pair: Pair, kps: dict[int, np.ndarray], conf: TrainConf, rng: np.random.Generator,
+                tries: int = 8):
+    """(gray A crop, gray B crop, labels A, labels B, (hc*wc, 2) A cell centres in B-crop pixels, (hc*wc,)
+    valid) or None when no crop of A sees enough of B."""
+    va, vb = views[pair.a], views[pair.b]
+    ch, cw = conf.crop
+    found = covisible_crops(va, vb, conf, rng, tries)
+    if found is None:
+        return None
+    uv, ok, (y0, x0), (by0, bx0) = found
+    off_a, off_b = np.array([x0, y0], np.float32), np.array([bx0, by0], np.float32)
+    k = kps[pair.a]
+    idx = np.floor(k - 0.5).astype(np.int64)
+    vis = ok[idx[:, 1], idx[:, 0]]
+    lab_a = cell_labels(k - off_a, ch, cw, rng)
+    lab_b = cell_labels(uv[idx[vis, 1], idx[vis, 0]] - off_b, ch, cw, rng)
+    cy, cx = np.mgrid[0: ch // 8, 0: cw // 8]
+    ci, cj = (cy * 8 + 4 + y0).ravel(), (cx * 8 + 4 + x0).ravel()   # A cell centres (array index; +0.5 below)
+    target = uv[ci, cj] - off_b
+    valid = ok[ci, cj]
+    return (_gray(va.rgb[y0: y0 + ch, x0: x0 + cw]), _gray(vb.rgb[by0: by0 + ch, bx0: bx0 + cw]), lab_a, lab_b,
+            target.astype(np.float32), valid)
 
 
 def detector_loss(semi: torch.Tensor, labels: torch.Tensor) -> torch.Tensor:

@@ -167,7 +167,9 @@ def test_a_truncated_image_is_refused_not_decoded_half_grey(copied):
     assert ds.image(name).pixels.shape[:2] == (ds.database[0].camera.height, ds.database[0].camera.width)
     path.write_bytes(whole[: int(len(whole) * 0.6)])
     assert cv2.imread(str(path)) is not None                     # what a reader without the check would use
-    with pytest.raises(SemlocError, match=f"cannot read image .*{name}: truncated"):
+    # cv2.imdecode (what the dataset reads with) refuses it in this OpenCV build; the end-marker check
+    # refuses it where a decoder does not
+    with pytest.raises(SemlocError, match=f"cannot read image .*{name}: (truncated|missing or corrupt)"):
         ds.image(name)
 
 
