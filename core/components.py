@@ -23,15 +23,51 @@ class Components:
     scorer: SemanticScorer
 
 
+_WEIGHTS_SHA1: dict[tuple, str] = {}
+
+
+def weights_digest(spec) -> str | None:
+    """SHA-1 of the weights file a component option names (`semloc:NAME` = a model shipped in
+    semloc/models/NAME.pt, else a path), cached by path, size and mtime; None when it names no file."""
+    import hashlib
+    from pathlib import Path
+
+    if not isinstance(spec, str) or not spec:
+        return None
+    if spec.startswith("semloc:"):
+        import semloc
+
+        path = Path(semloc.__file__).parent / "models" / f"{spec[len('semloc:'):]}.pt"
+    else:
+        path = Path(spec).expanduser()
+    try:
+        st = path.stat()
+    except OSError:
+        return None
+    if not path.is_file():
+        return None
+    key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
+    if key not in _WEIGHTS_SHA1:
+        h = hashlib.sha1()
+        with open(path, "rb") as fh:
+            for block in iter(lambda: fh.read(1 << 20), b""):
+                h.update(block)
+        _WEIGHTS_SHA1[key] = h.hexdigest()
+    return _WEIGHTS_SHA1[key]
+
+
 def part_hashes(cfg: DictConfig) -> dict[str, str]:
     """Config hash of each map part; a part depends on the parts it reads. An option that is the dataset's
     own folder (label_files' root) is hashed as `<dataset>`: the data a part read is in its data digest
-    (core.fingerprint), so the same dataset in another folder gives the same map."""
+    (core.fingerprint), so the same dataset in another folder gives the same map. A `weights` option that
+    names a file is hashed with the file's content: retrained weights under the same name are another
+    config (and the same weights moved elsewhere are not)."""
     root = str(cfg.dataset.path) if cfg.get("dataset") and cfg.dataset.get("path") else None
 
     def portable(v):
         if isinstance(v, dict):
-            return {k: portable(x) for k, x in v.items()}
+            return {k: (f"<weights sha1 {weights_digest(x)}>" if k == "weights" and weights_digest(x) else portable(x))
+                    for k, x in v.items()}
         if isinstance(v, list):
             return [portable(x) for x in v]
         return "<dataset>" if root is not None and isinstance(v, str) and v.rstrip("/") == root.rstrip("/") else v

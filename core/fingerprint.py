@@ -50,10 +50,12 @@ def _file(path: Path, old: dict | None) -> dict | None:
     return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha1": _sha1(path)}
 
 
-def of_dataset(ds: Dataset, previous: dict | None = None, label_path=None) -> dict:
+def of_dataset(ds: Dataset, previous: dict | None = None, label_path=None, depth_path=None) -> dict:
     """The database's fingerprint; hashes of `previous` (an earlier fingerprint) are reused for unchanged files.
     `label_path(name) -> Path`: where the segmenter reads an image's labels (a segmenter's `path_for`, as
-    segmentation=label_files has), instead of DATASET/semantics/."""
+    segmentation=label_files has), instead of DATASET/semantics/; `depth_path(name) -> Path | None`: where
+    the map builder reads an image's depth (map=depth's `depth_path_for`, a COLMAP workspace), None for
+    DATASET/depth/."""
     prev = (previous or {}).get("images", {}) if (previous or {}).get("version") == VERSION else {}
     images = {}
     for rec in ds.database:
@@ -63,6 +65,8 @@ def of_dataset(ds: Dataset, previous: dict | None = None, label_path=None) -> di
             path = ds.root / folder / rec.name if suffix is None else per_image_path(ds.root, folder, rec.name, suffix)
             if key == "semantics" and label_path is not None:
                 path = Path(label_path(rec.name))
+            if key == "depth" and depth_path is not None and depth_path(rec.name) is not None:
+                path = Path(depth_path(rec.name))
             e[key] = _file(path, old.get(key))
         cam = rec.camera
         e["camera"] = [cam.model, int(cam.width), int(cam.height), *map(float, cam.params)]
@@ -74,6 +78,12 @@ def of_dataset(ds: Dataset, previous: dict | None = None, label_path=None) -> di
     sparse = {f.name: _file(f, sparse_prev.get(f.name)) for f in sorted(sparse_dir.iterdir()) if f.is_file()} \
         if sparse_dir.is_dir() else {}
     return {"version": VERSION, "images": images, "sparse": sparse}
+
+
+def of_components(ds: Dataset, comps, previous: dict | None = None) -> dict:
+    """`of_dataset` with the files the components read where they read them (label and depth files)."""
+    return of_dataset(ds, previous, getattr(comps.segmentation, "path_for", None),
+                      getattr(comps.map, "depth_path_for", None))
 
 
 def _value(entry, key: str):

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import json
 import logging
 import time
 from pathlib import Path
@@ -30,10 +31,10 @@ from .dataset import Dataset, condition_matches
 from .errors import ConfigError, SemlocError
 from .interfaces import RetrievedImage, ScoringInput
 from .labels import DEFAULT_DYNAMIC, ids_of
-from .mapdir import MapDir, h5_key, read_points_ply
+from .mapdir import ImageStore, MapDir, read_points_ply
 from .results import QueryResult
 from .semantic import VISIBILITY, semantic_score
-from .types import Camera, Correspondences2D3D, ImageRecord, Pose, PoseEstimate
+from .types import Camera, Correspondences2D3D, ImageRecord, LocalFeatures, Pose, PoseEstimate
 
 logger = logging.getLogger(__name__)
 
@@ -64,32 +65,35 @@ class Localizer:
         self.cfg, self.c = cfg, comps
         self.ds = Dataset.open(cfg.dataset.path)
         self.md = MapDir.open_existing(cfg.map_dir)
-        recorded = fingerprint.read(self.md.path / "database.json")
-        fp = fingerprint.of_dataset(self.ds, recorded, getattr(comps.segmentation, "path_for", None))
-        if recorded and fingerprint.same_content(recorded, fp) and recorded != fp:
-            fingerprint.write(self.md.path / "database.json", fp)   # new file times, same content: hash once
-        for part, digest in part_hashes(cfg).items():
-            info = self.md.require(part)
-            if info["hash"] != digest:
-                raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built with another config; "
-                                  "rerun `semloc build-map` with the same pipeline")
-            if info.get("data") != fingerprint.digest(fp, part):
-                raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built from other data than "
-                                  f"{cfg.dataset.path}: {fingerprint.explain(recorded, fp, part)}; rerun `semloc build-map` "
-                                  "with this dataset.path (it rebuilds that part), or use another map_dir")
-        path = self.md.path / "retrieval.npz"
-        if not path.exists():
-            raise SemlocError(f"{path} is missing; rerun `semloc build-map` with map_dir={cfg.map_dir} (it rebuilds it)")
-        try:
-            with np.load(path) as data:
-                arrays = {k: data[k] for k in data.files}
-            names, descriptors = arrays["names"], arrays["descriptors"]
-        except Exception as exc:  # truncated zip, damaged member, missing array: all the same to the user
-            raise SemlocError(f"{path} is damaged ({type(exc).__name__}: {exc}); rerun `semloc build-map` with "
-                              f"map_dir={cfg.map_dir} (it rebuilds the damaged part)") from None
-        comps.retrieval.load_state({k[6:]: v for k, v in arrays.items() if k.startswith("state_")})
-        comps.retrieval.index([str(n) for n in names], descriptors)
-        self.points = read_points_ply(self.md.path / "points.ply")
+        with self.md.reading():     # no build writes while the map is checked and read
+            self.md.reload()
+            recorded = fingerprint.read(self.md.path / "database.json")
+            fp = fingerprint.of_components(self.ds, comps, recorded)
+            if recorded and fingerprint.same_content(recorded, fp) and recorded != fp:
+                fingerprint.write(self.md.path / "database.json", fp)   # new file times, same content: hash once
+            for part, digest in part_hashes(cfg).items():
+                info = self.md.require(part)
+                if info["hash"] != digest:
+                    raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built with another config or other "
+                                      "weight files; rerun `semloc build-map` with the same pipeline")
+                if info.get("data") != fingerprint.digest(fp, part):
+                    raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built from other data than "
+                                      f"{cfg.dataset.path}: {fingerprint.explain(recorded, fp, part)}; rerun `semloc build-map` "
+                                      "with this dataset.path (it rebuilds that part), or use another map_dir")
+            path = self.md.path / "retrieval.npz"
+            if not path.exists():
+                raise SemlocError(f"{path} is missing; rerun `semloc build-map` with map_dir={cfg.map_dir} (it rebuilds it)")
+            try:
+                with np.load(path) as data:
+                    arrays = {k: data[k] for k in data.files}
+                names, descriptors = arrays["names"], arrays["descriptors"]
+            except Exception as exc:  # truncated zip, damaged member, missing array: all the same to the user
+                raise SemlocError(f"{path} is damaged ({type(exc).__name__}: {exc}); rerun `semloc build-map` with "
+                                  f"map_dir={cfg.map_dir} (it rebuilds the damaged part)") from None
+            comps.retrieval.load_state({k[6:]: v for k, v in arrays.items() if k.startswith("state_")})
+            comps.retrieval.index([str(n) for n in names], descriptors)
+            self.points = read_points_ply(self.md.path / "points.ply")
+        self._parts = json.dumps(self.md.meta["parts"], sort_keys=True)
         self.db = {r.name: r for r in self.ds.database}
         self.lc = cfg.localize
         self.up = map_up(self.ds.database)
@@ -130,7 +134,17 @@ class Localizer:
 
     @contextlib.contextmanager
     def stores(self):
-        """The map's per-image stores (features, depth, visibility, database labels), open for reading."""
+        """The map's per-image stores (features, depth, visibility, database labels), open for reading,
+        under the map's shared lock; a map rebuilt since this localizer read it is an error, not a mix."""
+        with self.md.reading():
+            self.md.reload()
+            if json.dumps(self.md.meta["parts"], sort_keys=True) != self._parts:
+                raise SemlocError(f"{self.md.path} was rebuilt since this localizer opened it; start localize again")
+            with self._open_stores():
+                yield self
+
+    @contextlib.contextmanager
+    def _open_stores(self):
         with self.md.h5("features.h5") as ff, self.md.h5("depth.h5") as fd, self.md.h5("visibility.h5") as fv, \
                 self.md.h5("semantics.h5") as fs:
             self._stores = (ff, fd, fv, fs)
@@ -378,10 +392,10 @@ class Localizer:
 
     def _query_features(self, name: str, image) -> tuple[dict, float]:
         """({kind: features} of a query, seconds of the cached extractions). With localize.query_cache=DIR
-        the features are kept in DIR/<feature config hash>.h5 (keyed by the query and its file's size and
-        mtime), so pipelines of a study that share a feature config extract each query once."""
-        import h5py
-
+        the features are kept in DIR/<feature config hash>/<query>.npz (keyed by the query and its file's
+        size and mtime), so pipelines of a study that share a feature config extract each query once. Each
+        entry is written under a temporary name and renamed (a killed run leaves no half entry); an entry
+        that does not read is extracted again."""
         cache = self.lc.get("query_cache")
         if not cache:
             return {label: ext.extract(image) for label, ext in self.c.features.items()}, 0.0
@@ -389,17 +403,20 @@ class Localizer:
         stamp = f"{path.stat().st_size}:{path.stat().st_mtime_ns}" if path.exists() else ""
         out, cached = {}, 0.0
         for label, ext in self.c.features.items():
-            file = Path(cache) / f"{self._feature_digests[f'features/{label}']}.h5"
-            file.parent.mkdir(parents=True, exist_ok=True)
-            with h5py.File(file, "a") as f:
-                if MapDir.has_features(f, label, name) and f[label][h5_key(name)].attrs.get("stamp") == stamp:
-                    out[label] = MapDir.get_features(f, label, name)
-                    cached += float(f[label][h5_key(name)].attrs.get("seconds", 0.0))
-                    continue
-                t = time.perf_counter()
-                out[label] = ext.extract(image)
-                MapDir.put_features(f, label, name, out[label], half=False)   # a hit gives the same result
-                f[label][h5_key(name)].attrs.update({"stamp": stamp, "seconds": time.perf_counter() - t})
+            store = ImageStore(Path(cache) / self._feature_digests[f"features/{label}"])
+            if store.has(name):
+                try:
+                    e = store.get(name)
+                    if str(e["stamp"]) == stamp:
+                        out[label] = LocalFeatures(label, e["keypoints"], e["scores"], e["descriptors"])
+                        cached += float(e["seconds"])
+                        continue
+                except (SemlocError, KeyError) as exc:
+                    logger.warning("query cache entry of %s unreadable, extracted again: %s", name, exc)
+            t = time.perf_counter()
+            f = out[label] = ext.extract(image)
+            store.put(name, keypoints=f.keypoints, scores=f.scores, descriptors=f.descriptors, stamp=np.array(stamp),
+                      seconds=np.array(time.perf_counter() - t))           # a hit gives the same result
         return out, cached
 
     def _clusters(self, names: list[str]) -> list[list[int]]:

@@ -22,6 +22,7 @@ import hashlib
 import json
 import logging
 import os
+import shutil
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -157,6 +158,10 @@ class MapDir:
         self._strict = strict
         self._load()
 
+    def reload(self) -> None:
+        """Read map.json again (what a writer changed since)."""
+        self._load()
+
     def _load(self) -> None:
         strict = self._strict
         self.meta = {"format_version": FORMAT_VERSION, "parts": {}}
@@ -213,8 +218,6 @@ class MapDir:
     def adopt_part(self, other: "MapDir", part: str) -> bool:
         """Copy a finished part from another map directory when it was built with the same config hash
         (how `semloc compare` shares stages between pipelines). Returns True when copied."""
-        import shutil
-
         mine, theirs = self.meta["parts"].get(part), other.meta["parts"].get(part)
         if not theirs or not theirs.get("done") or (mine and mine.get("done") and mine["hash"] == theirs["hash"]
                                                      and mine.get("data") == theirs.get("data")):
@@ -245,10 +248,26 @@ class MapDir:
         self._save()
         return True
 
+    def _holder(self, fh) -> str:
+        """Who holds the lock, from what the writer wrote into MAP/.lock: a live builder, or readers."""
+        import socket
+
+        fh.seek(0)
+        who = fh.read().strip()
+        try:
+            words = who.split()
+            if words[4] != socket.gethostname():
+                return f"being built by {who}"   # another machine (shared disk): its pid cannot be checked here
+            os.kill(int(words[2]), 0)     # a writer that ended leaves its line; only a live one counts
+            return f"being built by {who}"
+        except (IndexError, ValueError, ProcessLookupError, PermissionError):
+            return "being read by a semloc localize or compare"
+
     @contextmanager
     def lock(self) -> Iterator[None]:
-        """One writer at a time: an exclusive lock on MAP/.lock (fcntl.flock). The kernel releases it when
-        the process ends, however it ends, so a killed build never leaves the map locked."""
+        """One writer at a time, and no reader while it writes: an exclusive lock on MAP/.lock
+        (fcntl.flock; `reading` takes it shared). The kernel releases it when the process ends, however it
+        ends, so a killed build never leaves the map locked."""
         import fcntl
         import socket
         import time
@@ -257,11 +276,9 @@ class MapDir:
         try:
             fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
         except BlockingIOError:
-            fh.seek(0)
-            who = fh.read().strip() or "another process"
+            who = self._holder(fh)
             fh.close()
-            raise SemlocError(f"{self.path} is being built by {who}; wait until it finishes, or build into another "
-                              "map_dir") from None
+            raise SemlocError(f"{self.path} is {who}; wait until it finishes, or build into another map_dir") from None
         try:
             fh.seek(0)
             fh.truncate()
@@ -270,7 +287,32 @@ class MapDir:
             self._load()        # what the previous writer left, not what was read before the lock
             yield
         finally:
+            fh.seek(0)
+            fh.truncate()
             fh.close()       # closing the file releases the lock
+
+    @contextmanager
+    def reading(self) -> Iterator[None]:
+        """A shared lock on MAP/.lock while the map is read (localize): readers do not block each other;
+        a build in progress is an error naming it, and a build waits (stops with a message) until the
+        readers are done, so a query never mixes files of two builds."""
+        import fcntl
+
+        try:
+            fh = open(self.path / ".lock", "a+")
+        except OSError:          # a map on a read-only disk: nobody can be building it
+            yield
+            return
+        try:
+            fcntl.flock(fh, fcntl.LOCK_SH | fcntl.LOCK_NB)
+        except BlockingIOError:
+            who = self._holder(fh)
+            fh.close()
+            raise SemlocError(f"{self.path} is {who}; localize once it has finished") from None
+        try:
+            yield
+        finally:
+            fh.close()
 
     #: the files of a map and the parts whose output they hold
     FILE_PARTS = {"features.h5": "features/", "semantics.h5": "semantics", "depth.h5": "map", "visibility.h5": "map",
@@ -310,6 +352,12 @@ class MapDir:
                 path.unlink()
                 for part in owners:
                     self.reset_part(part)
+        staging = self.path / "staging"
+        for folder in sorted(p for p in staging.rglob("*") if p.is_dir()) if staging.is_dir() else []:
+            rel = folder.relative_to(staging).as_posix()
+            part = rel if rel in self.meta["parts"] else rel.split("/", 1)[0]    # map/depth belongs to map
+            if (self.meta["parts"].get(part) or {}).get("done") and folder.exists():
+                shutil.rmtree(folder, ignore_errors=True)   # killed after the part finished, before its cleanup
         return found
 
     def part_data(self, part: str) -> str | None:
@@ -428,7 +476,7 @@ class ImageStore:
     def put(self, name: str, **arrays: np.ndarray) -> None:
         path = self._path(name)
         path.parent.mkdir(parents=True, exist_ok=True)
-        tmp = path.with_name(path.name + ".tmp")
+        tmp = path.with_name(f"{path.name}.{os.getpid()}.tmp")    # a shared store (query cache): one per writer
         with open(tmp, "wb") as fh:
             np.savez(fh, **arrays)
         os.replace(tmp, path)
@@ -445,15 +493,11 @@ class ImageStore:
                               "`semloc build-map` (that image is redone)") from None
 
     def clear(self) -> None:
-        import shutil
-
         shutil.rmtree(self.root, ignore_errors=True)
 
 
 def _atomic_h5(path: Path, fill, keep_from: Path | None = None) -> None:
     """Write an HDF5 file under a temporary name (starting from a copy of `keep_from`), then rename."""
-    import shutil
-
     tmp = path.with_name(path.name + ".tmp")
     tmp.unlink(missing_ok=True)
     if keep_from is not None and keep_from.exists():

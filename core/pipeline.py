@@ -42,8 +42,7 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
     with md.lock():
         for line in md.drop_damaged():
             logger.warning("damaged map file, its part is rebuilt: %s", line)
-        fp = fingerprint.of_dataset(ds, fingerprint.read(md.path / "database.json"),
-                                    getattr(comps.segmentation, "path_for", None))
+        fp = fingerprint.of_components(ds, comps, fingerprint.read(md.path / "database.json"))
         fingerprint.write(md.path / "database.json", fp)
         hashes = part_hashes(cfg)
         data = {part: fingerprint.digest(fp, part) for part in hashes}

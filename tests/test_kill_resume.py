@@ -80,28 +80,37 @@ def test_build_map_killed_in_every_stage_resumes_to_the_same_map(tiny_world, tmp
     assert not different, different[:5]
 
 
-def _train(world: Path, val: Path, out: Path) -> list[str]:
-    return [sys.executable, "-c", "import sys; from semloc.cli import main; sys.exit(main())", "train-retrieval",
-            f"data=[{world}]", f"val=[{val}]", f"out={out}", "resize_max=128", "clusters=8", "negatives=3",
-            "batch_size=2", "freeze_until=14", "kmeans_images=8", "whiten_dim=8", "epochs=3", "num_threads=1"]
+TRAIN = {   # (command and options, key of the model's weights in OUT/model.pt); tiny settings, a few seconds an epoch
+    "train-retrieval": (["resize_max=128", "clusters=8", "negatives=3", "batch_size=2", "freeze_until=14",
+                         "kmeans_images=8", "whiten_dim=8", "epochs=3", "num_threads=1"], "model_state"),
+    "train-segmenter": (["epochs=3", "batch_size=2", "crop=[64,96]", "eval_every=1", "num_threads=1"], "model_state"),
+}
+
+
+def _train(command: str, world: Path, val: Path, out: Path) -> list[str]:
+    data = [f"data=[{world}]", f"out={out}"] + ([f"val=[{val}]"] if command == "train-retrieval" else [])
+    return [sys.executable, "-c", "import sys; from semloc.cli import main; sys.exit(main())", command, *data,
+            *TRAIN[command][0]]
 
 
 @pytest.mark.slow
-def test_training_killed_twice_resumes_to_the_same_model(tiny_world, tmp_path):
-    """train-retrieval (the NetVLAD trainer; every train-* command shares core/training.py) SIGKILLed
-    0.3 s after its first checkpoint and again right after its second gives the uninterrupted model."""
+@pytest.mark.parametrize("command", sorted(TRAIN))
+def test_training_killed_twice_resumes_to_the_same_model(command, tiny_world, tmp_path):
+    """A training command (NetVLAD, DeepLabv3+; every train-* command shares core/training.py's
+    checkpoints, and the SuperPoint and D2-Net trainers test their resume in process) SIGKILLed 0.3 s
+    after its first checkpoint and again right after its second gives the uninterrupted model."""
     import shutil
 
     import torch
 
     val = tmp_path / "val"
     shutil.copytree(tiny_world, val)
-    subprocess.run(_train(tiny_world, val, tmp_path / "whole"), check=True, capture_output=True)
+    subprocess.run(_train(command, tiny_world, val, tmp_path / "whole"), check=True, capture_output=True)
     cut = tmp_path / "cut"
     last = cut / "last.pt"
     for nth in (1, 2):
         seen = last.stat().st_mtime_ns if last.exists() else None
-        proc = subprocess.Popen(_train(tiny_world, val, cut), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+        proc = subprocess.Popen(_train(command, tiny_world, val, cut), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         while proc.poll() is None and (not last.exists() or last.stat().st_mtime_ns == seen):
             time.sleep(0.01)
         if nth == 1:
@@ -110,10 +119,11 @@ def test_training_killed_twice_resumes_to_the_same_model(tiny_world, tmp_path):
         os.kill(proc.pid, signal.SIGKILL)
         proc.wait()
     assert not (cut / "model.pt").exists()
-    subprocess.run(_train(tiny_world, val, cut), check=True, capture_output=True)
-    a = torch.load(tmp_path / "whole" / "model.pt", weights_only=True)["model_state"]
-    b = torch.load(cut / "model.pt", weights_only=True)["model_state"]
+    subprocess.run(_train(command, tiny_world, val, cut), check=True, capture_output=True)
+    key = TRAIN[command][1]
+    a = torch.load(tmp_path / "whole" / "model.pt", weights_only=True)[key]
+    b = torch.load(cut / "model.pt", weights_only=True)[key]
     assert a.keys() == b.keys() and all(torch.equal(a[k], b[k]) for k in a)
     last.write_bytes(last.read_bytes()[:1000])                  # a damaged checkpoint: one line naming it
-    res = subprocess.run(_train(tiny_world, val, cut), capture_output=True, text=True)
+    res = subprocess.run(_train(command, tiny_world, val, cut), capture_output=True, text=True)
     assert res.returncode == 2 and f"{last} is damaged" in res.stderr and "Traceback" not in res.stderr

@@ -56,6 +56,16 @@ class DepthSemanticMap(MapBuilder):
 
     Conf = DepthMapConf
 
+    def depth_path_for(self, name: str) -> Path | None:
+        """The COLMAP depth file of a database image (depth_source=colmap; the map's fingerprint covers it),
+        None for the dataset's own DATASET/depth/<name>.npy."""
+        c = self.conf
+        if c.depth_source == "dataset":
+            return None
+        folder = Path(c.colmap_workspace) / "stereo" / "depth_maps"
+        nested = folder / f"{name}.{c.colmap_depth_type}.bin"
+        return nested if nested.exists() else folder / f"{Path(name).name}.{c.colmap_depth_type}.bin"
+
     def load_depth(self, dataset, name: str, shape: tuple[int, int]) -> np.ndarray:
         c = self.conf
         if c.depth_source == "dataset":
@@ -64,11 +74,10 @@ class DepthSemanticMap(MapBuilder):
                 raise DatasetError(f"no depth map for database image {name!r} in {dataset.root / 'depth'}; "
                                    "provide DATASET/depth/<name>.npy or use map.depth_source=colmap")
         else:
-            path = Path(c.colmap_workspace) / "stereo" / "depth_maps" / f"{Path(name).name}.{c.colmap_depth_type}.bin"
-            nested = Path(c.colmap_workspace) / "stereo" / "depth_maps" / f"{name}.{c.colmap_depth_type}.bin"
-            path = nested if nested.exists() else path
+            path = self.depth_path_for(name)
             if not path.exists():
-                raise DatasetError(f"no COLMAP depth map for {name!r}: expected {nested}")
+                raise DatasetError(f"no COLMAP depth map for {name!r}: expected "
+                                   f"{Path(c.colmap_workspace) / 'stereo' / 'depth_maps' / (name + '.' + c.colmap_depth_type + '.bin')}")
             depth = colmap_model.read_array(path)
         if depth.shape != shape:
             raise DatasetError(f"depth map of {name!r} is {depth.shape[::-1]} but its camera is {shape[::-1]}")

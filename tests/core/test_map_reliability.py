@@ -8,6 +8,7 @@ import os
 import shutil
 import subprocess
 import sys
+from pathlib import Path
 
 import cv2
 import h5py
@@ -92,20 +93,110 @@ def test_which_parts_each_input_invalidates():
     assert "no fingerprint" in fingerprint.explain(None, fp2, "map")
 
 
+def _holder(map_dir, how: str) -> subprocess.Popen:
+    proc = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom semloc.core.mapdir import MapDir\n"
+                             f"with MapDir(sys.argv[1]).{how}():\n    print('locked', flush=True)\n    time.sleep(120)",
+                             str(map_dir)], stdout=subprocess.PIPE, text=True)
+    assert proc.stdout.readline().strip() == "locked"
+    return proc
+
+
 def test_one_writer_at_a_time_and_a_killed_writer_leaves_no_lock(copied, capsys):
     world, map_dir, cfg, comps = copied
-    holder = subprocess.Popen([sys.executable, "-c", "import sys, time\nfrom semloc.core.mapdir import MapDir\n"
-                               "with MapDir(sys.argv[1]).lock():\n    print('locked', flush=True)\n    time.sleep(120)",
-                               str(map_dir)], stdout=subprocess.PIPE, text=True)
+    holder = _holder(map_dir, "lock")
     try:
-        assert holder.stdout.readline().strip() == "locked"
         err = _one_line_error(capsys, ["build-map", f"dataset.path={world}", f"map_dir={map_dir}"])
         assert f"is being built by semloc pid {holder.pid}" in err and "another map_dir" in err
+        # and no localize while it writes: a query would mix the files of two builds
+        err = _one_line_error(capsys, ["localize", f"dataset.path={world}", f"map_dir={map_dir}", f"out={map_dir.parent / 'r'}"])
+        assert f"is being built by semloc pid {holder.pid}" in err and "localize once it has finished" in err
     finally:
         holder.kill()
         holder.wait()
         holder.stdout.close()
     pipeline.build_map(cfg, comps)             # SIGKILLed holder: the kernel released its lock
+
+
+def test_readers_share_the_map_and_a_build_waits_for_them(copied, capsys):
+    world, map_dir, cfg, comps = copied
+    pipeline.build_map(cfg, comps)             # a writer that finished leaves the map to its readers
+    cfg.localize.max_queries = 2
+    reader = _holder(map_dir, "reading")
+    try:
+        loc = pipeline.Localizer(cfg, comps)   # readers do not block each other
+        assert loc.run({"r": False})["r"]
+        capsys.readouterr()
+        err = _one_line_error(capsys, ["build-map", f"dataset.path={world}", f"map_dir={map_dir}"])
+        assert "is being read by a semloc localize or compare" in err and "wait until it finishes" in err
+    finally:
+        reader.kill()
+        reader.wait()
+        reader.stdout.close()
+    md = MapDir(map_dir)                       # a map rebuilt between opening and running: an error, not a mix
+    with md.lock():
+        md.meta["parts"]["map"]["seconds"] = -1.0
+        md._save()
+    with pytest.raises(SemlocError, match="was rebuilt since this localizer opened it"):
+        loc.run({"r": False})
+    pipeline.Localizer(cfg, comps).run({"r": False})
+
+
+def test_staged_results_of_a_finished_part_are_dropped_on_the_next_build(copied):
+    """Killed after map.json says a part is done but before its staging folder was removed: the next
+    build removes the leftovers and changes nothing else."""
+    world, map_dir, cfg, comps = copied
+    before = map_arrays(map_dir)
+    for folder in ("features/sift", "semantics", "map/depth"):
+        (map_dir / "staging" / folder).mkdir(parents=True)
+        np.savez(map_dir / "staging" / folder / "x.npz", a=np.zeros(3))
+    pipeline.build_map(cfg, comps)
+    assert not (map_dir / "staging").exists()
+    after = map_arrays(map_dir)
+    assert sorted(after) == sorted(before) and all(np.array_equal(before[k], after[k]) for k in before)
+
+
+def test_weight_files_are_part_of_the_config_hash(tmp_path):
+    """Retrained weights under the same file name are another map; the same file moved is the same map."""
+    import semloc.core.components as C
+
+    shipped = Path(semloc.__file__).parent / "models" / "synth_night.pt"
+
+    def sem_hash(weights) -> str:
+        cfg = semloc.compose("build-map", ["dataset.path=/nowhere", "map_dir=/nowhere", "segmentation=synth",
+                                           f"segmentation.weights={weights}"])
+        return C.part_hashes(cfg)["semantics"]
+
+    a, b = tmp_path / "a.pt", tmp_path / "b.pt"
+    shutil.copyfile(shipped, a)
+    shutil.copyfile(shipped, b)
+    assert sem_hash("semloc:synth_night") == sem_hash(a) == sem_hash(b)
+    with open(b, "ab") as fh:                  # "retrained": same name, other content
+        fh.write(b"\0")
+    assert sem_hash(b) != sem_hash(a)
+    assert sem_hash(tmp_path / "none.pt") != sem_hash(a)     # a missing file hashes by its name (the loader names it)
+
+
+def test_colmap_depth_files_are_fingerprinted_where_they_are_read(copied):
+    """map.depth_source=colmap reads depth from a COLMAP workspace outside the dataset: changing one of
+    those files makes the map stale, as a changed DATASET/depth file does."""
+    from semloc.core import colmap_model
+
+    world, map_dir, _, _ = copied
+    ws = map_dir.parent / "ws"
+    names = [r.name for r in Dataset.open(world).database]
+    for name in names:
+        path = ws / "stereo" / "depth_maps" / f"{name}.geometric.bin"
+        path.parent.mkdir(parents=True, exist_ok=True)
+        colmap_model.write_array(path, np.load(world / "depth" / (name.rsplit(".", 1)[0] + ".npy")).astype(np.float32))
+    cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={map_dir}", "out=unused",
+                                      "map.depth_source=colmap", f"map.colmap_workspace={ws}"])
+    comps = semloc.api.components(cfg)
+    pipeline.build_map(cfg, comps)
+    pipeline.Localizer(cfg, comps)
+    path = ws / "stereo" / "depth_maps" / f"{names[0]}.geometric.bin"
+    colmap_model.write_array(path, 2 * colmap_model.read_array(path))
+    with pytest.raises(SemlocError, match=r"map part 'map' .* 1 depth file\(s\) changed"):
+        pipeline.Localizer(cfg, comps)
 
 
 DAMAGE = {

@@ -173,7 +173,8 @@ def test_query_feature_cache_is_reused_and_invalidated_by_the_image_file(tiny_ma
     c.localize.max_queries = 2
     c.localize.query_cache = str(tmp_path / "qc")
     first = pipeline.Localizer(c, comps).run({"run": False})["run"]
-    assert len(list((tmp_path / "qc").glob("*.h5"))) == 1
+    entries = list((tmp_path / "qc").glob("*/*.npz"))      # one folder per feature config, one file per query
+    assert len(entries) == 2 and len({e.parent for e in entries}) == 1 and not list((tmp_path / "qc").rglob("*.tmp"))
     sift = comps.features["sift"]
 
     def boom(image):
@@ -195,6 +196,9 @@ def test_query_feature_cache_is_reused_and_invalidated_by_the_image_file(tiny_ma
         finally:
             os.utime(img, ns=(st.st_atime_ns, st.st_mtime_ns))
         assert "extracted again" in changed[0].reason and changed[1].localized == first[1].localized
+        second = next(e for e in entries if first[1].name.replace("/", "|") in e.name)
+        second.write_bytes(second.read_bytes()[:100])              # a damaged entry is extracted again
+        assert "extracted again" in pipeline.Localizer(c, comps).run({"run": False})["run"][1].reason
     finally:
         sift.extract = orig
 

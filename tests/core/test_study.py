@@ -39,7 +39,7 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
     a, b = MapDir.open_existing(tmp_path / "maps" / "default"), MapDir.open_existing(tmp_path / "maps" / "sift")
     assert a.meta["parts"]["features/sift"] == b.meta["parts"]["features/sift"]
     # and the queries' SIFT features too: one cache file serves both pipelines
-    assert len(list((tmp_path / "query_features").glob("*.h5"))) == 1
+    assert len([d for d in (tmp_path / "query_features").iterdir() if d.is_dir()]) == 1
     assert (tmp_path / "comparison.md").read_text().startswith("| method |")
     assert (tmp_path / "results" / "sift" / "poses.txt").exists()
 
