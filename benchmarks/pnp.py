@@ -1,5 +1,11 @@
 """Absolute-pose solvers on the same correspondence sets: semloc's weighted RANSAC vs PoseLib, pycolmap and
-OpenCV USAC (MAGSAC++). Prints median time and success rate (within 0.25 m / 2 deg) per scenario.
+OpenCV USAC (MAGSAC++). Prints median time, its ratio to PoseLib's, success rate (within 0.25 m / 2 deg)
+and median position error per scenario. Every RANSAC gets the same limits (10,000 iterations at most, 100 at
+least, confidence 0.9999, 12 px). `kernel=python` is the weighted RANSAC before its inner loop was compiled
+(numpy around one PoseLib P3P call per sample): the before/after of the same algorithm in one run.
+`score=weighted` ranks hypotheses by the summed weight of their inliers (a semloc option); the default,
+the paper's, counts inliers, which the mixture's repeated facade (160 consistent wrong matches against
+about 105 right inliers) wins.
 
     python benchmarks/pnp.py [--trials 20]
 
@@ -89,13 +95,18 @@ def main() -> None:
         "mixture 20 images, 3 right": mixture,
     }
     solvers = {
+        "semloc weighted (python)": lambda s: semloc.create("solver", "weighted_ransac", seed=s, kernel="python"),
         "semloc weighted_ransac": lambda s: semloc.create("solver", "weighted_ransac", seed=s),
+        "semloc score=weighted (py)": lambda s: semloc.create("solver", "weighted_ransac", seed=s, kernel="python",
+                                                              score="weighted"),
+        "semloc score=weighted": lambda s: semloc.create("solver", "weighted_ransac", seed=s, score="weighted"),
         "poselib (unweighted)": lambda s: semloc.create("solver", "poselib", seed=s),
         "pycolmap (unweighted)": lambda s: semloc.create("solver", "pycolmap", seed=s),
     }
-    print(f"{'scenario':<30} {'solver':<24} {'median ms':>10} {'success':>8}")
+    semloc.create("solver", "weighted_ransac").solve(*random_outliers(np.random.default_rng(99), 100, 0.5)[:2], CAM)  # compile
+    print(f"{'scenario':<30} {'solver':<24} {'median ms':>10} {'x poselib':>9} {'success':>8} {'med. pos m':>10}")
     for sname, make in scenarios.items():
-        rows = {k: ([], []) for k in [*solvers, "opencv USAC MAGSAC++"]}
+        rows = {k: ([], [], []) for k in [*solvers, "opencv USAC MAGSAC++"]}
         for trial in range(args.trials):
             px, X, w, pose = make(np.random.default_rng(trial))
             for name, factory in solvers.items():
@@ -103,13 +114,19 @@ def main() -> None:
                 t = time.perf_counter()
                 est = solver.solve(px, X, CAM, w if name.startswith("semloc") else None)
                 rows[name][0].append(time.perf_counter() - t)
-                rows[name][1].append(est is not None and all(np.array(est.cam_from_world.errors_to(pose)) < (0.25, 2.0)))
+                err = np.array(est.cam_from_world.errors_to(pose)) if est is not None else np.array([np.inf, np.inf])
+                rows[name][1].append(bool(np.all(err < (0.25, 2.0))))
+                rows[name][2].append(err[0])
             t = time.perf_counter()
             est = opencv_usac(px, X)
             rows["opencv USAC MAGSAC++"][0].append(time.perf_counter() - t)
-            rows["opencv USAC MAGSAC++"][1].append(est is not None and all(np.array(est.errors_to(pose)) < (0.25, 2.0)))
-        for name, (times, ok) in rows.items():
-            print(f"{sname:<30} {name:<24} {1000 * np.median(times):>10.2f} {100 * np.mean(ok):>7.0f}%")
+            err = np.array(est.errors_to(pose)) if est is not None else np.array([np.inf, np.inf])
+            rows["opencv USAC MAGSAC++"][1].append(bool(np.all(err < (0.25, 2.0))))
+            rows["opencv USAC MAGSAC++"][2].append(err[0])
+        ref = np.median(rows["poselib (unweighted)"][0])
+        for name, (times, ok, pos) in rows.items():
+            print(f"{sname:<30} {name:<24} {1000 * np.median(times):>10.2f} {np.median(times) / ref:>9.2f} "
+                  f"{100 * np.mean(ok):>7.0f}% {np.median(pos):>10.4f}")
 
 
 if __name__ == "__main__":

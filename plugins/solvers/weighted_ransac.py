@@ -2,13 +2,18 @@
 
 Each match carries a weight (its retrieved image's semantic score); weights are normalized to sampling
 probabilities, so matches from semantically consistent images are drawn more often (Shi et al., section
-3.5). P3P (PoseLib) on each sample; candidates scored in batches by `score`: `count`, the paper's usual
+3.5). P3P on each sample; candidates scored in batches by `score`: `count`, the paper's usual
 inlier count (MSAC cost breaks ties), or `weighted`, the summed sampling probability of the inliers (a
 semloc option: a hypothesis supported by semantically consistent images wins over one with more inliers
 from inconsistent ones). Adaptive termination from the probability mass of the inliers, and a final
 robust refinement on the winner's inliers; `local_optimization` (off: not in the paper) also refines each
 new best (LO-RANSAC).
 Deterministic under `seed`.
+
+The inner loop (P3P on a batch of samples, preemptive and full scoring) is compiled with numba
+(`kernel: compiled`, plugins/solvers/kernels.py, Lambda Twist P3P); `kernel: python` is the same loop in
+numpy calling PoseLib's P3P once per sample, kept as the reference the compiled one is tested against
+(same samples, same poses) and measured against in benchmarks/pnp.py.
 """
 from __future__ import annotations
 
@@ -31,6 +36,7 @@ class WeightedRansacConf(RansacConf):
     local_optimization: bool = False # refine each new best on its inliers (LO-RANSAC; not in the paper)
     final_refinement: bool = True    # robust non-linear refinement of the winner on all its inliers
     score: str = "count"             # hypothesis score: count = inlier count (the paper); weighted = sum of inlier weights
+    kernel: str = "compiled"         # compiled: numba inner loop | python: numpy + PoseLib's P3P per sample (reference)
     refinement_accept: str = "support"  # the refined winner replaces it when: support = its inlier support does not
                                      # drop | msac = its MSAC cost does not rise (PoseLib's rule; docs/paper.md measures both)
 
@@ -40,6 +46,8 @@ class WeightedRansacConf(RansacConf):
             raise ValueError("score must be 'weighted' or 'count'")
         if self.refinement_accept not in ("support", "msac"):
             raise ValueError("refinement_accept must be 'support' or 'msac'")
+        if self.kernel not in ("compiled", "python"):
+            raise ValueError("kernel must be 'compiled' or 'python'")
 
 
 def _to_poselib(pose: Pose):
@@ -99,29 +107,30 @@ class WeightedRansac(PoseSolver):
         support_w = prob if c.score == "weighted" else np.ones(n)  # what a hypothesis' inliers are worth
         needed, it = c.max_iterations, 0
         log_fail = np.log(1.0 - c.success_prob)
+        compiled = c.kernel == "compiled"
+        if compiled:
+            from . import kernels
+
+            use_sub = bool(c.preemptive) and n > 2 * c.preemptive
+            R_b, t_b, mask_b = np.empty((3, 3)), np.empty(3), np.empty(n, bool)
+            f_c, sub_c, sw_c = np.ascontiguousarray(f, np.float64), sub.astype(np.int64), np.ascontiguousarray(support_w)
+            xy_c, X_c = np.ascontiguousarray(xy), np.ascontiguousarray(X)
         while it < c.min_iterations or it < min(needed, c.max_iterations):
-            idx = np.searchsorted(cdf, rng.random((c.batch, 3)) * cdf[-1]).clip(0, n - 1)
+            u = rng.random((c.batch, 3))
             it += c.batch
-            distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])
-            Rs, ts = [], []
-            for s in idx[distinct]:
-                for cand in poselib.p3p(bearings[s], X[s]):
-                    Rs.append(cand.R)
-                    ts.append(cand.t)
-            if not Rs:
-                continue
-            Rs, ts = np.array(Rs), np.array(ts)
-            if c.preemptive and len(Rs) > 4 and n > 2 * c.preemptive:
-                sub_mask, sub_cost = _score(Rs, ts, X[sub], xy[sub], f, thr2)
-                top = np.lexsort((sub_cost, -sub_mask.sum(1)))[:4]
-                Rs, ts = Rs[top], ts[top]
-            masks, costs = _score(Rs, ts, X, xy, f, thr2)
-            support = masks @ support_w
-            j = int(np.lexsort((costs, -support))[0])
-            if masks[j].sum() < 3 or (support[j], -costs[j]) <= (best_support, -best_cost):
-                continue
-            pose = Pose.from_Rt(Rs[j], ts[j])
-            mask, cost = masks[j], costs[j]
+            if compiled:
+                k, sup_j, cost_j = kernels.batch_best(u, cdf, bearings, X_c, xy_c, f_c, thr2, sub_c, use_sub, sw_c, R_b, t_b)
+                if k == 0 or (sup_j, -cost_j) <= (best_support, -best_cost):
+                    continue
+                kernels.inliers(R_b, t_b, X_c, xy_c, f_c, thr2, sw_c, mask_b)
+                if mask_b.sum() < 3:
+                    continue
+                pose, mask, cost = Pose.from_Rt(R_b.copy(), t_b.copy()), mask_b.copy(), cost_j
+            else:
+                found = self._python_batch(u, cdf, bearings, X, xy, f, thr2, sub, support_w)
+                if found is None or found[1].sum() < 3 or (found[3], -found[2]) <= (best_support, -best_cost):
+                    continue
+                pose, mask, cost = found[0], found[1], found[2]
             if c.local_optimization and mask.sum() >= 4:
                 refined, _ = poselib.refine_absolute_pose(p2[mask], X[mask], _to_poselib(pose), cam_d,
                                                           {"max_iterations": 25, "loss_type": "TRUNCATED",
@@ -148,6 +157,31 @@ class WeightedRansac(PoseSolver):
             if keep:
                 best_pose, best_mask = pose, mask[0]
         return PoseEstimate(best_pose, best_mask, it, "weighted_ransac")
+
+    def _python_batch(self, u, cdf, bearings, X, xy, f, thr2, sub, support_w):
+        """One batch in numpy with PoseLib's P3P per sample (kernel: python): (pose, mask, cost, support)
+        of the batch's best candidate, None when no sample gave a pose."""
+        import poselib
+
+        c, n = self.conf, len(X)
+        idx = np.searchsorted(cdf, u * cdf[-1]).clip(0, n - 1)
+        distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])
+        Rs, ts = [], []
+        for s in idx[distinct]:
+            for cand in poselib.p3p(bearings[s], X[s]):
+                Rs.append(cand.R)
+                ts.append(cand.t)
+        if not Rs:
+            return None
+        Rs, ts = np.array(Rs), np.array(ts)
+        if c.preemptive and len(Rs) > 4 and n > 2 * c.preemptive:
+            sub_mask, sub_cost = _score(Rs, ts, X[sub], xy[sub], f, thr2)
+            top = np.lexsort((sub_cost, -sub_mask.sum(1)))[:4]
+            Rs, ts = Rs[top], ts[top]
+        masks, costs = _score(Rs, ts, X, xy, f, thr2)
+        support = masks @ support_w
+        j = int(np.lexsort((costs, -support))[0])
+        return Pose.from_Rt(Rs[j], ts[j]), masks[j], float(costs[j]), float(support[j])
 
 
 @hookimpl

@@ -1,0 +1,393 @@
+"""The weighted RANSAC's inner loop, compiled (numba): P3P on a batch of minimal samples and the scoring of
+their candidate poses.
+
+P3P is Lambda Twist (Persson and Nordberg, "Lambda Twist: An Accurate Fast Robust Perspective Three Point
+(P3P) Solver", ECCV 2018), written here from the paper: the three distance equations
+
+    l_i^2 + l_j^2 - 2 b_ij l_i l_j = a_ij        (b_ij = y_i . y_j, a_ij = |x_i - x_j|^2)
+
+give two homogeneous quadratic forms D1 = a23 M12 - a12 M23 and D2 = a23 M13 - a13 M23 that vanish on the
+true depths L = (l1, l2, l3); a root g of the cubic det(D1 + g D2) = 0 makes D0 = D1 + g D2 singular, and a
+singular indefinite quadratic form is a pair of planes through the origin; on each plane D1 becomes a
+homogeneous quadratic in two unknowns (two rays), the scale comes from a12, a few Newton steps on the three
+equations polish the depths, and the pose follows from the three camera-frame points. Up to four poses per
+sample, as every P3P solver.
+
+`batch_best` is one iteration of the solver's loop (plugins/solvers/weighted_ransac.py) over a batch of
+samples: the same sampling by the matches' probabilities, the same preemptive scoring on a fixed subset and
+the same choice of the batch's best candidate (most support, then least MSAC cost) as the numpy version it
+replaced, which called PoseLib's P3P once per sample from Python.
+"""
+from __future__ import annotations
+
+import numpy as np
+from numba import njit
+
+_EPS = 1e-12
+
+
+@njit(cache=True)
+def _det3(m):
+    return (m[0, 0] * (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]) - m[0, 1] * (m[1, 0] * m[2, 2] - m[1, 2] * m[2, 0])
+            + m[0, 2] * (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]))
+
+
+@njit(cache=True)
+def _dot(a, b):
+    return a[0] * b[0] + a[1] * b[1] + a[2] * b[2]
+
+
+@njit(cache=True)
+def _cross(a, b):
+    out = np.empty(3)
+    out[0], out[1], out[2] = a[1] * b[2] - a[2] * b[1], a[2] * b[0] - a[0] * b[2], a[0] * b[1] - a[1] * b[0]
+    return out
+
+
+@njit(cache=True)
+def _form(e, D, f):
+    """e^T D f for 3-vectors and a 3x3 matrix."""
+    out = 0.0
+    for i in range(3):
+        out += e[i] * (D[i, 0] * f[0] + D[i, 1] * f[1] + D[i, 2] * f[2])
+    return out
+
+
+@njit(cache=True)
+def _inv3(m):
+    """The inverse of a 3x3 matrix by its adjugate (the caller checks the determinant)."""
+    d = _det3(m)
+    out = np.empty((3, 3))
+    out[0, 0] = (m[1, 1] * m[2, 2] - m[1, 2] * m[2, 1]) / d
+    out[0, 1] = (m[0, 2] * m[2, 1] - m[0, 1] * m[2, 2]) / d
+    out[0, 2] = (m[0, 1] * m[1, 2] - m[0, 2] * m[1, 1]) / d
+    out[1, 0] = (m[1, 2] * m[2, 0] - m[1, 0] * m[2, 2]) / d
+    out[1, 1] = (m[0, 0] * m[2, 2] - m[0, 2] * m[2, 0]) / d
+    out[1, 2] = (m[0, 2] * m[1, 0] - m[0, 0] * m[1, 2]) / d
+    out[2, 0] = (m[1, 0] * m[2, 1] - m[1, 1] * m[2, 0]) / d
+    out[2, 1] = (m[0, 1] * m[2, 0] - m[0, 0] * m[2, 1]) / d
+    out[2, 2] = (m[0, 0] * m[1, 1] - m[0, 1] * m[1, 0]) / d
+    return out
+
+
+@njit(cache=True)
+def _cubic_roots(c3, c2, c1, c0, out):
+    """Real roots of c3 g^3 + c2 g^2 + c1 g + c0 into `out`; returns how many (1 to 3; 0 when degenerate)."""
+    if abs(c3) < _EPS:
+        if abs(c2) < _EPS:
+            if abs(c1) < _EPS:
+                return 0
+            out[0] = -c0 / c1
+            return 1
+        disc = c1 * c1 - 4 * c2 * c0
+        if disc < 0:
+            return 0
+        s = np.sqrt(disc)
+        out[0], out[1] = (-c1 + s) / (2 * c2), (-c1 - s) / (2 * c2)
+        return 2
+    a, b, c = c2 / c3, c1 / c3, c0 / c3
+    q = (a * a - 3 * b) / 9
+    r = (2 * a * a * a - 9 * a * b + 27 * c) / 54
+    if r * r < q * q * q:            # three real roots (trigonometric form)
+        t = np.arccos(min(1.0, max(-1.0, r / np.sqrt(q * q * q))))
+        sq = -2 * np.sqrt(q)
+        out[0] = sq * np.cos(t / 3) - a / 3
+        out[1] = sq * np.cos((t + 2 * np.pi) / 3) - a / 3
+        out[2] = sq * np.cos((t - 2 * np.pi) / 3) - a / 3
+        k = 3
+    else:
+        A = -np.sign(r) * (abs(r) + np.sqrt(r * r - q * q * q)) ** (1.0 / 3.0)
+        B = q / A if A != 0 else 0.0
+        out[0] = A + B - a / 3
+        k = 1
+    for i in range(k):               # polish (Newton on the monic cubic)
+        g = out[i]
+        for _ in range(2):
+            f = ((g + a) * g + b) * g + c
+            df = (3 * g + 2 * a) * g + b
+            if df != 0:
+                g -= f / df
+        out[i] = g
+    return k
+
+
+@njit(cache=True)
+def _null_vector(m, out):
+    """A unit vector of the (numerical) null space of a rank-2 3x3 matrix: the largest cross product of
+    two of its rows."""
+    best = -1.0
+    for pair in range(3):
+        i, j = (0, 0, 1)[pair], (1, 2, 2)[pair]
+        cx = m[i, 1] * m[j, 2] - m[i, 2] * m[j, 1]
+        cy = m[i, 2] * m[j, 0] - m[i, 0] * m[j, 2]
+        cz = m[i, 0] * m[j, 1] - m[i, 1] * m[j, 0]
+        nn = cx * cx + cy * cy + cz * cz
+        if nn > best:
+            best = nn
+            out[0], out[1], out[2] = cx, cy, cz
+    s = np.sqrt(best)
+    if s <= 0:
+        return False
+    out /= s
+    return True
+
+
+@njit(cache=True)
+def _refine(l, a12, a13, a23, b12, b13, b23):
+    """Newton steps on the three distance equations (l is updated in place)."""
+    for _ in range(5):
+        r1 = l[0] * l[0] + l[1] * l[1] - 2 * b12 * l[0] * l[1] - a12
+        r2 = l[0] * l[0] + l[2] * l[2] - 2 * b13 * l[0] * l[2] - a13
+        r3 = l[1] * l[1] + l[2] * l[2] - 2 * b23 * l[1] * l[2] - a23
+        if abs(r1) + abs(r2) + abs(r3) < 1e-12 * (a12 + a13 + a23):
+            return
+        J = np.empty((3, 3))
+        J[0, 0], J[0, 1], J[0, 2] = 2 * (l[0] - b12 * l[1]), 2 * (l[1] - b12 * l[0]), 0.0
+        J[1, 0], J[1, 1], J[1, 2] = 2 * (l[0] - b13 * l[2]), 0.0, 2 * (l[2] - b13 * l[0])
+        J[2, 0], J[2, 1], J[2, 2] = 0.0, 2 * (l[1] - b23 * l[2]), 2 * (l[2] - b23 * l[1])
+        if abs(_det3(J)) < 1e-300:
+            return
+        Ji = _inv3(J)
+        for i in range(3):
+            l[i] -= Ji[i, 0] * r1 + Ji[i, 1] * r2 + Ji[i, 2] * r3
+
+
+@njit(cache=True)
+def p3p(y, x, Rs, ts):
+    """Poses (R, t) with y_i ~ R x_i + t for three unit bearings y (3, 3) and points x (3, 3), written
+    into Rs (4, 3, 3) and ts (4, 3); returns how many (0 to 4)."""
+    b12, b13, b23 = _dot(y[0], y[1]), _dot(y[0], y[2]), _dot(y[1], y[2])
+    d12, d13, d23 = x[0] - x[1], x[0] - x[2], x[1] - x[2]
+    a12, a13, a23 = _dot(d12, d12), _dot(d13, d13), _dot(d23, d23)
+    if a12 < _EPS or a13 < _EPS or a23 < _EPS:
+        return 0
+    M12 = np.array([[1.0, -b12, 0.0], [-b12, 1.0, 0.0], [0.0, 0.0, 0.0]])
+    M13 = np.array([[1.0, 0.0, -b13], [0.0, 0.0, 0.0], [-b13, 0.0, 1.0]])
+    M23 = np.array([[0.0, 0.0, 0.0], [0.0, 1.0, -b23], [0.0, -b23, 1.0]])
+    D1 = a23 * M12 - a12 * M23
+    D2 = a23 * M13 - a13 * M23
+    # det(D1 + g D2) = c0 + c1 g + c2 g^2 + c3 g^3, by columns
+    c0, c3 = _det3(D1), _det3(D2)
+    c1, c2 = 0.0, 0.0
+    m = np.empty((3, 3))
+    for k in range(3):
+        m[:] = D1
+        m[:, k] = D2[:, k]
+        c1 += _det3(m)
+        m[:] = D2
+        m[:, k] = D1[:, k]
+        c2 += _det3(m)
+    roots = np.empty(3)
+    nroots = _cubic_roots(c3, c2, c1, c0, roots)
+    # X^-1 for the alignment R = Y X^-1 (X = [d12, d13, d12 x d13] as columns)
+    X = np.empty((3, 3))
+    X[:, 0], X[:, 1], X[:, 2] = d12, d13, _cross(d12, d13)
+    if abs(_det3(X)) < _EPS * (a12 * a13) ** 1.5:
+        return 0                                     # collinear points: no unique pose
+    Xinv = _inv3(X)
+    n = 0
+    u0 = np.empty(3)
+    u1 = np.empty(3)
+    u2 = np.empty(3)
+    L = np.empty(3)
+    for ri in range(nroots):
+        D0 = D1 + roots[ri] * D2
+        tr = D0[0, 0] + D0[1, 1] + D0[2, 2]
+        p = (D0[0, 0] * D0[1, 1] - D0[0, 1] * D0[1, 0] + D0[0, 0] * D0[2, 2] - D0[0, 2] * D0[2, 0]
+             + D0[1, 1] * D0[2, 2] - D0[1, 2] * D0[2, 1])      # product of the two non-zero eigenvalues
+        if p >= 0:
+            continue                                 # not a pair of real planes: try another root
+        s1 = 0.5 * (tr + np.sqrt(tr * tr - 4 * p))
+        s2 = 0.5 * (tr - np.sqrt(tr * tr - 4 * p))
+        E = D0.copy()
+        for k in range(3):
+            E[k, k] -= s1
+        if not _null_vector(E, u1):
+            continue
+        E = D0.copy()
+        for k in range(3):
+            E[k, k] -= s2
+        if not _null_vector(E, u2):
+            continue
+        w = np.sqrt(-s2 / s1)
+        for sign in (1.0, -1.0):
+            nrm = u1 - sign * w * u2                 # the plane nrm . L = 0
+            # an orthonormal basis (e, f) of the plane
+            axis = np.zeros(3)
+            axis[0 if abs(nrm[0]) < 0.9 * np.sqrt(_dot(nrm, nrm)) else 1] = 1.0
+            e = _cross(nrm, axis)
+            e /= np.sqrt(_dot(e, e))
+            f = _cross(nrm, e)
+            f /= np.sqrt(_dot(f, f))
+            A, B, C = _form(e, D1, e), _form(e, D1, f), _form(f, D1, f)
+            if abs(A) + abs(B) + abs(C) < _EPS * (a12 + a13 + a23):   # D1 vanishes on the plane: use D2
+                A, B, C = _form(e, D2, e), _form(e, D2, f), _form(f, D2, f)
+            disc = B * B - A * C
+            if disc < 0:
+                continue
+            sq = np.sqrt(disc)
+            for k in range(2):
+                sk = sq if k == 0 else -sq
+                if abs(A) >= abs(C):
+                    if abs(A) < _EPS:
+                        continue
+                    al, be = (-B + sk) / A, 1.0
+                else:
+                    al, be = 1.0, (-B + sk) / C
+                for i in range(3):
+                    L[i] = al * e[i] + be * f[i]
+                if L[0] < 0 and L[1] < 0 and L[2] < 0:
+                    L *= -1.0
+                if L[0] <= 0 or L[1] <= 0 or L[2] <= 0:
+                    continue                         # a point behind the camera
+                q = L[0] * L[0] + L[1] * L[1] - 2 * b12 * L[0] * L[1]
+                if q <= 0:
+                    continue
+                L *= np.sqrt(a12 / q)
+                _refine(L, a12, a13, a23, b12, b13, b23)
+                if L[0] <= 0 or L[1] <= 0 or L[2] <= 0 or n >= 4:
+                    continue
+                c1v, c2v, c3v = L[0] * y[0], L[1] * y[1], L[2] * y[2]
+                Y = np.empty((3, 3))
+                Y[:, 0], Y[:, 1] = c1v - c2v, c1v - c3v
+                Y[:, 2] = _cross(Y[:, 0], Y[:, 1])
+                R = np.empty((3, 3))
+                for i in range(3):
+                    for j in range(3):
+                        R[i, j] = Y[i, 0] * Xinv[0, j] + Y[i, 1] * Xinv[1, j] + Y[i, 2] * Xinv[2, j]
+                dup = False
+                for j in range(n):                   # two roots (or signs) can give the same pose
+                    if np.abs(Rs[j] - R).max() < 1e-9:
+                        dup = True
+                if dup:
+                    continue
+                Rs[n] = R
+                for i in range(3):
+                    ts[n, i] = c1v[i] - (R[i, 0] * x[0, 0] + R[i, 1] * x[0, 1] + R[i, 2] * x[0, 2])
+                n += 1
+        break                                        # one degenerate D0 with real planes gives every solution
+    return n
+
+
+@njit(cache=True)
+def score(Rs, ts, k, X, xy, f, thr2, idx, counts, costs):
+    """Inlier counts and MSAC costs of the first k candidates on the matches `idx` (pixel errors), as
+    the numpy scoring: a point with depth <= 1e-9 is an outlier at the full cost."""
+    fx, fy = f[0], f[1]
+    for c in range(k):
+        R, t = Rs[c], ts[c]
+        cnt, cost = 0, 0.0
+        for ii in range(idx.shape[0]):
+            i = idx[ii]
+            z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
+            if z > 1e-9:
+                u = (R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + t[0]) / z - xy[i, 0]
+                v = (R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + t[1]) / z - xy[i, 1]
+                e2 = (u * fx) ** 2 + (v * fy) ** 2
+                if e2 < thr2:
+                    cnt += 1
+                    cost += e2
+                else:
+                    cost += thr2
+            else:
+                cost += thr2
+        counts[c], costs[c] = cnt, cost
+
+
+@njit(cache=True)
+def inliers(R, t, X, xy, f, thr2, support_w, mask):
+    """Inlier mask of one pose into `mask`; returns (support, MSAC cost)."""
+    sup, cost = 0.0, 0.0
+    for i in range(X.shape[0]):
+        z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
+        e2 = np.inf
+        if z > 1e-9:
+            u = (R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + t[0]) / z - xy[i, 0]
+            v = (R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + t[1]) / z - xy[i, 1]
+            e2 = (u * f[0]) ** 2 + (v * f[1]) ** 2
+        mask[i] = e2 < thr2
+        if mask[i]:
+            sup += support_w[i]
+            cost += e2
+        else:
+            cost += thr2
+    return sup, cost
+
+
+@njit(cache=True)
+def batch_best(u, cdf, bearings, X, xy, f, thr2, sub, use_sub, support_w, R_out, t_out):
+    """One batch of the weighted RANSAC: samples drawn by inverting the matches' cumulative probabilities
+    `cdf` at the uniforms u (B, 3), P3P on each sample of three distinct matches, with `use_sub` the
+    candidates first ranked on the matches `sub` (most inliers, then least cost; the best four kept),
+    then the best candidate on all matches (most support, then least MSAC cost) into R_out, t_out.
+    Returns (candidates, its support, its MSAC cost); candidates = 0 when no sample gave a pose."""
+    n = X.shape[0]
+    B = u.shape[0]
+    Rs = np.empty((4 * B, 3, 3))
+    ts = np.empty((4 * B, 3))
+    Rk = np.empty((4, 3, 3))
+    tk = np.empty((4, 3))
+    yb = np.empty((3, 3))
+    xb = np.empty((3, 3))
+    k = 0
+    total = cdf[n - 1]
+    for b in range(B):
+        s0 = min(np.searchsorted(cdf, u[b, 0] * total), n - 1)
+        s1 = min(np.searchsorted(cdf, u[b, 1] * total), n - 1)
+        s2 = min(np.searchsorted(cdf, u[b, 2] * total), n - 1)
+        if s0 == s1 or s0 == s2 or s1 == s2:
+            continue
+        for r, s in enumerate((s0, s1, s2)):
+            yb[r] = bearings[s]
+            xb[r] = X[s]
+        m = p3p(yb, xb, Rk, tk)
+        for j in range(m):
+            Rs[k] = Rk[j]
+            ts[k] = tk[j]
+            k += 1
+    if k == 0:
+        return 0, 0.0, 0.0
+    if use_sub and k > 4:            # preemptive: the best four on the subset go on to the full scoring
+        counts = np.empty(k, np.int64)
+        costs = np.empty(k)
+        score(Rs, ts, k, X, xy, f, thr2, sub, counts, costs)
+        keep = np.empty(4, np.int64)
+        taken = np.zeros(k, np.bool_)
+        for slot in range(4):
+            best = -1
+            for c in range(k):
+                if not taken[c] and (best < 0 or counts[c] > counts[best]
+                                     or (counts[c] == counts[best] and costs[c] < costs[best])):
+                    best = c
+            keep[slot] = best
+            taken[best] = True
+        for slot in range(4):
+            Rk[slot] = Rs[keep[slot]]
+            tk[slot] = ts[keep[slot]]
+        k = 4
+        Rs[:4] = Rk
+        ts[:4] = tk
+    mask = np.empty(n, np.bool_)
+    best, best_sup, best_cost = -1, 0.0, 0.0
+    for c in range(k):
+        sup, cost = inliers(Rs[c], ts[c], X, xy, f, thr2, support_w, mask)
+        if best < 0 or sup > best_sup or (sup == best_sup and cost < best_cost):
+            best, best_sup, best_cost = c, sup, cost
+    R_out[:] = Rs[best]
+    t_out[:] = ts[best]
+    return k, best_sup, best_cost
+
+
+def warm() -> None:
+    """Compile (or load from numba's cache) every kernel with the types the solver calls them with."""
+    rng = np.random.default_rng(0)
+    X = rng.normal(size=(20, 3)) + np.array([0.0, 0.0, 8.0])
+    xy = X[:, :2] / X[:, 2:]
+    bearings = np.concatenate([xy, np.ones((20, 1))], 1)
+    bearings /= np.linalg.norm(bearings, axis=1, keepdims=True)
+    cdf = np.cumsum(np.full(20, 1 / 20))
+    R, t = np.empty((3, 3)), np.empty(3)
+    for use_sub in (False, True):
+        batch_best(rng.random((8, 3)), cdf, bearings, X, xy, np.array([500.0, 500.0]), 144.0, np.arange(5),
+                   use_sub, np.ones(20), R, t)
+    inliers(np.eye(3), np.zeros(3), X, xy, np.array([500.0, 500.0]), 144.0, np.ones(20), np.empty(20, np.bool_))

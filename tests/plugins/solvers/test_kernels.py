@@ -1,0 +1,83 @@
+"""The compiled inner loop of the weighted RANSAC: Lambda Twist P3P against the ground truth and against
+PoseLib's P3P, and the compiled solver against the numpy loop that calls PoseLib (same samples, same pose)."""
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+import semloc
+from semloc.core.types import Camera, Pose
+from semloc.plugins.solvers import kernels
+
+CAM = Camera("SIMPLE_PINHOLE", 640, 480, [500, 320, 240])
+
+
+def _triplet(rng):
+    """Three world points 2-30 m in front of a random camera, their unit bearings, the true (R, t)."""
+    pose = Pose(rng.normal(size=4), rng.normal(size=3) * 3)
+    cam = np.stack([rng.uniform(-6, 6, 3), rng.uniform(-4, 4, 3), rng.uniform(2, 30, 3)], 1)
+    y = cam / np.linalg.norm(cam, axis=1, keepdims=True)
+    return y, pose.inverse().transform(cam), pose.R, pose.tvec
+
+
+def _solve(y, x):
+    Rs, ts = np.empty((4, 3, 3)), np.empty((4, 3))
+    k = kernels.p3p(np.ascontiguousarray(y), np.ascontiguousarray(x), Rs, ts)
+    return Rs[:k], ts[:k]
+
+
+def test_p3p_finds_the_true_pose_and_only_poses_that_fit_the_three_points():
+    rng = np.random.default_rng(0)
+    for _ in range(500):
+        y, x, R, t = _triplet(rng)
+        Rs, ts = _solve(y, x)
+        assert 1 <= len(Rs) <= 4
+        err = [max(np.abs(Ri - R).max(), np.abs(ti - t).max() / max(1.0, np.linalg.norm(t))) for Ri, ti in zip(Rs, ts)]
+        assert min(err) < 1e-8, min(err)
+        for Ri, ti in zip(Rs, ts):                 # every solution: a rotation, the points in front, on their rays
+            assert np.abs(Ri @ Ri.T - np.eye(3)).max() < 1e-9 and np.linalg.det(Ri) > 0
+            c = x @ Ri.T + ti
+            assert (c[:, 2] > 0).all()
+            assert np.abs(c / np.linalg.norm(c, axis=1, keepdims=True) - y).max() < 1e-8
+
+
+def test_p3p_gives_the_solutions_poselib_gives():
+    """Independent reference: PoseLib's P3P on the same 500 triplets; each of its solutions is one of ours
+    and ours are no more (both return the geometrically valid roots)."""
+    import poselib
+
+    rng = np.random.default_rng(1)
+    same = 0
+    for _ in range(500):
+        y, x, _, _ = _triplet(rng)
+        Rs, ts = _solve(y, x)
+        theirs = poselib.p3p(list(y), list(x))
+        found = all(any(np.abs(Ri - p.R).max() < 1e-7 and np.abs(ti - p.t).max() < 1e-6 * max(1, np.abs(p.t).max())
+                        for Ri, ti in zip(Rs, ts)) for p in theirs)
+        same += found and len(theirs) == len(Rs)
+    assert same == 500, same
+
+
+def test_p3p_refuses_collinear_and_coincident_points():
+    y = np.array([[0, 0, 1.0], [0.1, 0, 1], [0.2, 0, 1]])
+    y /= np.linalg.norm(y, axis=1, keepdims=True)
+    assert len(_solve(y, np.array([[0, 0, 5.0], [1, 0, 5], [2, 0, 5]]))[0]) == 0        # collinear
+    assert len(_solve(y, np.array([[0, 0, 5.0], [0, 0, 5], [2, 0, 5]]))[0]) == 0        # two at one place
+
+
+@pytest.mark.parametrize("outliers,options", [(0.5, {}), (0.9, {}), (0.7, {"score": "weighted", "preemptive": 0})],
+                         ids=["50%", "90%", "70%-weighted-full"])
+def test_the_compiled_solver_is_the_numpy_solver(scene, outliers, options):
+    """Same seed, same samples: the compiled loop and the numpy loop calling PoseLib's P3P pick the same
+    hypothesis on each of 10 scenes (inlier masks equal, poses within 1e-6), with weights on the inliers."""
+    for seed in range(10):
+        px, world, pose, good = scene(CAM, 1000, outliers, seed, pose_jitter=0.05)
+        w = np.where(good, 3.0, 1.0) if options.get("score") == "weighted" else None
+        est = {k: semloc.create("solver", "weighted_ransac", seed=seed, kernel=k, **options).solve(px, world, CAM, w)
+               for k in ("compiled", "python")}
+        a, b = est["compiled"], est["python"]
+        assert a is not None and b is not None
+        assert a.num_iterations == b.num_iterations and np.array_equal(a.inlier_mask, b.inlier_mask), seed
+        dpos, drot = a.cam_from_world.errors_to(b.cam_from_world)
+        assert dpos < 1e-6 and drot < 1e-5, (seed, dpos, drot)
+        assert a.cam_from_world.errors_to(pose)[0] < 0.25        # and the right pose (the benchmark's finest threshold)
