@@ -9,6 +9,7 @@ defaults:
   - solver: weighted_ransac       # the final pose
   - solver@temp_solver: poselib   # the temporary pose per retrieved image (for its semantic score)
   - scorer: image_consistency     # semantic weights of the matches: per retrieved image (the paper) or per match
+  - executor: local               # where per-query work runs: worker processes on this machine (workers=auto: every core)
   - _self_
   - pipeline: default             # last: a pipeline file overrides any key above (semantic, localize, ...)
 

@@ -25,7 +25,7 @@ import numpy as np
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from . import fingerprint, lift
+from . import executor, fingerprint, lift
 from .components import Components, part_hashes
 from .dataset import Dataset, condition_matches
 from .errors import ConfigError, SemlocError
@@ -56,6 +56,12 @@ class _Timer:
                 timer.timings[stage] = timer.timings.get(stage, 0.0) + time.perf_counter() - self.t
 
         return _Ctx()
+
+
+def _localize_item(loc: "Localizer", item) -> dict:
+    """One query's work in an executor's worker: (query, variants) -> {variant: QueryResult}."""
+    q, variants = item
+    return loc._localize_safe(q, variants)
 
 
 class Localizer:
@@ -126,22 +132,40 @@ class Localizer:
             queries = [q for q in queries if any(condition_matches(q.condition, k) for k in want)]
         if self.lc.get("max_queries"):
             queries = queries[: int(self.lc.max_queries)]
-        with self.stores():
-            for q in tqdm(queries, desc="localize", unit="query"):
-                for name, res in self._localize_safe(q, variants).items():
+        ex = executor.make(self.cfg.get("executor"))
+        with self._reading(), contextlib.ExitStack() as stack:
+            if ex.workers_for(len(queries)) > 1:        # each worker opens the map's files itself (worker_setup)
+                with self._open_stores():               # a damaged file: the error here, before any worker
+                    pass
+                done = ex.map(_localize_item, [(q, variants) for q in queries], self)
+            else:
+                stack.enter_context(self._open_stores())
+                done = (self._localize_safe(q, variants) for q in queries)
+            for out in tqdm(done, total=len(queries), desc="localize", unit="query"):
+                for name, res in out.items():
                     results[name].append(res)
         return results
 
+    def worker_setup(self) -> None:
+        """In a worker process forked from this localizer (core.executor): its own handles on the map."""
+        self._worker_files = contextlib.ExitStack()
+        self._worker_files.enter_context(self._open_stores())
+
     @contextlib.contextmanager
-    def stores(self):
-        """The map's per-image stores (features, depth, visibility, database labels), open for reading,
-        under the map's shared lock; a map rebuilt since this localizer read it is an error, not a mix."""
+    def _reading(self):
+        """The map under its shared lock, as this localizer read it (a map rebuilt since is an error, not a mix)."""
         with self.md.reading():
             self.md.reload()
             if json.dumps(self.md.meta["parts"], sort_keys=True) != self._parts:
                 raise SemlocError(f"{self.md.path} was rebuilt since this localizer opened it; start localize again")
-            with self._open_stores():
-                yield self
+            yield
+
+    @contextlib.contextmanager
+    def stores(self):
+        """The map's per-image stores (features, depth, visibility, database labels), open for reading,
+        under the map's shared lock."""
+        with self._reading(), self._open_stores():
+            yield self
 
     @contextlib.contextmanager
     def _open_stores(self):

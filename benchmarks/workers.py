@@ -1,0 +1,69 @@
+"""Localization throughput with 1 and N worker processes (executor=local), the same queries in one run,
+and a check that the poses are the same.
+
+    semloc build-map dataset.path=worlds/default map_dir=maps/default segmentation=synth
+    python benchmarks/workers.py worlds/default maps/default [--workers 1 2] [overrides ...]
+
+Prints wall time, queries per second, the speedup over the first row, the CPU time per query summed
+over every process (from each query's own timings) and whether the poses equal the first row's.
+"""
+from __future__ import annotations
+
+import argparse
+import logging
+import time
+
+import numpy as np
+
+import semloc
+from semloc.core import pipeline
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("world")
+    ap.add_argument("map_dir")
+    ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
+    ap.add_argument("--threads", type=int, default=None,
+                    help="torch, OpenCV and faiss threads of the calling process (the 1-worker row; workers use 1)")
+    ap.add_argument("overrides", nargs="*", help="config overrides (as on the command line), e.g. segmentation=synth")
+    args = ap.parse_args()
+    logging.basicConfig(level=logging.WARNING)
+    cfg = semloc.compose("localize", [f"dataset.path={args.world}", f"map_dir={args.map_dir}", "out=unused",
+                                      "segmentation=synth", *args.overrides])
+    comps = semloc.api.components(cfg)
+    if args.threads:
+        import cv2
+        import faiss
+        import torch
+
+        torch.set_num_threads(args.threads)
+        cv2.setNumThreads(args.threads)
+        faiss.omp_set_num_threads(args.threads)
+    rows, ref, stages = [], None, {}
+    for n in args.workers:
+        c = cfg.copy()
+        c.executor.workers = n
+        loc = pipeline.Localizer(c, comps)
+        t = time.perf_counter()
+        res = loc.run({"semantic": bool(cfg.semantic)})["semantic"]
+        wall = time.perf_counter() - t
+        poses = [(r.name, None if not r.localized else (tuple(r.cam_from_world.qvec), tuple(r.cam_from_world.tvec)))
+                 for r in res]
+        ref = ref or (wall, poses)
+        total = float(np.median([r.timings.get("total", np.nan) for r in res]))
+        for r in res:
+            for k, v in r.timings.items():
+                stages.setdefault(k, {}).setdefault(n, []).append(v)
+        rows.append((n, wall, len(res) / wall, ref[0] / wall, total, poses == ref[1], sum(r.localized for r in res), len(res)))
+    print(f"{'workers':>7} {'wall s':>8} {'queries/s':>10} {'speedup':>8} {'median s/query':>15} {'same poses':>11} {'localized':>10}")
+    for n, wall, qps, sp, total, same, ok, nq in rows:
+        print(f"{n:>7} {wall:>8.1f} {qps:>10.3f} {sp:>8.2f} {total:>15.3f} {str(same):>11} {ok:>5}/{nq}")
+    print("\nmedian seconds per query and stage, by workers")
+    print(f"{'stage':<20}" + "".join(f"{n:>8}" for n in args.workers))
+    for k, by in stages.items():
+        print(f"{k:<20}" + "".join(f"{np.median(by.get(n, [np.nan])):>8.3f}" for n in args.workers))
+
+
+if __name__ == "__main__":
+    main()

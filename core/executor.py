@@ -1,0 +1,129 @@
+"""Where per-item work runs: `executor=local` spreads it over worker processes on this machine.
+
+One small interface, so that another engine (a cluster) is another executor and the stages do not change:
+
+    executor.map(fn, items, state) -> iterator of fn(state, item), in the order of `items`
+
+`state` is what every item's work needs (a ready Localizer: its components, the retrieval index, the
+map's points). The local executor forks its workers from the process that built `state`, so each worker
+starts with the components already built from the config (models loaded once, third-party plugins
+included) and no copy is sent; each worker opens the map's files itself and uses one thread for torch,
+OpenCV and faiss (numba's kernels are single-threaded), so N workers use N cores and do not oversubscribe the machine. Results come back in
+order; what a worker computes does not depend on which worker computes it (the work of an item is
+seeded by the config, not by a shared random stream), so N workers give the results of one.
+"""
+from __future__ import annotations
+
+import logging
+import os
+from contextlib import contextmanager
+from typing import Any, Callable, Iterable, Iterator
+
+from .errors import ConfigError
+
+logger = logging.getLogger(__name__)
+
+_STATE: Any = None          # what a forked worker inherited (set by the parent before the fork)
+_FN: Callable | None = None
+_INIT_ERROR: BaseException | None = None   # a worker whose setup failed reports it with its first item
+
+
+def cores() -> int:
+    """The cores this process may use (its CPU affinity, which containers and `taskset` set)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except AttributeError:      # not Linux
+        return os.cpu_count() or 1
+
+
+@contextmanager
+def _one_thread_pools():
+    """OpenCV and faiss (OpenMP) at one thread while workers are forked and run. Their thread pools do not
+    survive a fork, and resizing them in the child waits for the parent's threads forever (cv2.setNumThreads
+    hangs there), so the size is set in the parent before the fork and restored after."""
+    import cv2
+
+    try:
+        import faiss
+    except ImportError:
+        faiss = None
+    cv_threads = cv2.getNumThreads()
+    omp_threads = faiss.omp_get_max_threads() if faiss is not None else None
+    cv2.setNumThreads(1)
+    if faiss is not None:
+        faiss.omp_set_num_threads(1)
+    try:
+        yield
+    finally:
+        cv2.setNumThreads(cv_threads)
+        if faiss is not None:
+            faiss.omp_set_num_threads(omp_threads)
+
+
+def _worker_init() -> None:
+    global _INIT_ERROR
+    try:              # an exception here would make the pool start the worker again, forever
+        import torch
+
+        torch.set_num_threads(1)        # torch's own pool is rebuilt after a fork
+        setup = getattr(_STATE, "worker_setup", None)
+        if setup is not None:
+            setup()
+    except Exception as exc:
+        _INIT_ERROR = exc
+
+
+def _call(item):
+    if _INIT_ERROR is not None:
+        raise _INIT_ERROR
+    return _FN(_STATE, item)
+
+
+class LocalExecutor:
+    """`executor=local`: `workers` processes on this machine (auto: one per core the process may use,
+    fewer when there are fewer items than twice that; 1: in this process, no pool)."""
+
+    def __init__(self, workers: int | str = "auto") -> None:
+        if workers != "auto" and (not isinstance(workers, int) or isinstance(workers, bool) or workers < 1):
+            raise ConfigError(f"executor.workers must be a positive integer or auto, got {workers!r}")
+        self.workers = workers
+
+    def workers_for(self, n_items: int) -> int:
+        if self.workers == "auto":
+            return max(1, min(cores(), n_items // 2))
+        return int(self.workers)
+
+    def map(self, fn: Callable, items: Iterable, state: Any) -> Iterator:
+        import multiprocessing
+
+        items = list(items)
+        n = self.workers_for(len(items))
+        if n > 1 and "fork" not in multiprocessing.get_all_start_methods():
+            logger.warning("executor=local: this platform cannot fork worker processes; the %d items run in "
+                           "this process", len(items))
+            n = 1
+        if n <= 1:
+            for item in items:
+                yield fn(state, item)
+            return
+        global _STATE, _FN
+        _STATE, _FN = state, fn
+        logger.info("executor=local: %d items on %d worker processes", len(items), n)
+        try:
+            with _one_thread_pools(), multiprocessing.get_context("fork").Pool(n, initializer=_worker_init) as pool:
+                yield from pool.imap(_call, items, chunksize=1)
+        finally:
+            _STATE, _FN = None, None
+
+
+EXECUTORS = {"local": LocalExecutor}
+
+
+def make(conf) -> LocalExecutor:
+    """The executor an `executor` config node names (executor=local by default)."""
+    if conf is None:
+        return LocalExecutor()
+    name = conf.get("name", "local")
+    if name not in EXECUTORS:
+        raise ConfigError(f"executor={name!r} is not one of {sorted(EXECUTORS)}")
+    return EXECUTORS[name](**{k: v for k, v in dict(conf).items() if k != "name"})
