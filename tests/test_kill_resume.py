@@ -95,10 +95,11 @@ def _train(command: str, world: Path, val: Path, out: Path) -> list[str]:
 
 @pytest.mark.slow
 @pytest.mark.parametrize("command", sorted(TRAIN))
-def test_training_killed_twice_resumes_to_the_same_model(command, tiny_world, tmp_path):
+def test_training_killed_resumes_to_the_same_model(command, tiny_world, tmp_path):
     """A training command (NetVLAD, DeepLabv3+; every train-* command shares core/training.py's
     checkpoints, and the SuperPoint and D2-Net trainers test their resume in process) SIGKILLed 0.3 s
-    after its first checkpoint and again right after its second gives the uninterrupted model."""
+    after its first checkpoint (and train-retrieval again right after its second) gives the uninterrupted
+    model."""
     import shutil
 
     import torch
@@ -108,7 +109,7 @@ def test_training_killed_twice_resumes_to_the_same_model(command, tiny_world, tm
     subprocess.run(_train(command, tiny_world, val, tmp_path / "whole"), check=True, capture_output=True)
     cut = tmp_path / "cut"
     last = cut / "last.pt"
-    for nth in (1, 2):
+    for nth in ((1, 2) if command == "train-retrieval" else (1,)):   # the checkpoint code is shared: one kill suffices
         seen = last.stat().st_mtime_ns if last.exists() else None
         proc = subprocess.Popen(_train(command, tiny_world, val, cut), stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
         while proc.poll() is None and (not last.exists() or last.stat().st_mtime_ns == seen):

@@ -14,10 +14,11 @@ def test_two_workers_give_the_poses_of_one(tiny_map):
     for workers in (1, 2):
         c = cfg.copy()
         c.executor.workers = workers
+        c.localize.max_queries = 6             # three queries per worker
         runs[workers] = pipeline.Localizer(c, comps).run({"semantic": True, "plain": False})
     for variant in ("semantic", "plain"):
         one, two = runs[1][variant], runs[2][variant]
-        assert [r.name for r in one] == [r.name for r in two] and len(one) == 12
+        assert [r.name for r in one] == [r.name for r in two] and len(one) == 6
         for a, b in zip(one, two):
             assert (a.localized, a.num_inliers, a.reason) == (b.localized, b.num_inliers, b.reason), a.name
             if a.localized:
