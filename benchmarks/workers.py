@@ -4,7 +4,7 @@ and a check that the poses are the same.
     semloc build-map dataset.path=worlds/default map_dir=maps/default segmentation=synth
     python benchmarks/workers.py worlds/default maps/default [--workers 1 2] [overrides ...]
 
-Prints wall time, queries per second, the speedup over the first row, the CPU time per query summed
+The shipped segmenter (`segmentation=synth`) is the default here, as in the demo. Prints wall time, queries per second, the speedup over the first row, the CPU time per query summed
 over every process (from each query's own timings) and whether the poses equal the first row's.
 """
 from __future__ import annotations

@@ -35,9 +35,9 @@ def weights_digest(spec) -> str | None:
     if not isinstance(spec, str) or not spec:
         return None
     if spec.startswith("semloc:"):
-        import semloc
+        from semloc.plugins.segmentation.deeplab import shipped_model_path   # the loaders' own resolution
 
-        path = Path(semloc.__file__).parent / "models" / f"{spec[len('semloc:'):]}.pt"
+        path = shipped_model_path(spec[len("semloc:"):])
     else:
         path = Path(spec).expanduser()
     try:

@@ -77,7 +77,8 @@ class Localizer:
             fp = fingerprint.of_components(self.ds, comps, recorded)
             if recorded and fingerprint.same_content(recorded, fp) and recorded != fp:
                 fingerprint.write(self.md.path / "database.json", fp)   # new file times, same content: hash once
-            for part, digest in part_hashes(cfg).items():
+            self._feature_digests = part_hashes(cfg)      # every part's config hash (the query cache keys by them)
+            for part, digest in self._feature_digests.items():
                 info = self.md.require(part)
                 if info["hash"] != digest:
                     raise SemlocError(f"map part {part!r} in {cfg.map_dir} was built with another config or other "
@@ -103,7 +104,6 @@ class Localizer:
         self.db = {r.name: r for r in self.ds.database}
         self.lc = cfg.localize
         self.up = map_up(self.ds.database)
-        self._feature_digests = part_hashes(cfg)
         self._cache: collections.OrderedDict[str, tuple] = collections.OrderedDict()
         if self.lc.get("visibility", "paper") not in VISIBILITY:
             raise SemlocError(f"localize.visibility must be one of {VISIBILITY}, got {self.lc.visibility!r}")
@@ -133,8 +133,9 @@ class Localizer:
         if self.lc.get("max_queries"):
             queries = queries[: int(self.lc.max_queries)]
         ex = executor.make(self.cfg.get("executor"))
+        self.workers = ex.workers_for(len(queries))
         with self._reading(), contextlib.ExitStack() as stack:
-            if ex.workers_for(len(queries)) > 1:        # each worker opens the map's files itself (worker_setup)
+            if self.workers > 1:        # each worker opens the map's files itself (worker_setup)
                 with self._open_stores():               # a damaged file: the error here, before any worker
                     pass
                 done = ex.map(_localize_item, [(q, variants) for q in queries], self)
@@ -367,7 +368,8 @@ class Localizer:
         """The static provenance block of this run (core.provenance)."""
         from . import provenance
 
-        return provenance.of_components(self.cfg, self.c, self.ds, semantic)
+        # per-query timings were measured with this many queries running at once (core.executor)
+        return {**provenance.of_components(self.cfg, self.c, self.ds, semantic), "workers": getattr(self, "workers", 1)}
 
     # -- data of the map and the queries --------------------------------------------------------------
     def _sfm_observations(self) -> dict[str, tuple[np.ndarray, np.ndarray]]:

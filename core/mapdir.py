@@ -263,22 +263,29 @@ class MapDir:
         except (IndexError, ValueError, ProcessLookupError, PermissionError):
             return "being read by a semloc localize or compare"
 
+    def _flock(self, shared: bool, advice: str):
+        """MAP/.lock opened and flock'ed (shared or exclusive, never waiting); held until the file is closed.
+        A lock held the other way is an error naming its holder and `advice`."""
+        import fcntl
+
+        fh = open(self.path / ".lock", "a+")
+        try:
+            fcntl.flock(fh, (fcntl.LOCK_SH if shared else fcntl.LOCK_EX) | fcntl.LOCK_NB)
+        except BlockingIOError:
+            who = self._holder(fh)
+            fh.close()
+            raise SemlocError(f"{self.path} is {who}; {advice}") from None
+        return fh
+
     @contextmanager
     def lock(self) -> Iterator[None]:
         """One writer at a time, and no reader while it writes: an exclusive lock on MAP/.lock
         (fcntl.flock; `reading` takes it shared). The kernel releases it when the process ends, however it
         ends, so a killed build never leaves the map locked."""
-        import fcntl
         import socket
         import time
 
-        fh = open(self.path / ".lock", "a+")
-        try:
-            fcntl.flock(fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except BlockingIOError:
-            who = self._holder(fh)
-            fh.close()
-            raise SemlocError(f"{self.path} is {who}; wait until it finishes, or build into another map_dir") from None
+        fh = self._flock(False, "wait until it finishes, or build into another map_dir")
         try:
             fh.seek(0)
             fh.truncate()
@@ -293,22 +300,14 @@ class MapDir:
 
     @contextmanager
     def reading(self) -> Iterator[None]:
-        """A shared lock on MAP/.lock while the map is read (localize): readers do not block each other;
-        a build in progress is an error naming it, and a build waits (stops with a message) until the
-        readers are done, so a query never mixes files of two builds."""
-        import fcntl
-
+        """A shared lock on MAP/.lock while the map is read (localize): readers do not block each other, a
+        build in progress is an error naming it, and a build started while readers hold it stops with a
+        message, so a query never mixes files of two builds."""
         try:
-            fh = open(self.path / ".lock", "a+")
-        except OSError:          # a map on a read-only disk: nobody can be building it
+            fh = self._flock(True, "localize once it has finished")
+        except OSError:          # MAP/.lock cannot be opened (a read-only disk): nobody can be building it
             yield
             return
-        try:
-            fcntl.flock(fh, fcntl.LOCK_SH | fcntl.LOCK_NB)
-        except BlockingIOError:
-            who = self._holder(fh)
-            fh.close()
-            raise SemlocError(f"{self.path} is {who}; localize once it has finished") from None
         try:
             yield
         finally:

@@ -186,7 +186,6 @@ def p3p(y, x, Rs, ts):
         return 0                                     # collinear points: no unique pose
     Xinv = _inv3(X)
     n = 0
-    u0 = np.empty(3)
     u1 = np.empty(3)
     u2 = np.empty(3)
     L = np.empty(3)
