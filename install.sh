@@ -20,5 +20,5 @@ PY=${PYTHON:-python3}
 .venv/bin/python -m pip install -q torch==2.13.0
 .venv/bin/python -m pip install -q -e '.[test]'
 # compile the weighted RANSAC's inner loop once (numba caches it; about 30 s) instead of in the first query
-.venv/bin/python -c "from semloc.plugins.solvers import kernels; kernels.warm()"
+.venv/bin/python -c "from semloc.plugins.solvers import kernels; kernels.warm(); from semloc.plugins.features import matchers; matchers.warm()"
 echo "semloc installed in $(pwd)/.venv (activate with: . .venv/bin/activate)"

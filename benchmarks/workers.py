@@ -1,8 +1,9 @@
 """Localization throughput with 1 and N worker processes (executor=local), the same queries in one run,
-and a check that the poses are the same.
+and a check that the poses are the same; with --build, the map build's per-image parts instead.
 
     semloc build-map dataset.path=worlds/default map_dir=maps/default segmentation=synth
     python benchmarks/workers.py worlds/default maps/default [--workers 1 2] [overrides ...]
+    python benchmarks/workers.py worlds/default /tmp/maps --build [--workers 1 2]   # builds /tmp/maps/w1, w2
 
 The shipped segmenter (`segmentation=synth`) is the default here, as in the demo. Prints wall time, queries per second, the speedup over the first row, the CPU time per query summed
 over every process (from each query's own timings) and whether the poses equal the first row's.
@@ -26,6 +27,8 @@ def main() -> None:
     ap.add_argument("--workers", type=int, nargs="+", default=[1, 2])
     ap.add_argument("--threads", type=int, default=None,
                     help="torch, OpenCV and faiss threads of the calling process (the 1-worker row; workers use 1)")
+    ap.add_argument("--build", action="store_true",
+                    help="time build-map's per-image parts (features, segmentation) into MAP_DIR/wN per row")
     ap.add_argument("overrides", nargs="*", help="config overrides (as on the command line), e.g. segmentation=synth")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -40,6 +43,8 @@ def main() -> None:
         torch.set_num_threads(args.threads)
         cv2.setNumThreads(args.threads)
         faiss.omp_set_num_threads(args.threads)
+    if args.build:
+        return build_rows(args, comps)
     rows, ref, stages = [], None, {}
     for n in args.workers:
         c = cfg.copy()
@@ -63,6 +68,36 @@ def main() -> None:
     print(f"{'stage':<20}" + "".join(f"{n:>8}" for n in args.workers))
     for k, by in stages.items():
         print(f"{k:<20}" + "".join(f"{np.median(by.get(n, [np.nan])):>8.3f}" for n in args.workers))
+
+
+def build_rows(args, comps) -> None:
+    """Seconds of each per-image part of build-map (map.json), one fresh map per row, and whether the
+    arrays equal the first row's."""
+    import json
+    from pathlib import Path
+
+    import h5py
+
+    rows = []
+    for n in args.workers:
+        out = Path(args.map_dir) / f"w{n}"
+        cfg = semloc.compose("build_map", [f"dataset.path={args.world}", f"map_dir={out}", "segmentation=synth",
+                                           f"executor.workers={n}", *args.overrides])
+        pipeline.build_map(cfg, comps)
+        parts = json.loads((out / "map.json").read_text())["parts"]
+        arrays = {}
+        for name in ("features.h5", "semantics.h5"):
+            with h5py.File(out / name, "r") as f:
+                f.visititems(lambda k, v: arrays.__setitem__(f"{name}/{k}", v[()]) if isinstance(v, h5py.Dataset) else None)
+        rows.append((n, {p: v.get("seconds", float("nan")) for p, v in parts.items()}, arrays))
+    ref = rows[0][2]
+    per_image = [p for p in rows[0][1] if p.startswith("features/") or p == "semantics"]
+    print(f"{'workers':>7}" + "".join(f"{p + ' s':>18}" for p in per_image) + f"{'speedup':>9} {'same arrays':>12}")
+    for n, secs, arrays in rows:
+        same = arrays.keys() == ref.keys() and all(np.array_equal(arrays[k], ref[k]) for k in ref)
+        total = sum(secs[p] for p in per_image)
+        base = sum(rows[0][1][p] for p in per_image)
+        print(f"{n:>7}" + "".join(f"{secs[p]:>18.1f}" for p in per_image) + f"{base / total:>9.2f} {str(same):>12}")
 
 
 if __name__ == "__main__":

@@ -8,7 +8,7 @@ One small interface, so that another engine (a cluster) is another executor and 
 map's points). The local executor forks its workers from the process that built `state`, so each worker
 starts with the components already built from the config (models loaded once, third-party plugins
 included) and no copy is sent; each worker opens the map's files itself and uses one thread for torch,
-OpenCV and faiss (numba's kernels are single-threaded), so N workers use N cores and do not oversubscribe the machine. Results come back in
+OpenCV, faiss and BLAS (numba's kernels are single-threaded), so N workers use N cores and do not oversubscribe the machine. Results come back in
 order; what a worker computes does not depend on which worker computes it (the work of an item is
 seeded by the config, not by a shared random stream), so N workers give the results of one.
 """
@@ -38,10 +38,12 @@ def cores() -> int:
 
 @contextmanager
 def _one_thread_pools():
-    """OpenCV and faiss (OpenMP) at one thread while workers are forked and run. Their thread pools do not
-    survive a fork, and resizing them in the child waits for the parent's threads forever (cv2.setNumThreads
-    hangs there), so the size is set in the parent before the fork and restored after."""
+    """OpenCV, faiss (OpenMP) and numpy's BLAS (the matcher's matrix products) at one thread while workers
+    are forked and run. Their thread pools do not survive a fork, and resizing them in the child waits for
+    the parent's threads forever (cv2.setNumThreads hangs there), so the size is set in the parent before
+    the fork and restored after."""
     import cv2
+    from threadpoolctl import threadpool_limits
 
     try:
         import faiss
@@ -53,7 +55,8 @@ def _one_thread_pools():
     if faiss is not None:
         faiss.omp_set_num_threads(1)
     try:
-        yield
+        with threadpool_limits(limits=1, user_api="blas"):
+            yield
     finally:
         cv2.setNumThreads(cv_threads)
         if faiss is not None:

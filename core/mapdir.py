@@ -38,6 +38,23 @@ logger = logging.getLogger(__name__)
 
 FORMAT_VERSION = 1
 
+#: descriptors of MAP/.lock files this process holds locked. A forked worker (core.executor) shares their
+#: open file: it lets go of its copy, so the lock goes with this process, not with a worker that outlives it
+#: (a worker's fd is pointed at /dev/null, not closed: its number stays taken, nothing reuses it).
+_HELD: set[int] = set()
+
+
+def _let_go_of_locks() -> None:
+    if _HELD:
+        null = os.open(os.devnull, os.O_RDONLY)
+        for fd in _HELD:
+            os.dup2(null, fd)
+        os.close(null)
+        _HELD.clear()
+
+
+os.register_at_fork(after_in_child=_let_go_of_locks)
+
 POINT_FIELDS = [
     ("x", "<f4"), ("y", "<f4"), ("z", "<f4"), ("label", "u1"), ("d_min", "<f4"), ("d_max", "<f4"),
     ("vx", "<f4"), ("vy", "<f4"), ("vz", "<f4"), ("theta", "<f4"), ("n_obs", "<u2"),
@@ -275,6 +292,7 @@ class MapDir:
             who = self._holder(fh)
             fh.close()
             raise SemlocError(f"{self.path} is {who}; {advice}") from None
+        _HELD.add(fh.fileno())
         return fh
 
     @contextmanager
@@ -296,6 +314,7 @@ class MapDir:
         finally:
             fh.seek(0)
             fh.truncate()
+            _HELD.discard(fh.fileno())
             fh.close()       # closing the file releases the lock
 
     @contextmanager
@@ -311,6 +330,7 @@ class MapDir:
         try:
             yield
         finally:
+            _HELD.discard(fh.fileno())
             fh.close()
 
     #: the files of a map and the parts whose output they hold

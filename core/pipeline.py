@@ -22,7 +22,7 @@ from tqdm import tqdm
 from .components import Components, part_hashes
 from .dataset import Dataset
 from .localizer import Localizer, hull_area, map_up
-from . import fingerprint
+from . import executor, fingerprint
 from .mapdir import ImageStore, MapDir, pack_arrays, pack_features
 from .results import QueryResult, write_results
 
@@ -35,8 +35,10 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
     """Build (or resume, or bring up to date) the map of `cfg.dataset.path` in `cfg.map_dir`.
 
     One writer at a time (MapDir.lock). A part is rebuilt when its config or the data it reads changed
-    (core.fingerprint); per-image parts go one image at a time into MAP/staging/ and are packed into their
-    files at the end, so a killed build resumes where it stopped and finishes with the same map."""
+    (core.fingerprint); per-image parts (features per kind, the database's segmentation) are computed on
+    the executor's workers (`executor=local`: one process per core) and go one image at a time into
+    MAP/staging/, packed into their files at the end, so a killed build resumes where it stopped and
+    finishes with the same map."""
     ds = Dataset.open(cfg.dataset.path)
     md = MapDir(cfg.map_dir)
     with md.lock():
@@ -46,27 +48,33 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
         fingerprint.write(md.path / "database.json", fp)
         hashes = part_hashes(cfg)
         data = {part: fingerprint.digest(fp, part) for part in hashes}
-        _build_parts(ds, md, comps, hashes, data)
+        _build_parts(ds, md, comps, hashes, data, executor.make(cfg.get("executor")))
         if not any(p.is_file() for p in (md.path / "staging").rglob("*")):
             shutil.rmtree(md.path / "staging", ignore_errors=True)   # only the empty folders of finished parts
     return md
 
 
-def _per_image(md: MapDir, part: str, hashes: dict, data: dict, db, desc: str, compute) -> ImageStore | None:
+def _compute_item(compute, rec):
+    return rec.name, compute(rec)
+
+
+def _per_image(md: MapDir, part: str, hashes: dict, data: dict, db, desc: str, compute, ex) -> ImageStore | None:
     """Resume or start a per-image part: `compute(record) -> {array name: array}` for each image not stored
-    yet. Returns the store to pack, or None when the part is already done."""
+    yet, on the executor's workers; this process alone writes the results, in the database's order.
+    Returns the store to pack, or None when the part is already done."""
     if md.part_done(part, hashes[part], data[part]):
         return None
     store = md.staging(part)
     if not md.begin_part(part, hashes[part], data[part]):
         store.clear()                       # other config or data: earlier per-image results are not reused
-    for rec in tqdm(db, desc=desc, unit="img"):
-        if not store.has(rec.name):
-            store.put(rec.name, **compute(rec))
+    todo = [rec for rec in db if not store.has(rec.name)]
+    done = ex.map(_compute_item, todo, compute)
+    for name, arrays in tqdm(done, desc=desc, unit="img", total=len(db), initial=len(db) - len(todo)):
+        store.put(name, **arrays)
     return store
 
 
-def _build_parts(ds: Dataset, md: MapDir, comps: Components, hashes: dict, data: dict) -> None:
+def _build_parts(ds: Dataset, md: MapDir, comps: Components, hashes: dict, data: dict, ex) -> None:
     db = ds.database
     names = [r.name for r in db]
     for label, extractor in comps.features.items():
@@ -77,7 +85,7 @@ def _build_parts(ds: Dataset, md: MapDir, comps: Components, hashes: dict, data:
             f = extractor.extract(ds.image(rec.name))
             return {"keypoints": f.keypoints, "scores": f.scores, "descriptors": f.descriptors.astype(np.float16)}
 
-        store = _per_image(md, part, hashes, data, db, f"features {label}", extract)
+        store = _per_image(md, part, hashes, data, db, f"features {label}", extract, ex)
         if store is not None:
             pack_features(md, label, names, store)
             md.finish_part(part, {"seconds": round(time.time() - t0, 2)})
@@ -93,7 +101,7 @@ def _build_parts(ds: Dataset, md: MapDir, comps: Components, hashes: dict, data:
         md.finish_part("retrieval", {"seconds": round(time.time() - t0, 2)})
     t0 = time.time()
     store = _per_image(md, "semantics", hashes, data, db, "segment database",
-                       lambda rec: {"labels": comps.segmentation.segment(ds.image(rec.name)).labels})
+                       lambda rec: {"labels": comps.segmentation.segment(ds.image(rec.name)).labels}, ex)
     if store is not None:
         pack_arrays(md, "semantics.h5", names, store, "labels")
         md.finish_part("semantics", {"seconds": round(time.time() - t0, 2)})

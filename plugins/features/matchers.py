@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 import numpy as np
 import torch
+from numba import njit
 
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import Matcher
@@ -30,25 +31,40 @@ def _unit_norm(x: torch.Tensor) -> bool:
     return bool(torch.all((n - 1).abs() < 1e-3))
 
 
+@njit(cache=True)
+def _row_col_best(sim, row_best, row_second, row_arg, col_best, start):
+    """One pass over a block of similarities (rows start.. of the query): each row's best and second-best
+    value and the best's column (the first on a tie), and the running maximum of every column."""
+    n, m = sim.shape
+    for i in range(n):
+        b, s, a = -np.inf, -np.inf, 0
+        for j in range(m):
+            v = sim[i, j]
+            if v > b:
+                s, b, a = b, v, j
+            elif v > s:
+                s = v
+            if v > col_best[j]:
+                col_best[j] = v
+        row_best[start + i], row_second[start + i], row_arg[start + i] = b, s, a
+
+
 def nearest_neighbours_unit(
-    q: torch.Tensor, db: torch.Tensor, chunk: int, need_second: bool
-) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor | None, np.ndarray]:
-    """As `nearest_neighbours` for unit-norm descriptors, from similarities (d^2 = 2 - 2 s): one matmul
-    per block, a row maximum (or top-2), and the column maxima (values) for the mutual check."""
-    nn_idx, nn_s, nn_s2 = [], [], []
-    col_best = np.full(db.shape[0], -np.inf, np.float32)
-    for start in range(0, q.shape[0], chunk):
-        sim = q[start : start + chunk] @ db.T
-        if need_second and db.shape[0] > 1:
-            vals, idx = sim.topk(2, dim=1)
-            nn_s2.append(vals[:, 1])
-        else:
-            vals, idx = sim.max(dim=1, keepdim=True)
-            nn_s2.append(torch.full_like(vals[:, 0], -np.inf))
-        nn_idx.append(idx[:, 0])
-        nn_s.append(vals[:, 0])
-        np.maximum(col_best, sim.numpy().max(0), out=col_best)
-    return torch.cat(nn_idx), torch.cat(nn_s), torch.cat(nn_s2) if need_second else None, col_best
+    q: np.ndarray, db: np.ndarray, chunk: int
+) -> tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]:
+    """For unit-norm descriptors, from similarities (d^2 = 2 - 2 s): per query row the index of the most
+    similar db row, its similarity and the second-best similarity (-inf with one db row), and per db row
+    its best similarity to any query row (for the mutual check). One BLAS matrix product per block of
+    `chunk` query rows (numpy's OpenBLAS: on AMD CPUs torch's MKL sgemm runs at half its speed) and one
+    compiled pass over the block."""
+    dt = np.float64 if np.float64 in (q.dtype, db.dtype) else np.float32     # float16 is computed in float32
+    q, db = np.ascontiguousarray(q, dt), np.ascontiguousarray(db, dt)
+    n = len(q)
+    best, second, arg = np.empty(n, dt), np.empty(n, dt), np.empty(n, np.int64)
+    col_best = np.full(len(db), -np.inf, dt)
+    for start in range(0, n, chunk):
+        _row_col_best(q[start : start + chunk] @ db.T, best, second, arg, col_best, start)
+    return arg, best, second, col_best
 
 
 def nearest_neighbours(
@@ -93,10 +109,10 @@ class NearestNeighborMatcher(Matcher):
             q = torch.from_numpy(np.array(feats_q.descriptors))
             db = torch.from_numpy(np.array(feats_db.descriptors))
             if _unit_norm(q) and _unit_norm(db):
-                idx, s1, s2, col_best = nearest_neighbours_unit(q, db, c.chunk, c.ratio_test is not None)
-                d1 = (2 - 2 * s1).clamp_min(0)
-                d2 = None if s2 is None else (2 - 2 * s2).clamp_min(0)
-                mutual = torch.from_numpy(s1.numpy() >= col_best[idx.numpy()])
+                idx, s1, s2, col_best = nearest_neighbours_unit(q.numpy(), db.numpy(), c.chunk)
+                mutual = torch.from_numpy(s1 >= col_best[idx])
+                idx, d1 = torch.from_numpy(idx), torch.from_numpy(np.maximum(2 - 2 * s1, 0))
+                d2 = torch.from_numpy(np.maximum(2 - 2 * s2, 0))
             else:
                 idx, d1, d2, back = nearest_neighbours(q, db, c.chunk, c.ratio_test is not None)
                 mutual = back[idx] == torch.arange(len(idx))
@@ -115,3 +131,10 @@ class NearestNeighborMatcher(Matcher):
 @hookimpl
 def semloc_register_matcher(register):
     register("nearest_neighbor", NearestNeighborMatcher)
+
+
+def warm() -> None:
+    """Compile (or load from numba's cache) the similarity pass for float32 and float64 descriptors."""
+    for dt in (np.float32, np.float64):
+        x = np.eye(2, dtype=dt)
+        nearest_neighbours_unit(x, x, 2)

@@ -45,3 +45,55 @@ def test_a_worker_exception_reaches_the_caller_and_results_keep_their_order():
 
     with pytest.raises(RuntimeError, match="item 0"):
         list(ex.map(boom, range(4), None))
+
+
+def test_build_map_on_two_workers_writes_the_map_of_one(tiny_world, tmp_path):
+    """The per-image parts (features, the shipped segmenter's labels) computed on two workers: every
+    array of the map equals a one-process build's."""
+    import semloc
+    from tests.conftest import map_arrays
+
+    arrays = {}
+    for workers in (1, 2):
+        cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path / str(workers)}",
+                                           "segmentation=synth", f"executor.workers={workers}"])
+        pipeline.build_map(cfg, semloc.api.components(cfg))
+        arrays[workers] = map_arrays(tmp_path / str(workers))
+    assert arrays[1].keys() == arrays[2].keys() and any(k.startswith("semantics.h5") for k in arrays[1])
+    for k in arrays[1]:
+        assert np.array_equal(arrays[1][k], arrays[2][k]), k
+
+
+def test_a_forked_worker_does_not_keep_the_map_locked(tmp_path):
+    """A build forks its workers while it holds MAP/.lock; when the build dies and a worker lives on,
+    the next build must get the lock (the worker let go of its copy of the lock file at the fork)."""
+    import subprocess
+    import sys
+    import time
+
+    from semloc.core.errors import SemlocError
+    from semloc.core.mapdir import MapDir
+
+    script = (
+        "import os, sys, time\n"
+        "from semloc.core.mapdir import MapDir\n"
+        f"md = MapDir({str(tmp_path)!r})\n"
+        "with md.lock():\n"
+        "    if os.fork() == 0:\n"
+        "        time.sleep(60); os._exit(0)\n"     # the worker outlives its parent
+        "    print('locked', flush=True); time.sleep(60)\n"
+    )
+    p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
+    try:
+        assert p.stdout.readline().strip() == "locked"
+        with pytest.raises(SemlocError, match="is being built by semloc pid"):
+            with MapDir(tmp_path).lock():
+                pass
+        p.kill()
+        p.wait()
+        time.sleep(0.2)
+        with MapDir(tmp_path).lock():                  # the orphaned worker still sleeps
+            pass
+    finally:
+        p.kill()
+        subprocess.run(["pkill", "-f", f"MapDir\\({str(tmp_path)!r}"], check=False)
