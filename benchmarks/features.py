@@ -57,7 +57,13 @@ def main() -> None:
         "d2net single (random weights)": semloc.create("features", "d2net", weights=str(d2)),
         "d2net multiscale (random weights)": semloc.create("features", "d2net", weights=str(d2), multiscale=True),
     }
-    peers = {"kornia SIFTFeature (4096)": kornia_sift(4096)}
+    import copy
+
+    from semloc.plugins.features.r2d2 import extract_multiscale, normalize_rgb
+
+    nchw = copy.deepcopy(extractors["r2d2 N16 multiscale (official)"].net).to(memory_format=torch.contiguous_format)
+    peers = {"r2d2 N16 multiscale, NCHW (before)": lambda rgb: len(extract_multiscale(nchw, normalize_rgb(rgb))[0]),
+             "kornia SIFTFeature (4096)": kornia_sift(4096)}
     base = cv2.cvtColor(cv2.imread(str(args.shared / "data" / "opencv_doc_samples" / "graf1.png")), cv2.COLOR_BGR2RGB)
     print(f"torch threads: {torch.get_num_threads()}")
     print(f"{'extractor':<36} {'640x480 s':>10} {'kp':>6} {'1024x768 s':>11} {'kp':>6}")

@@ -35,6 +35,11 @@ def main() -> None:
     cfg = semloc.compose("localize", [f"dataset.path={args.world}", f"map_dir={args.map_dir}", "out=unused",
                                       "segmentation=synth", *args.overrides])
     comps = semloc.api.components(cfg)
+    from semloc.plugins.features import matchers
+    from semloc.plugins.solvers import kernels
+
+    kernels.warm()          # numba's kernels compiled (or loaded from its cache) before any row is timed
+    matchers.warm()
     if args.threads:
         import cv2
         import faiss

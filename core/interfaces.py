@@ -120,6 +120,10 @@ class Segmenter(Component):
 class MapBuilder(Component):
     """Builds a (dense semantic) map of a dataset's database images into a directory."""
 
+    #: set by build-map before `build`: where per-image work may run (core.executor; `map(fn, items, state)`);
+    #: a builder that ignores it runs in the calling process
+    executor: Any = None
+
     @abc.abstractmethod
     def build(self, dataset: Any, out_dir: Path) -> MapHandle:
         """Write the map into `out_dir` (resumable) and return a handle to it."""

@@ -111,5 +111,6 @@ def _build_parts(ds: Dataset, md: MapDir, comps: Components, hashes: dict, data:
             for name in ("depth.h5", "points.ply", "visibility.h5"):
                 md.reset_file(name)
         t0 = time.time()
+        comps.map.executor = ex           # map=mvs: PatchMatch's depth maps on the workers
         handle = comps.map.build(ds, md.path)
         md.finish_part("map", {"builder": handle.builder, "seconds": round(time.time() - t0, 2)})

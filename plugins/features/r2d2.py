@@ -208,13 +208,15 @@ class R2D2(FeatureExtractor):
                 f"(published at {OFFICIAL})"
             )
         self.device = resolve_device(self.conf.device)
-        self.net = load_r2d2(self.conf.weights).to(self.device)
+        # channels-last (NHWC) convolutions: 1.3-1.4x faster on CPU (oneDNN), the same keypoints
+        # (benchmarks/features.py; the parity test with the official code holds)
+        self.net = load_r2d2(self.conf.weights).to(self.device, memory_format=torch.channels_last)
         self.kind = "r2d2"
 
     def extract(self, image: Image) -> LocalFeatures:
         c = self.conf
         xys, desc, scores = extract_multiscale(
-            self.net, normalize_rgb(image.pixels).to(self.device), c.scale_f, c.min_scale, c.max_scale, c.min_size,
+            self.net, normalize_rgb(image.pixels).to(self.device, memory_format=torch.channels_last), c.scale_f, c.min_scale, c.max_scale, c.min_size,
             c.max_size, c.reliability_thr, c.repeatability_thr)
         order = torch.argsort(scores, stable=True)
         if c.top_k:

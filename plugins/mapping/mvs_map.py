@@ -21,7 +21,7 @@ import numpy as np
 import torch
 from tqdm import tqdm
 
-from semloc.core import colmap, colmap_model
+from semloc.core import colmap, colmap_model, executor
 from semloc.core.devices import resolve_device
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
@@ -122,36 +122,46 @@ class MVSSemanticMap(DepthSemanticMap):
                 cache[name] = (gray, K, rec.cam_from_world.R, rec.cam_from_world.tvec)
             return cache[name]
 
-        self._sources = {}
         key = json.dumps({"patchmatch": raw_options(pc), "sfm": c.sfm, "points": len(self._model.xyz),
                           "data": _geometry_digest(md)}, sort_keys=True)
         store, gstore = ImageStore(md.path / "mvs_raw"), ImageStore(md.path / "mvs_raw" / "geometric")
         _keyed(store, key)                    # other PatchMatch options or data: the raw depths are redone
-        with torch.no_grad():
-            for k, name in enumerate(tqdm(names, desc="patchmatch", unit="img")):
-                srcs = P.select_sources(centers, axes, tracks, self._model.xyz, k, pc.num_sources, pc.min_tri_angle_deg)
-                self._sources[name] = [names[j] for j in srcs]
-                if store.has(name):
-                    continue
-                if not srcs:
-                    raise DatasetError(f"no source view for {name!r}: no other database image shares its points or view")
-                rec = recs[name]
-                pts = self._model.xyz[list(tracks[k])] if tracks[k] else np.zeros((0, 3))
-                z = (pts @ rec.cam_from_world.R.T + rec.cam_from_world.tvec)[:, 2]
-                rng = P.depth_range(z, pc.depth_margin, (0.5, 200.0), pc.depth_near)
-                with torch.no_grad():
-                    depth, normal, cost = P.estimate(pm, view(k), [view(j) for j in srcs], rng)
-                store.put(name, depth=depth.astype(c.depth_dtype), normal=normal.astype(np.float16),
-                          cost=cost.astype(np.float16))
-                if len(cache) > 4 * (pc.num_sources + 1):
-                    cache.pop(next(iter(cache)))
-            if pc.geom_iterations > 0:
-                gkey = json.dumps({k: getattr(pc, k) for k in GEOM_OPTIONS}, sort_keys=True)
-                _keyed(gstore, gkey)   # other geometric options: those maps are redone, the photometric kept
-                self._geometric_pass(store, gstore, pm, names, view, cache)
+        srcs_of = [P.select_sources(centers, axes, tracks, self._model.xyz, k, pc.num_sources, pc.min_tri_angle_deg)
+                   for k in range(len(names))]
+        self._sources = {name: [names[j] for j in srcs_of[k]] for k, name in enumerate(names)}
+        todo = [k for k, name in enumerate(names) if not store.has(name)]
+        for k in todo:
+            if not srcs_of[k]:
+                raise DatasetError(f"no source view for {names[k]!r}: no other database image shares its points or view")
+
+        def photometric_map(_, k: int):
+            name, rec = names[k], recs[names[k]]
+            pts = self._model.xyz[list(tracks[k])] if tracks[k] else np.zeros((0, 3))
+            z = (pts @ rec.cam_from_world.R.T + rec.cam_from_world.tvec)[:, 2]
+            rng = P.depth_range(z, pc.depth_margin, (0.5, 200.0), pc.depth_near)
+            with torch.no_grad():
+                depth, normal, cost = P.estimate(pm, view(k), [view(j) for j in srcs_of[k]], rng)
+            if len(cache) > 4 * (pc.num_sources + 1):
+                cache.pop(next(iter(cache)))
+            return name, {"depth": depth.astype(c.depth_dtype), "normal": normal.astype(np.float16),
+                          "cost": cost.astype(np.float16)}
+
+        done = self._on_workers(device, photometric_map, todo)
+        for name, arrays in tqdm(done, desc="patchmatch", unit="img", total=len(names), initial=len(names) - len(todo)):
+            store.put(name, **arrays)
+        if pc.geom_iterations > 0:
+            gkey = json.dumps({k: getattr(pc, k) for k in GEOM_OPTIONS}, sort_keys=True)
+            _keyed(gstore, gkey)   # other geometric options: those maps are redone, the photometric kept
+            self._geometric_pass(store, gstore, pm, names, view, cache, device)
+
+    def _on_workers(self, device: str, fn, items: list):
+        """fn(None, item) for each item, in order: on build-map's executor (self.executor: each depth map in a
+        worker process with one torch thread), or in this process on a GPU (CUDA does not survive a fork)."""
+        ex = self.executor if self.executor is not None and device.type == "cpu" else executor.LocalExecutor(1)
+        return ex.map(fn, items, None)
 
     def _geometric_pass(self, store: ImageStore, gstore: ImageStore, pm: P.PatchMatch, names: list[str], view,
-                        images: dict) -> None:
+                        images: dict, device: str) -> None:
         """Geometric-consistency rounds at full resolution (COLMAP's geom_consistency): each depth map is
         refined with the forward-backward reprojection error through its sources' photometric depth maps.
         Stored beside the photometric maps (group `geometric`), so an interrupted pass resumes where it stopped
@@ -165,18 +175,22 @@ class MVSSemanticMap(DepthSemanticMap):
                 raw[n] = store.get(n)["depth"].astype(np.float32)
             return raw[n]
 
-        for name in tqdm(names, desc="patchmatch geometric", unit="img"):
-            if gstore.has(name):
-                continue
+        def geometric_map(_, name: str):
             srcs = self._sources[name]
             normal = store.get(name)["normal"].astype(np.float32)
             with torch.no_grad():
                 depth, _, cost = P.refine_geometric(pc, pm.device, view(index[name]), [view(index[s]) for s in srcs],
                                                     photometric(name), normal, [photometric(s) for s in srcs])
-            gstore.put(name, depth=depth.astype(self.conf.depth_dtype), cost=cost.astype(np.float16))
             for cache in (images, raw):   # neighbours come in order: keep the recent ones only
                 while len(cache) > 4 * (pc.num_sources + 1):
                     cache.pop(next(iter(cache)))
+            return name, {"depth": depth.astype(self.conf.depth_dtype), "cost": cost.astype(np.float16)}
+
+        todo = [name for name in names if not gstore.has(name)]
+        done = self._on_workers(device, geometric_map, todo)
+        for name, arrays in tqdm(done, desc="patchmatch geometric", unit="img", total=len(names),
+                                 initial=len(names) - len(todo)):
+            gstore.put(name, **arrays)
 
     # -- filtered depth, read by DepthSemanticMap.build ------------------------------------------------------
     def load_depth(self, dataset, name: str, shape: tuple[int, int]) -> np.ndarray:

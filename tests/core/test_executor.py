@@ -48,18 +48,20 @@ def test_a_worker_exception_reaches_the_caller_and_results_keep_their_order():
 
 
 def test_build_map_on_two_workers_writes_the_map_of_one(tiny_world, tmp_path):
-    """The per-image parts (features, the shipped segmenter's labels) computed on two workers: every
-    array of the map equals a one-process build's."""
+    """The per-image work of build-map (features, the shipped segmenter's labels, PatchMatch's photometric
+    and geometric depth maps) on two workers: every array of the map equals a one-process build's."""
     import semloc
     from tests.conftest import map_arrays
+    from tests.test_kill_resume import FAST          # map=mvs at coarse settings, segmentation=synth
 
     arrays = {}
     for workers in (1, 2):
         cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path / str(workers)}",
-                                           "segmentation=synth", f"executor.workers={workers}"])
+                                           *FAST, f"executor.workers={workers}"])
         pipeline.build_map(cfg, semloc.api.components(cfg))
         arrays[workers] = map_arrays(tmp_path / str(workers))
-    assert arrays[1].keys() == arrays[2].keys() and any(k.startswith("semantics.h5") for k in arrays[1])
+    assert arrays[1].keys() == arrays[2].keys()
+    assert any(k.startswith("semantics.h5") for k in arrays[1]) and any(k.startswith("mvs_raw/geometric") for k in arrays[1])
     for k in arrays[1]:
         assert np.array_equal(arrays[1][k], arrays[2][k]), k
 

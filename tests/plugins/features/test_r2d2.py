@@ -60,12 +60,14 @@ def test_parity_with_official_code(shared, weights, parity):
         p = {k[len(cfg) + 7:]: float(ref[k]) for k in ref.files if k.startswith(f"{cfg}_param_")}
         assert np.isclose(p["scale_f"], 2**0.25)
         p["scale_f"] = 2**0.25  # the npz holds a float32 copy; the official run used the exact value
-        xys, desc, scores = extract_multiscale(net, torch.from_numpy(ref["image"]), p["scale_f"], p["min_scale"],
-                                               p["max_scale"], int(p["min_size"]), int(p["max_size"]),
-                                               p["reliability_thr"], p["repeatability_thr"])
-        assert np.array_equal(xys.numpy(), ref[f"{cfg}_all_xys"]), cfg  # keypoints exactly
-        assert np.allclose(scores.numpy(), ref[f"{cfg}_all_scores"], rtol=1e-5, atol=1e-6)
-        assert np.allclose(desc.numpy(), ref[f"{cfg}_all_descriptors"], atol=1e-5)
+        for fmt in (torch.contiguous_format, torch.channels_last):   # the plugin runs channels-last (faster)
+            xys, desc, scores = extract_multiscale(net.to(memory_format=fmt),
+                                                   torch.from_numpy(ref["image"]).contiguous(memory_format=fmt),
+                                                   p["scale_f"], p["min_scale"], p["max_scale"], int(p["min_size"]),
+                                                   int(p["max_size"]), p["reliability_thr"], p["repeatability_thr"])
+            assert np.array_equal(xys.numpy(), ref[f"{cfg}_all_xys"]), (cfg, fmt)  # keypoints exactly
+            assert np.allclose(scores.numpy(), ref[f"{cfg}_all_scores"], rtol=1e-5, atol=1e-6)
+            assert np.allclose(desc.numpy(), ref[f"{cfg}_all_descriptors"], atol=1e-5)
         # the plugin: top-k by score, COLMAP convention (+0.5), strongest first
         ext = semloc.create("features", "r2d2", weights=str(shared / "reference" / weights), top_k=int(p["top_k"]),
                             min_size=int(p["min_size"]), max_size=int(p["max_size"]))

@@ -59,3 +59,17 @@ def test_demo_segments_queries_with_the_shipped_model():
 
     out = seg.segment(Image("q.jpg", rgb, Camera("SIMPLE_PINHOLE", 64, 48, [50, 32, 24])))
     assert out.labels.shape == (48, 64) and not out.oracle
+
+
+def test_the_plugin_channels_last_gives_the_models_labels(held_out):
+    """The plugin runs its convolutions channels-last (faster on CPU): on the held-out night images its
+    labels are the plain (contiguous) model's argmax, pixel for pixel."""
+    import semloc
+    from semloc.core.types import Image
+
+    seg = semloc.create("segmentation", "deeplabv3plus", weights="semloc:synth_night")
+    model = D.load_model(D.shipped_model_path("synth_night"))[0].eval()
+    for name, rgb, _ in held_out["night"]:
+        with torch.no_grad():
+            want = L.remap(model(D.normalize(rgb)).argmax(1)[0].to(torch.uint8).numpy(), seg.label_set)
+        assert np.array_equal(seg.segment(Image(name, rgb)).labels, want), name
