@@ -18,7 +18,7 @@ PY=${PYTHON:-python3}
 # torch first and pinned: any later requirement on torch is then satisfied by this CPU build
 # instead of pulling a multi-GB CUDA build.
 .venv/bin/python -m pip install -q torch==2.13.0
-.venv/bin/python -m pip install -q -e '.[test]'
+.venv/bin/python -m pip install -q -e '.[test,ray]'   # ray: optional for users (executor=ray), tested here
 # compile the weighted RANSAC's inner loop once (numba caches it; about 30 s) instead of in the first query
 .venv/bin/python -c "from semloc.plugins.solvers import kernels; kernels.warm(); from semloc.plugins.features import matchers; matchers.warm()"
 echo "semloc installed in $(pwd)/.venv (activate with: . .venv/bin/activate)"

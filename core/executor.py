@@ -119,10 +119,25 @@ class LocalExecutor:
             _STATE, _FN = None, None
 
 
-EXECUTORS = {"local": LocalExecutor}
+class Recipe:
+    """How a remote worker rebuilds a `state` from the config instead of receiving it pickled: `build(*args)`
+    runs once per worker (components through the registry, so third-party plugins load there too). A
+    state offers one by a `remote_recipe()` method; the local executor never needs it (it forks)."""
+
+    def __init__(self, build: Callable, *args: Any) -> None:
+        self.build, self.args = build, args
 
 
-def make(conf) -> LocalExecutor:
+def _ray_executor(**kw):
+    from .ray_executor import RayExecutor      # Ray is imported only when executor=ray is chosen
+
+    return RayExecutor(**kw)
+
+
+EXECUTORS = {"local": LocalExecutor, "ray": _ray_executor}
+
+
+def make(conf):
     """The executor an `executor` config node names (executor=local by default)."""
     if conf is None:
         return LocalExecutor()

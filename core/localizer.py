@@ -58,6 +58,16 @@ class _Timer:
         return _Ctx()
 
 
+def _localizer_from_config(cfg: dict) -> "Localizer":
+    """A remote worker's Localizer (executor=ray): its components built from the config by the registry."""
+    from omegaconf import OmegaConf
+
+    from semloc.api import components
+
+    c = OmegaConf.create(cfg)
+    return Localizer(c, components(c))
+
+
 def _localize_item(loc: "Localizer", item) -> dict:
     """One query's work in an executor's worker: (query, variants) -> {variant: QueryResult}."""
     q, variants = item
@@ -146,6 +156,12 @@ class Localizer:
                 for name, res in out.items():
                     results[name].append(res)
         return results
+
+    def remote_recipe(self):
+        """How a remote executor's worker rebuilds this localizer: from its config (core.executor.Recipe)."""
+        from omegaconf import OmegaConf
+
+        return executor.Recipe(_localizer_from_config, OmegaConf.to_container(self.cfg, resolve=True))
 
     def worker_setup(self) -> None:
         """In a worker process forked from this localizer (core.executor): its own handles on the map."""

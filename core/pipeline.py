@@ -48,10 +48,45 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
         fingerprint.write(md.path / "database.json", fp)
         hashes = part_hashes(cfg)
         data = {part: fingerprint.digest(fp, part) for part in hashes}
-        _build_parts(ds, md, comps, hashes, data, executor.make(cfg.get("executor")))
+        _build_parts(cfg, ds, md, comps, hashes, data, executor.make(cfg.get("executor")))
         if not any(p.is_file() for p in (md.path / "staging").rglob("*")):
             shutil.rmtree(md.path / "staging", ignore_errors=True)   # only the empty folders of finished parts
     return md
+
+
+class _ImageWork:
+    """What a per-image part of build-map computes for one database image: `features/<kind>` (keypoints,
+    scores, float16 descriptors) or `semantics` (the label map). A remote executor's worker rebuilds it
+    from the config (remote_recipe), so its models load there through the registry."""
+
+    def __init__(self, cfg: DictConfig, comps: Components, part: str, ds: Dataset | None = None) -> None:
+        self.cfg, self.part = cfg, part
+        self.ds = ds or Dataset.open(cfg.dataset.path)
+        self.component = comps.segmentation if part == "semantics" else comps.features[part.split("/", 1)[1]]
+
+    def __call__(self, rec) -> dict:
+        image = self.ds.image(rec.name)
+        if self.part == "semantics":
+            return {"labels": self.component.segment(image).labels}
+        f = self.component.extract(image)
+        return {"keypoints": f.keypoints, "scores": f.scores, "descriptors": f.descriptors.astype(np.float16)}
+
+    def remote_recipe(self):
+        from omegaconf import OmegaConf
+
+        return executor.Recipe(_image_work_from_config, OmegaConf.to_container(self.cfg, resolve=True), self.part)
+
+
+def _image_work_from_config(cfg: dict, part: str) -> _ImageWork:
+    from omegaconf import OmegaConf
+
+    from semloc.api import build, build_features
+
+    c = OmegaConf.create(cfg)
+    comps = Components(features=build_features(c.features) if part != "semantics" else {}, matchers={},
+                       retrieval=None, segmentation=build("segmentation", c.segmentation) if part == "semantics" else None,
+                       map=None, solver=None, temp_solver=None, scorer=None)
+    return _ImageWork(c, comps, part)
 
 
 def _compute_item(compute, rec):
@@ -74,18 +109,13 @@ def _per_image(md: MapDir, part: str, hashes: dict, data: dict, db, desc: str, c
     return store
 
 
-def _build_parts(ds: Dataset, md: MapDir, comps: Components, hashes: dict, data: dict, ex) -> None:
+def _build_parts(cfg: DictConfig, ds: Dataset, md: MapDir, comps: Components, hashes: dict, data: dict, ex) -> None:
     db = ds.database
     names = [r.name for r in db]
-    for label, extractor in comps.features.items():
+    for label in comps.features:
         part = f"features/{label}"
         t0 = time.time()
-
-        def extract(rec, extractor=extractor):
-            f = extractor.extract(ds.image(rec.name))
-            return {"keypoints": f.keypoints, "scores": f.scores, "descriptors": f.descriptors.astype(np.float16)}
-
-        store = _per_image(md, part, hashes, data, db, f"features {label}", extract, ex)
+        store = _per_image(md, part, hashes, data, db, f"features {label}", _ImageWork(cfg, comps, part, ds), ex)
         if store is not None:
             pack_features(md, label, names, store)
             md.finish_part(part, {"seconds": round(time.time() - t0, 2)})
@@ -100,8 +130,7 @@ def _build_parts(ds: Dataset, md: MapDir, comps: Components, hashes: dict, data:
         path.with_name("retrieval.tmp.npz").replace(path)
         md.finish_part("retrieval", {"seconds": round(time.time() - t0, 2)})
     t0 = time.time()
-    store = _per_image(md, "semantics", hashes, data, db, "segment database",
-                       lambda rec: {"labels": comps.segmentation.segment(ds.image(rec.name)).labels}, ex)
+    store = _per_image(md, "semantics", hashes, data, db, "segment database", _ImageWork(cfg, comps, "semantics", ds), ex)
     if store is not None:
         pack_arrays(md, "semantics.h5", names, store, "labels")
         md.finish_part("semantics", {"seconds": round(time.time() - t0, 2)})
