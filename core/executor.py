@@ -66,7 +66,13 @@ def _one_thread_pools():
 def _worker_init() -> None:
     global _INIT_ERROR
     try:              # an exception here would make the pool start the worker again, forever
+        import signal
+
         import torch
+
+        # a worker stopped by the pool (after an error) ends quietly: the failure handler pycolmap's glog
+        # installs in the parent would print a stack trace for each worker
+        signal.signal(signal.SIGTERM, signal.SIG_DFL)
 
         torch.set_num_threads(1)        # torch's own pool is rebuilt after a fork
         setup = getattr(_STATE, "worker_setup", None)
@@ -113,8 +119,14 @@ class LocalExecutor:
         _STATE, _FN = state, fn
         logger.info("executor=local: %d items on %d worker processes", len(items), n)
         try:
-            with _one_thread_pools(), multiprocessing.get_context("fork").Pool(n, initializer=_worker_init) as pool:
-                yield from pool.imap(_call, items, chunksize=1)
+            with _one_thread_pools():
+                pool = multiprocessing.get_context("fork").Pool(n, initializer=_worker_init)
+                try:
+                    yield from pool.imap(_call, items, chunksize=1)
+                    pool.close()        # the workers finish and exit by themselves
+                    pool.join()
+                finally:
+                    pool.terminate()    # only stops what is left after an error or an early stop
         finally:
             _STATE, _FN = None, None
 

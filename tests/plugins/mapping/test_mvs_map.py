@@ -32,7 +32,8 @@ def _filtered_depth_against_truth(md: MapDir, ds: Dataset) -> tuple[float, np.nd
 
 
 def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
-    cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST])
+    # one process (executor.workers=1): the recordings below see the calls PatchMatch makes
+    cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "executor.workers=1"])
     comps = semloc.api.components(cfg)
     pipeline.build_map(cfg, comps)
     ds = Dataset.open(tiny_world)
@@ -55,7 +56,8 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     monkeypatch.setattr(P, "estimate", recording)
     for over in (["+map.patchmatch.geom_weight=0.5"], []):
         geometric.clear()
-        c2 = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, *over])
+        c2 = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, *over,
+                                          "executor.workers=1"])
         pipeline.build_map(c2, semloc.api.components(c2))
         assert geometric == [True] * len(ds.database)
     monkeypatch.setattr(P, "estimate", real)
@@ -75,14 +77,16 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     pipeline.build_map(cfg, semloc.api.components(cfg))
     assert calls == []
     # a stricter filter (N = 2) reuses the raw depth maps and keeps fewer, more accurate depths
-    strict = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.min_views=2"])
+    strict = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.min_views=2",
+                                          "executor.workers=1"])
     pipeline.build_map(strict, semloc.api.components(strict))
     assert calls == []
     kept2, e2 = _filtered_depth_against_truth(md, ds)
     print(f"N=2: {100 * kept2:.1f}% kept, median relative error {np.median(e2):.4f}")
     assert 0 < kept2 < kept and np.median(e2) < np.median(e)
     # other PatchMatch options redo the raw depth maps
-    other = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.num_sources=2"])
+    other = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.num_sources=2",
+                                         "executor.workers=1"])
     with pytest.raises(Called):
         pipeline.build_map(other, semloc.api.components(other))
     assert len(calls) == 1
