@@ -9,6 +9,10 @@ images (constant in the map's size) and the query's features, global descriptor 
 not read the map at all. The large databases are the map's own arrays repeated (every repetition of the
 global descriptors with 1 % noise; every repetition of the points moved 10 km away, so none is visible
 and each costs what a point out of view costs): these rows time the stages, they do not localize.
+`score all`: the paper's semantic score testing every map point; `score index`: the same score from the
+points within reach of the camera (core.semantic.PointIndex, the default; equal scores). The copies are
+10 km apart, so the index's candidates are one copy's points: a real large map has more points within
+reach where it is denser, never more than d_max allows.
 Resident memory is measured after each size's arrays are built (current RSS, this process).
 """
 from __future__ import annotations
@@ -68,7 +72,7 @@ def main() -> None:
     labels = np.full((cam.height, cam.width), 0, np.uint8)
     print(f"map {md}: {n0} database images, {len(pts)} points, global descriptor {desc.shape[1]}-D")
     print(f"{'db images':>9} {'exact ms':>9} {'hnsw ms':>8} {'hnsw build s':>12} {'score all ms':>13} "
-          f"{'points':>10} {'RSS MiB':>8}")
+          f"{'score index ms':>15} {'index build s':>14} {'points':>10} {'RSS MiB':>8}")
     rows = []
     for n in args.sizes:
         reps = int(np.ceil(n / n0))
@@ -92,11 +96,22 @@ def main() -> None:
         for p in poses:
             semantic.semantic_score(big, p, cam, labels)
         score_ms = (time.perf_counter() - t) / len(poses) * 1000
+        t = time.perf_counter()
+        index = semantic.PointIndex(big)
+        index_build = time.perf_counter() - t
+        scores, t = [], time.perf_counter()
+        for p in poses:
+            cand = index.candidates(p.center, 0.0)
+            scores.append(semantic.semantic_score(big if cand is None else big.subset(cand), p, cam, labels))
+        index_ms = (time.perf_counter() - t) / len(poses) * 1000
+        if n <= 5000:           # the same scores as testing every point
+            assert scores == [semantic.semantic_score(big, p, cam, labels) for p in poses]
         rows.append({"db_images": n, "exact_ms": times["exact"], "hnsw_ms": times["hnsw"],
-                     "hnsw_build_s": times["hnsw_build"], "score_all_ms": score_ms, "points": len(big), "rss_mib": rss_mib()})
+                     "hnsw_build_s": times["hnsw_build"], "score_all_ms": score_ms, "score_index_ms": index_ms,
+                     "index_build_s": index_build, "points": len(big), "rss_mib": rss_mib()})
         r = rows[-1]
         print(f"{n:>9} {r['exact_ms']:>9.2f} {r['hnsw_ms']:>8.2f} {r['hnsw_build_s']:>12.2f} {score_ms:>13.1f} "
-              f"{len(big):>10} {r['rss_mib']:>8.0f}")
+              f"{index_ms:>15.1f} {index_build:>14.2f} {len(big):>10} {r['rss_mib']:>8.0f}")
         del big, index, d
     print(f"\nmap on disk ({md}), per database image")
     total = 0

@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import collections
 import contextlib
+import functools
 import json
 import logging
 import time
@@ -33,7 +34,7 @@ from .interfaces import RetrievedImage, ScoringInput
 from .labels import DEFAULT_DYNAMIC, ids_of
 from .mapdir import ImageStore, MapDir, read_points_ply
 from .results import QueryResult
-from .semantic import VISIBILITY, semantic_score
+from .semantic import VISIBILITY, PointIndex, semantic_score
 from .types import Camera, Correspondences2D3D, ImageRecord, LocalFeatures, Pose, PoseEstimate
 
 logger = logging.getLogger(__name__)
@@ -156,6 +157,11 @@ class Localizer:
                 for name, res in out.items():
                     results[name].append(res)
         return results
+
+    @functools.cached_property
+    def point_index(self) -> PointIndex:
+        """The map's points by position (the paper's all-points semantic score tests only those in reach)."""
+        return PointIndex(self.points)
 
     def remote_recipe(self):
         """How a remote executor's worker rebuilds this localizer: from its config (core.executor.Recipe)."""
@@ -342,7 +348,11 @@ class Localizer:
         """Step 3b: label agreements of the map points visible from `pose` (eq. 1-2 with
         localize.visibility), projected into the query's segmentation (core.semantic.semantic_score).
         localize.projected_points: `all` map points (the paper) or only those the retrieved image sees."""
-        points = self.points if self.lc.get("projected_points", "all") == "all" else self.points.subset(visible)
+        if self.lc.get("projected_points", "all") == "all":
+            cand = self.point_index.candidates(pose.center, float(self.lc.distance_margin))
+            points = self.points if cand is None else self.points.subset(cand)   # the same score: core.semantic.PointIndex
+        else:
+            points = self.points.subset(visible)
         return semantic_score(points, pose, camera, labels_q, float(self.lc.distance_margin),
                               np.radians(float(self.lc.cone_margin_deg)), str(self.lc.get("visibility", "paper")))
 

@@ -119,6 +119,49 @@ def _visible(points: SemanticPoints, rel: np.ndarray, distance_margin: float, co
     return in_range & in_cone
 
 
+class PointIndex:
+    """Exact candidates for the visibility test (eq. 1): a point can be visible from a camera centre C only
+    if |C - X| < d_max (1 + margin). The points are bucketed by tier of d_max and by cell of a 3D grid; a
+    cell whose box is within its tier's largest d_max of C holds every point of that tier and cell that can
+    pass eq. (1), so the candidates are a superset of the visible points and the score equals the score over
+    every point (the paper's `projected_points: all`), at a cost that follows the points around the camera,
+    not the map's size. Where most of the map is within reach (a small map) every point is tested, as before."""
+
+    def __init__(self, points: SemanticPoints, tiers: int = 4) -> None:
+        self.size = len(points)
+        if not self.size:
+            self.counts = np.zeros(0, np.int64)
+            return
+        d_max = np.asarray(points.d_max, np.float64)
+        edges = np.quantile(d_max, np.linspace(0, 1, tiers + 1)[1:-1])
+        tier = np.searchsorted(edges, d_max, side="right")
+        self.cell = max(1e-6, float(np.median(d_max)) / 2)
+        key = np.floor(points.xyz / self.cell).astype(np.int64)
+        self.order = np.lexsort((key[:, 2], key[:, 1], key[:, 0], tier))
+        groups = np.column_stack([tier, key])[self.order]
+        first = np.ones(self.size, bool)
+        first[1:] = np.any(groups[1:] != groups[:-1], axis=1)
+        self.starts = np.nonzero(first)[0]
+        self.counts = np.diff(np.append(self.starts, self.size))
+        self.lo = groups[self.starts, 1:] * self.cell                      # each cell's lower corner
+        tier_r = np.array([d_max[tier == t].max() if np.any(tier == t) else 0.0 for t in range(tiers)])
+        self.reach = tier_r[groups[self.starts, 0]]                        # the largest d_max of its tier
+
+    def candidates(self, center: np.ndarray, distance_margin: float) -> np.ndarray | None:
+        """Sorted indices of the points within reach of `center`, or None where that is most of the map."""
+        if not self.size:
+            return None
+        gap = np.maximum(0.0, np.maximum(self.lo - center, center - (self.lo + self.cell)))
+        # closed and a hair larger: a point on the boundary is kept, and eq. (1) decides
+        near = np.linalg.norm(gap, axis=1) <= self.reach * (1 + distance_margin) * (1 + 1e-9) + 1e-9
+        total = int(self.counts[near].sum())
+        if total > 0.6 * self.size:
+            return None
+        starts, counts = self.starts[near], self.counts[near]
+        pos = np.repeat(starts - np.cumsum(np.append(0, counts[:-1])), counts) + np.arange(total)
+        return np.sort(self.order[pos])
+
+
 @dataclass(frozen=True)
 class SemanticScore:
     """Agreements between projected visible map labels and the query's segmentation."""

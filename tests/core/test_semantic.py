@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import numpy as np
+import pytest
 
 from semloc.core.geometry import look_at
 from semloc.core.mapdir import SemanticPoints
@@ -133,3 +134,37 @@ def test_correct_pose_scores_higher_than_an_off_pose():
     assert bad.score < 0.8 * good.score, (good, bad)
     behind = semantic_score(pts, Pose.from_Rt(look_at(np.array([0, 20.0, 0]), [0, 30, 0]), -look_at(np.array([0, 20.0, 0]), [0, 30, 0]) @ [0, 20, 0]), cam, q)
     assert behind.score == 0
+
+
+@pytest.mark.parametrize("margin", [0.0, 0.1])
+def test_point_index_scores_equal_testing_every_point(margin):
+    """A map of 40 blocks of points 200 m apart (d_max 5-60 m): the score from the index's candidates
+    equals the score over every point, for cameras inside the map and outside it, and the candidates are
+    a fraction of the map (the point of the index) that holds every point within reach."""
+    from semloc.core.mapdir import SemanticPoints
+    from semloc.core.semantic import PointIndex
+
+    rng = np.random.default_rng(3)
+    blocks = np.array([[200.0 * (i % 8), 200.0 * (i // 8), 0.0] for i in range(40)])
+    xyz = (blocks[rng.integers(0, 40, 20000)] + rng.uniform(-30, 30, (20000, 3)) * [1, 1, 0.3])
+    n = len(xyz)
+    view = rng.normal(size=(n, 3))
+    view /= np.linalg.norm(view, axis=1, keepdims=True)     # eq. (2): cones of half-angle 1.2 rad around it
+    d_max = rng.uniform(5, 60, n)
+    pts = SemanticPoints(xyz, rng.integers(0, 19, n).astype(np.uint8), d_max * 0.1, d_max, view,
+                         np.full(n, 1.2), np.full(n, 3, np.uint16), view, np.full(n, 2.4))
+    cam = Camera("SIMPLE_PINHOLE", 64, 48, [50, 32, 24])
+    labels = rng.integers(0, 19, (48, 64)).astype(np.uint8)
+    index = PointIndex(pts)
+    for k in range(12):
+        c = blocks[k * 3] + rng.uniform(-20, 20, 3) if k < 10 else np.array([5000.0, 0.0, 0.0])
+        R = look_at(c, blocks[k * 3] + rng.uniform(-5, 5, 3) if k < 10 else np.zeros(3))
+        pose = Pose.from_Rt(R, -R @ c)
+        cand = index.candidates(c, margin)
+        assert cand is not None and len(cand) < n / 5
+        reach = np.nonzero(np.linalg.norm(xyz - c, axis=1) < d_max * (1 + margin))[0]
+        assert np.isin(reach, cand).all()
+        want = semantic_score(pts, pose, cam, labels, margin)
+        assert semantic_score(pts.subset(cand), pose, cam, labels, margin) == want
+        if k < 10:
+            assert want.projected > 0          # the cameras see points: the equality is not 0 == 0
