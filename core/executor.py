@@ -63,6 +63,13 @@ def _one_thread_pools():
             faiss.omp_set_num_threads(omp_threads)
 
 
+def _cuda_initialized() -> bool:
+    import sys
+
+    torch = sys.modules.get("torch")
+    return bool(torch is not None and torch.cuda.is_initialized())
+
+
 def _worker_init() -> None:
     global _INIT_ERROR
     try:              # an exception here would make the pool start the worker again, forever
@@ -111,6 +118,10 @@ class LocalExecutor:
             logger.warning("executor=local: this platform cannot fork worker processes; the %d items run in "
                            "this process", len(items))
             n = 1
+        if n > 1 and _cuda_initialized():
+            logger.info("executor=local: CUDA is in use in this process and does not survive a fork; the %d "
+                        "items run here (executor=ray gives each worker its own GPU)", len(items))
+            n = 1
         if n <= 1:
             for item in items:
                 yield fn(state, item)
@@ -138,6 +149,18 @@ class Recipe:
 
     def __init__(self, build: Callable, *args: Any) -> None:
         self.build, self.args = build, args
+
+
+def absolute_paths(cfg: dict) -> dict:
+    """A config for a remote worker: the dataset, map and output folders as absolute paths (a worker's
+    working directory is wherever its node started)."""
+    cfg = dict(cfg)
+    for key in ("map_dir", "out"):
+        if isinstance(cfg.get(key), str) and cfg[key] != "???":
+            cfg[key] = os.path.abspath(cfg[key])
+    if isinstance(cfg.get("dataset"), dict) and isinstance(cfg["dataset"].get("path"), str):
+        cfg["dataset"] = {**cfg["dataset"], "path": os.path.abspath(cfg["dataset"]["path"])}
+    return cfg
 
 
 def _ray_executor(**kw):

@@ -149,6 +149,8 @@ class Localizer:
             if self.workers > 1:        # each worker opens the map's files itself (worker_setup)
                 with self._open_stores():               # a damaged file: the error here, before any worker
                     pass
+                if any(variants.values()) and self.lc.get("projected_points", "all") == "all":
+                    self.point_index                    # built once here, inherited by forked workers
                 done = ex.map(_localize_item, [(q, variants) for q in queries], self)
             else:
                 stack.enter_context(self._open_stores())
@@ -167,7 +169,7 @@ class Localizer:
         """How a remote executor's worker rebuilds this localizer: from its config (core.executor.Recipe)."""
         from omegaconf import OmegaConf
 
-        return executor.Recipe(_localizer_from_config, OmegaConf.to_container(self.cfg, resolve=True))
+        return executor.Recipe(_localizer_from_config, executor.absolute_paths(OmegaConf.to_container(self.cfg, resolve=True)))
 
     def worker_setup(self) -> None:
         """In a worker process forked from this localizer (core.executor): its own handles on the map."""

@@ -312,10 +312,12 @@ class MapDir:
             self._load()        # what the previous writer left, not what was read before the lock
             yield
         finally:
-            fh.seek(0)
-            fh.truncate()
             _HELD.discard(fh.fileno())
-            fh.close()       # closing the file releases the lock
+            try:
+                fh.seek(0)
+                fh.truncate()
+            finally:
+                fh.close()       # closing the file releases the lock
 
     @contextmanager
     def reading(self) -> Iterator[None]:

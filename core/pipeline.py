@@ -74,7 +74,8 @@ class _ImageWork:
     def remote_recipe(self):
         from omegaconf import OmegaConf
 
-        return executor.Recipe(_image_work_from_config, OmegaConf.to_container(self.cfg, resolve=True), self.part)
+        return executor.Recipe(_image_work_from_config, executor.absolute_paths(OmegaConf.to_container(self.cfg, resolve=True)),
+                               self.part)
 
 
 def _image_work_from_config(cfg: dict, part: str) -> _ImageWork:

@@ -34,9 +34,20 @@ class _Worker:
     """A Ray actor holding one rebuilt state."""
 
     def __init__(self, recipe: Any, threads: int) -> None:
+        import cv2
         import torch
+        from threadpoolctl import threadpool_limits
 
-        torch.set_num_threads(max(1, threads))
+        threads = max(1, threads)           # the actor's CPUs: torch, OpenCV, faiss and BLAS use that many
+        torch.set_num_threads(threads)
+        cv2.setNumThreads(threads)
+        threadpool_limits(threads)
+        try:
+            import faiss
+
+            faiss.omp_set_num_threads(threads)
+        except ImportError:
+            pass
         self.state = recipe.build(*recipe.args) if isinstance(recipe, Recipe) else recipe
         setup = getattr(self.state, "worker_setup", None)
         if setup is not None:
@@ -73,8 +84,13 @@ class RayExecutor:
     def workers_for(self, n_items: int) -> int:
         if self.workers != "auto":
             return max(1, min(int(self.workers), n_items))
-        cpus = self._init().cluster_resources().get("CPU", 1)
-        return max(1, min(int(cpus // self.num_cpus), n_items))
+        res = self._init().cluster_resources()
+        n = int(res.get("CPU", 1) // self.num_cpus)
+        if self.num_gpus > 0:       # an actor that can never be placed would hold its item forever
+            n = min(n, int(res.get("GPU", 0) // self.num_gpus))
+            if n < 1:
+                raise ConfigError(f"executor.num_gpus={self.num_gpus}: the Ray cluster has {res.get('GPU', 0)} GPU(s)")
+        return max(1, min(n, n_items))
 
     def map(self, fn: Callable, items: Iterable, state: Any) -> Iterator:
         items = list(items)
@@ -89,8 +105,15 @@ class RayExecutor:
                            max_task_retries=self.max_retries)(_Worker)
         actors = [actor.remote(recipe, int(self.num_cpus)) for _ in range(n)]
         logger.info("executor=ray: %d items on %d actors", len(items), n)
+        fn_ref = ray.put(fn)              # sent once, not with every item
         try:
-            yield from ActorPool(actors).map(lambda a, item: a.run.remote(fn, item), items)
+            for out in ActorPool(actors).map(lambda a, item: a.run.remote(fn_ref, item), items):
+                yield out
+        except ray.exceptions.RayTaskError as exc:
+            cause = getattr(exc, "cause", None)
+            if isinstance(cause, BaseException):
+                raise cause from None     # fn's own exception, as with the local executor
+            raise
         finally:
             for a in actors:
                 ray.kill(a)

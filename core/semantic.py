@@ -124,8 +124,9 @@ class PointIndex:
     if |C - X| < d_max (1 + margin). The points are bucketed by tier of d_max and by cell of a 3D grid; a
     cell whose box is within its tier's largest d_max of C holds every point of that tier and cell that can
     pass eq. (1), so the candidates are a superset of the visible points and the score equals the score over
-    every point (the paper's `projected_points: all`), at a cost that follows the points around the camera,
-    not the map's size. Where most of the map is within reach (a small map) every point is tested, as before."""
+    every point (the paper's `projected_points: all`), at a cost that follows the points around the camera
+    (plus one distance per occupied cell, a small term linear in the map's extent). Where most of the map is
+    within reach (a small map) every point is tested, as before."""
 
     def __init__(self, points: SemanticPoints, tiers: int = 4) -> None:
         self.size = len(points)
@@ -144,7 +145,9 @@ class PointIndex:
         self.starts = np.nonzero(first)[0]
         self.counts = np.diff(np.append(self.starts, self.size))
         self.lo = groups[self.starts, 1:] * self.cell                      # each cell's lower corner
-        tier_r = np.array([d_max[tier == t].max() if np.any(tier == t) else 0.0 for t in range(tiers)])
+        # a point whose d_max is not finite (not in a map semloc writes) is in reach everywhere
+        tier_r = np.array([np.max(np.where(np.isfinite(d_max[tier == t]), d_max[tier == t], np.inf))
+                           if np.any(tier == t) else 0.0 for t in range(tiers)])
         self.reach = tier_r[groups[self.starts, 0]]                        # the largest d_max of its tier
 
     def candidates(self, center: np.ndarray, distance_margin: float) -> np.ndarray | None:

@@ -54,6 +54,14 @@ PRESETS: dict[str, Preset] = {
         width=640, height=480, db_spacing=3.5,
         queries={c: 12 for c in QUERY_CONDITIONS}, reverse={c: 1 for c in QUERY_CONDITIONS}, supersample=2,
     ),
+    # A street grid of 4 x 4 blocks of 256 m (ten 1 km streets, one with a one-way stretch): about 5,800
+    # database images, the default's queries. For scaling studies (docs/scaling.md); rendering it takes hours.
+    "large": Preset(
+        streets=tuple(((-512.0, y), (512.0, y), None) for y in (-512.0, -256.0, 0.0, 256.0, 512.0))
+        + tuple(((x, -512.0), (x, 512.0), (70.0, 128.0) if x == 0.0 else None) for x in (-512.0, -256.0, 0.0, 256.0, 512.0)),
+        width=640, height=480, db_spacing=3.5,
+        queries={c: 12 for c in QUERY_CONDITIONS}, reverse={c: 1 for c in QUERY_CONDITIONS}, supersample=2,
+    ),
 }
 # The default streets with more labelled night images: training data for the shipped segmenter
 # (rendered with another seed than the demo world, so the demo's images stay held out).

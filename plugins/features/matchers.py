@@ -1,4 +1,5 @@
-"""Nearest-neighbour matching of local descriptors: mutual check and Lowe's ratio test, batched in torch."""
+"""Nearest-neighbour matching of local descriptors: mutual check and Lowe's ratio test. Unit-norm
+descriptors (every semloc feature): blocked BLAS similarities and one compiled pass; others: torch."""
 from __future__ import annotations
 
 from dataclasses import dataclass

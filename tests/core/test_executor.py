@@ -36,6 +36,16 @@ def test_workers_option_and_auto():
     assert executor.LocalExecutor(3).workers_for(1) == 3
 
 
+def test_no_fork_while_cuda_is_in_use(monkeypatch):
+    """CUDA does not survive a fork: with CUDA initialized in this process the items run here."""
+    import os
+
+    monkeypatch.setattr(executor, "_cuda_initialized", lambda: True)
+    assert set(executor.LocalExecutor(2).map(lambda state, x: os.getpid(), range(4), None)) == {os.getpid()}
+    monkeypatch.setattr(executor, "_cuda_initialized", lambda: False)
+    assert os.getpid() not in set(executor.LocalExecutor(2).map(lambda state, x: os.getpid(), range(4), None))
+
+
 def test_a_worker_exception_reaches_the_caller_and_results_keep_their_order():
     ex = executor.LocalExecutor(2)
     assert list(ex.map(lambda state, x: state * x, range(20), 3)) == [3 * x for x in range(20)]
@@ -81,13 +91,15 @@ def test_a_forked_worker_does_not_keep_the_map_locked(tmp_path):
         "from semloc.core.mapdir import MapDir\n"
         f"md = MapDir({str(tmp_path)!r})\n"
         "with md.lock():\n"
-        "    if os.fork() == 0:\n"
+        "    child = os.fork()\n"
+        "    if child == 0:\n"
         "        time.sleep(60); os._exit(0)\n"     # the worker outlives its parent
-        "    print('locked', flush=True); time.sleep(60)\n"
+        "    print('locked', child, flush=True); time.sleep(60)\n"
     )
     p = subprocess.Popen([sys.executable, "-c", script], stdout=subprocess.PIPE, text=True)
     try:
-        assert p.stdout.readline().strip() == "locked"
+        word, child = p.stdout.readline().split()
+        assert word == "locked"
         with pytest.raises(SemlocError, match="is being built by semloc pid"):
             with MapDir(tmp_path).lock():
                 pass
@@ -98,4 +110,11 @@ def test_a_forked_worker_does_not_keep_the_map_locked(tmp_path):
             pass
     finally:
         p.kill()
-        subprocess.run(["pkill", "-f", f"MapDir\\({str(tmp_path)!r}"], check=False)
+        if "child" in locals():
+            import os
+            import signal
+
+            try:
+                os.kill(int(child), signal.SIGKILL)
+            except ProcessLookupError:
+                pass

@@ -72,8 +72,9 @@ def _boom(state, x):
 
 
 def test_errors_reach_the_caller_and_options_are_checked(local_ray):
-    with pytest.raises(RuntimeError, match="item 0"):
+    with pytest.raises(RuntimeError, match="item 0") as info:
         list(executor.make({"name": "ray", "workers": 2}).map(_boom, range(3), None))
+    assert info.type is RuntimeError          # fn's own exception, not Ray's wrapper
     from semloc.core.errors import ConfigError
 
     with pytest.raises(ConfigError, match="executor.workers must be a positive integer or auto"):

@@ -232,3 +232,16 @@ def test_database_shots_turn_towards_the_kerb_by_the_preset_cycle():
         yaws = [round(y, 6) for _, y, _ in rows]
         assert yaws[0::2] == [0.0] * len(yaws[0::2]) and yaws[1::2] == [25.0] * len(yaws[1::2]), (direction, yaws)
         assert all(sign == 1.0 for _, y, sign in rows if y > 1)
+
+
+def test_large_preset_has_thousands_of_database_images_on_a_street_grid():
+    """preset=large (scaling studies): ten 1 km streets at 3.5 m spacing in both directions, minus a
+    one-way stretch, by hand: 10 x 2 x 290 - 16 = 5,784 database images; the default's 60 queries."""
+    from semloc.core.synth.scene import Street
+    from semloc.core.synth.world import database_shots
+
+    p = PRESETS["large"]
+    streets = [Street(np.array(a, float), np.array(b, float), oneway=ow) for a, b, ow in p.streets]
+    shots = database_shots(streets, p)
+    assert len(shots) == 10 * 2 * 290 - 16     # s = 6 + 3.5 i in [70, 128]: i = 19..34, one direction only
+    assert sum(p.queries.values()) == 60 and len({s.name for s in shots}) == len(shots)
