@@ -57,23 +57,34 @@ def test_a_worker_exception_reaches_the_caller_and_results_keep_their_order():
         list(ex.map(boom, range(4), None))
 
 
-def test_build_map_on_two_workers_writes_the_map_of_one(tiny_world, tmp_path):
+def test_build_map_on_two_workers_and_on_ray_writes_the_map_of_one(tiny_world, tmp_path):
     """The per-image work of build-map (features, the shipped segmenter's labels, PatchMatch's photometric
-    and geometric depth maps) on two workers: every array of the map equals a one-process build's."""
+    and geometric depth maps) on two local workers, then on two Ray actors of a local Ray instance
+    (ray.init(num_cpus=2)): every array of the map equals a one-process build's."""
     import semloc
     from tests.conftest import map_arrays
     from tests.test_kill_resume import FAST          # map=mvs at coarse settings, segmentation=synth
 
-    arrays = {}
-    for workers in (1, 2):
-        cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path / str(workers)}",
-                                           *FAST, f"executor.workers={workers}"])
+    def build(name, *over):
+        cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path / name}", *FAST, *over])
         pipeline.build_map(cfg, semloc.api.components(cfg))
-        arrays[workers] = map_arrays(tmp_path / str(workers))
-    assert arrays[1].keys() == arrays[2].keys()
-    assert any(k.startswith("semantics.h5") for k in arrays[1]) and any(k.startswith("mvs_raw/geometric") for k in arrays[1])
-    for k in arrays[1]:
-        assert np.array_equal(arrays[1][k], arrays[2][k]), k
+        return map_arrays(tmp_path / name)
+
+    one = build("one", "executor.workers=1")
+    assert any(k.startswith("semantics.h5") for k in one) and any(k.startswith("mvs_raw/geometric") for k in one)
+
+    def same(other):
+        assert other.keys() == one.keys()
+        for k in one:
+            assert np.array_equal(one[k], other[k]), k
+
+    same(build("two", "executor.workers=2"))
+    ray = pytest.importorskip("ray", reason="executor=ray needs the optional extra: pip install 'semloc[ray]'")
+    ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
+    try:
+        same(build("ray", "executor=ray", "executor.workers=2"))
+    finally:
+        ray.shutdown()
 
 
 def test_a_forked_worker_does_not_keep_the_map_locked(tmp_path):

@@ -1,5 +1,5 @@
-"""executor=ray on a local Ray instance (ray.init(num_cpus=2)): the same map files and poses as the local
-executor, a worker that dies is restarted and its item run again, and fn's exceptions reach the caller."""
+"""executor=ray on a local Ray instance (ray.init(num_cpus=2)): the same poses as the local executor (the
+same map files: tests/core/test_executor.py), a worker that dies is restarted and its item run again, and fn's exceptions reach the caller."""
 from __future__ import annotations
 
 import os
@@ -19,21 +19,6 @@ def local_ray():
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     yield
     ray.shutdown()
-
-
-def test_build_map_on_ray_writes_the_map_of_the_local_executor(local_ray, tiny_world, tmp_path):
-    import semloc
-    from tests.conftest import map_arrays
-    from tests.test_kill_resume import FAST          # map=mvs at coarse settings, segmentation=synth
-
-    arrays = {}
-    for name, ex in (("local", ["executor.workers=1"]), ("ray", ["executor=ray", "executor.workers=2"])):
-        cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path / name}", *FAST, *ex])
-        pipeline.build_map(cfg, semloc.api.components(cfg))
-        arrays[name] = map_arrays(tmp_path / name)
-    assert arrays["local"].keys() == arrays["ray"].keys() and any(k.startswith("mvs_raw/") for k in arrays["ray"])
-    for k in arrays["local"]:
-        assert np.array_equal(arrays["local"][k], arrays["ray"][k]), k
 
 
 def test_localize_on_ray_gives_the_poses_of_one_process(local_ray, tiny_map):
