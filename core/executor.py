@@ -105,23 +105,25 @@ class LocalExecutor:
         self.workers = workers
 
     def workers_for(self, n_items: int) -> int:
-        if self.workers == "auto":
-            return max(1, min(cores(), n_items // 2))
-        return int(self.workers)
+        """The processes `map` uses for n_items (1: in this process). Callers that prepare for workers
+        (the Localizer opens the map's files per worker) ask here, so they agree with `map`."""
+        import multiprocessing
+
+        n = max(1, min(cores(), n_items // 2)) if self.workers == "auto" else int(self.workers)
+        if n > 1 and "fork" not in multiprocessing.get_all_start_methods():
+            logger.warning("executor=local: this platform cannot fork worker processes; the items run in this process")
+            return 1
+        if n > 1 and _cuda_initialized():
+            logger.info("executor=local: CUDA is in use in this process and does not survive a fork; the items "
+                        "run here (executor=ray gives each worker its own GPU)")
+            return 1
+        return n
 
     def map(self, fn: Callable, items: Iterable, state: Any) -> Iterator:
         import multiprocessing
 
         items = list(items)
         n = self.workers_for(len(items))
-        if n > 1 and "fork" not in multiprocessing.get_all_start_methods():
-            logger.warning("executor=local: this platform cannot fork worker processes; the %d items run in "
-                           "this process", len(items))
-            n = 1
-        if n > 1 and _cuda_initialized():
-            logger.info("executor=local: CUDA is in use in this process and does not survive a fork; the %d "
-                        "items run here (executor=ray gives each worker its own GPU)", len(items))
-            n = 1
         if n <= 1:
             for item in items:
                 yield fn(state, item)

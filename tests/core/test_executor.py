@@ -41,6 +41,7 @@ def test_no_fork_while_cuda_is_in_use(monkeypatch):
     import os
 
     monkeypatch.setattr(executor, "_cuda_initialized", lambda: True)
+    assert executor.LocalExecutor(2).workers_for(4) == 1      # what the Localizer asks before opening the map
     assert set(executor.LocalExecutor(2).map(lambda state, x: os.getpid(), range(4), None)) == {os.getpid()}
     monkeypatch.setattr(executor, "_cuda_initialized", lambda: False)
     assert os.getpid() not in set(executor.LocalExecutor(2).map(lambda state, x: os.getpid(), range(4), None))
