@@ -72,6 +72,37 @@ class GlobalDescriptor(Component):
         self.fit(images)
         return np.stack([self.describe(im) for im in images])
 
+    # The database's descriptors on build-map's workers. A descriptor that learns nothing from the database
+    # (fit and fit_describe not overridden: NetVLAD) is described image by image there. One that learns
+    # (DenseVLAD) may split its fit in per-image steps and one step in this process; fit_describe should
+    # then be these steps in a row, so that one process and N workers give the same map:
+    #     fit_from_samples([fit_sample(im, i, n) ...]); finish_fit(np.stack([describe_unfinished(im) ...]))
+    # Without them (vocabulary tree, hybrid) fit_describe runs in this process.
+
+    #: fit_sample, fit_from_samples, describe_unfinished and finish_fit are implemented
+    split_fit: ClassVar[bool] = False
+
+    def fits_nothing(self) -> bool:
+        """describe() needs nothing from the database (neither fit nor fit_describe is overridden)."""
+        return type(self).fit is GlobalDescriptor.fit and type(self).fit_describe is GlobalDescriptor.fit_describe
+
+    def fit_sample(self, image: Image, index: int, count: int) -> Any:
+        """What the fit learns from one database image, the `index`-th of `count` (seeded per image, not
+        by one stream, so that it does not depend on which worker computes it)."""
+        raise NotImplementedError
+
+    def fit_from_samples(self, samples: list) -> None:
+        """Fit from every database image's fit_sample, in the database's order."""
+        raise NotImplementedError
+
+    def describe_unfinished(self, image: Image) -> np.ndarray:
+        """A database image's descriptor before the last, whole-database step of the fit (whitening)."""
+        raise NotImplementedError
+
+    def finish_fit(self, unfinished: np.ndarray) -> np.ndarray:
+        """The last step of the fit, from every database image's describe_unfinished: the (N, D) descriptors."""
+        raise NotImplementedError
+
     def state(self) -> dict[str, np.ndarray]:
         """Arrays learned by `fit`, saved in the map. Default: none."""
         return {}

@@ -90,6 +90,61 @@ def _image_work_from_config(cfg: dict, part: str) -> _ImageWork:
     return _ImageWork(c, comps, part)
 
 
+class _RetrievalWork:
+    """One database image's step of the retrieval part: `describe` (a descriptor that learns nothing from
+    the database), or the split fit's `sample` / `unfinished` (core.interfaces.GlobalDescriptor). A remote
+    worker rebuilds the retriever from the config and the state fitted so far."""
+
+    def __init__(self, cfg: DictConfig, retrieval, step: str, ds: Dataset | None = None) -> None:
+        self.cfg, self.retrieval, self.step = cfg, retrieval, step
+        self.ds = ds or Dataset.open(cfg.dataset.path)
+        self.index = {r.name: i for i, r in enumerate(self.ds.database)}
+
+    def __call__(self, rec) -> np.ndarray:
+        image = self.ds.image(rec.name)
+        if self.step == "sample":
+            return self.retrieval.fit_sample(image, self.index[rec.name], len(self.index))
+        return self.retrieval.describe(image) if self.step == "describe" else self.retrieval.describe_unfinished(image)
+
+    def remote_recipe(self):
+        from omegaconf import OmegaConf
+
+        state = self.retrieval.state() if self.step == "unfinished" else {}
+        return executor.Recipe(_retrieval_work_from_config, executor.absolute_paths(OmegaConf.to_container(self.cfg, resolve=True)),
+                               self.step, {k: v for k, v in state.items() if v is not None})
+
+
+def _retrieval_work_from_config(cfg: dict, step: str, state: dict) -> _RetrievalWork:
+    from omegaconf import OmegaConf
+
+    from semloc.api import build
+
+    c = OmegaConf.create(cfg)
+    retrieval = build("retrieval", c.retrieval)
+    if state:
+        retrieval.load_state({**{k: None for k in retrieval.state()}, **state})
+    return _RetrievalWork(c, retrieval, step)
+
+
+def _database_descriptors(cfg: DictConfig, ds: Dataset, comps: Components, ex) -> np.ndarray:
+    """The (N, D) retrieval descriptors of the database, fitting the retriever on it first. Per image on the
+    executor's workers when the retriever allows it (core.interfaces.GlobalDescriptor: nothing to fit, or
+    a split fit); otherwise its fit_describe in this process."""
+    r, db = comps.retrieval, ds.database
+
+    def each(step: str, desc: str) -> list:
+        done = ex.map(_compute_item, db, _RetrievalWork(cfg, r, step, ds))
+        return [out for _, out in tqdm(done, desc=desc, unit="img", total=len(db))]
+
+    if r.fits_nothing():
+        return np.stack(each("describe", "describe database"))
+    if r.split_fit:
+        r.fit_from_samples(each("sample", "retrieval: fit samples"))
+        return r.finish_fit(np.stack(each("unfinished", "describe database")))
+    images = [ds.image(rec.name) for rec in tqdm(db, desc="load database", unit="img")]
+    return r.fit_describe(images)
+
+
 def _compute_item(compute, rec):
     return rec.name, compute(rec)
 
@@ -123,8 +178,7 @@ def _build_parts(cfg: DictConfig, ds: Dataset, md: MapDir, comps: Components, ha
     if not md.part_done("retrieval", hashes["retrieval"], data["retrieval"]):
         md.begin_part("retrieval", hashes["retrieval"], data["retrieval"])
         t0 = time.time()
-        images = [ds.image(r.name) for r in tqdm(db, desc="load database", unit="img")]
-        descs = comps.retrieval.fit_describe(images)
+        descs = _database_descriptors(cfg, ds, comps, ex)
         state = {f"state_{k}": v for k, v in comps.retrieval.state().items()}
         path = md.path / "retrieval.npz"
         np.savez(path.with_name("retrieval.tmp.npz"), names=np.array(names), descriptors=descs, **state)

@@ -125,27 +125,46 @@ class DenseVLAD(Retriever):
     def fit(self, images: Sequence[Image]) -> None:
         self.fit_describe(images)
 
+    split_fit = True   # build-map computes the local descriptors and VLADs on its workers
+
     def fit_describe(self, images: Sequence[Image]) -> np.ndarray:
         """Learn codebook and whitening on the database and return its descriptors (one pass of local
-        descriptors for the codebook sample, one for the VLADs)."""
+        descriptors for the codebook sample, one for the VLADs): the split fit's steps in a row."""
+        self.fit_from_samples([self.fit_sample(im, i, len(images)) for i, im in enumerate(images)])
+        return self.finish_fit(np.stack([self.describe_unfinished(im) for im in images]))
+
+    def fit_sample(self, image: Image, index: int, count: int) -> np.ndarray:
+        """The codebook's share of this image's local descriptors (train_descriptors / count of them,
+        drawn with a generator seeded by (seed, index))."""
         c = self.conf
-        rng = np.random.default_rng(c.seed)
-        per_image = max(1, c.train_descriptors // max(1, len(images)))
-        train = []
-        for im in images:
-            d = self.local_descriptors(im)
-            if len(d):
-                train.append(d[rng.choice(len(d), min(per_image, len(d)), replace=False)])
-        train = np.concatenate(train) if train else np.zeros((0, 128), np.float32)
+        d = self.local_descriptors(image)
+        if not len(d):
+            return d
+        rng = np.random.default_rng([c.seed, index])
+        return d[rng.choice(len(d), min(max(1, c.train_descriptors // max(1, count)), len(d)), replace=False)]
+
+    def fit_from_samples(self, samples: list) -> None:
+        c = self.conf
+        train = np.concatenate(samples) if samples else np.zeros((0, 128), np.float32)
         if len(train) < c.clusters:
             raise ValueError(f"DenseVLAD needs at least {c.clusters} local descriptors to learn its codebook, got {len(train)}")
-        self.codebook = kmeans(train, c.clusters, c.kmeans_iterations, rng)
-        vlads = np.stack([self.vlad(self.local_descriptors(im)) for im in images])
+        self.codebook = kmeans(train, c.clusters, c.kmeans_iterations, np.random.default_rng(c.seed))
+        self.pca_mean = self.pca_proj = None
+
+    def describe_unfinished(self, image: Image) -> np.ndarray:
+        """The VLAD before whitening."""
+        if self.codebook is None:
+            raise RuntimeError("DenseVLAD.describe_unfinished before fit_from_samples(): learn the codebook first")
+        return self.vlad(self.local_descriptors(image))
+
+    def finish_fit(self, unfinished: np.ndarray) -> np.ndarray:
+        """PCA whitening learned on the database's VLADs; returns their whitened descriptors."""
+        c, vlads = self.conf, unfinished
         self.pca_mean = vlads.mean(0)
         u, s, vt = np.linalg.svd(vlads - self.pca_mean, full_matrices=False)
-        dim = max(1, min(c.pca_dim, len(images) - 1, int(np.sum(s > 1e-6 * s[0]))))
-        self.pca_proj = (vt[:dim] / (s[:dim, None] / np.sqrt(max(1, len(images) - 1)) + 1e-6)).astype(np.float32)
-        logger.info("DenseVLAD fitted: %d clusters, %d-D whitened from %d images", c.clusters, dim, len(images))
+        dim = max(1, min(c.pca_dim, len(vlads) - 1, int(np.sum(s > 1e-6 * s[0]))))
+        self.pca_proj = (vt[:dim] / (s[:dim, None] / np.sqrt(max(1, len(vlads) - 1)) + 1e-6)).astype(np.float32)
+        logger.info("DenseVLAD fitted: %d clusters, %d-D whitened from %d images", c.clusters, dim, len(vlads))
         return self._whiten(vlads)
 
     def _whiten(self, vlads: np.ndarray) -> np.ndarray:

@@ -59,9 +59,10 @@ def test_a_worker_exception_reaches_the_caller_and_results_keep_their_order():
 
 
 def test_build_map_on_two_workers_and_on_ray_writes_the_map_of_one(tiny_world, tmp_path):
-    """The per-image work of build-map (features, the shipped segmenter's labels, PatchMatch's photometric
-    and geometric depth maps) on two local workers, then on two Ray actors of a local Ray instance
-    (ray.init(num_cpus=2)): every array of the map equals a one-process build's."""
+    """The per-image work of build-map (features, DenseVLAD's samples and VLADs, the shipped segmenter's
+    labels, PatchMatch's photometric and geometric depth maps) on two local workers, then on two Ray actors
+    of a local Ray instance (ray.init(num_cpus=2)): every array of the map equals a one-process build's
+    (the retrieval descriptors up to float rounding), and the Ray map equals the local workers' exactly."""
     import semloc
     from tests.conftest import map_arrays
     from tests.test_kill_resume import FAST          # map=mvs at coarse settings, segmentation=synth
@@ -74,18 +75,53 @@ def test_build_map_on_two_workers_and_on_ray_writes_the_map_of_one(tiny_world, t
     one = build("one", "executor.workers=1")
     assert any(k.startswith("semantics.h5") for k in one) and any(k.startswith("mvs_raw/geometric") for k in one)
 
-    def same(other):
-        assert other.keys() == one.keys()
-        for k in one:
-            assert np.array_equal(one[k], other[k]), k
+    def same(a, b, rounding=()):
+        assert a.keys() == b.keys()
+        for k in a:
+            if k in rounding:       # float sums of numpy's BLAS on two threads (this process) or one (a worker)
+                d = float(np.max(np.abs(a[k] - b[k])))
+                # the whitening's rows are scaled by 1 / singular value (up to ~1e3 here): relative there
+                tol = 1e-6 if "pca_proj" not in k else 1e-4 * float(np.max(np.abs(a[k])))
+                assert d <= tol, (k, d)
+            else:
+                assert np.array_equal(a[k], b[k]), k
 
-    same(build("two", "executor.workers=2"))
+    two = build("two", "executor.workers=2")
+    # DenseVLAD's VLADs are computed on the workers at one BLAS thread: the last bits of the database's
+    # descriptors (and the whitening learned from them) differ from this process's, about 1e-7
+    same(one, two, rounding={k for k in one if k.startswith("retrieval.npz/") and "codebook" not in k and "names" not in k})
     ray = pytest.importorskip("ray", reason="executor=ray needs the optional extra: pip install 'semloc[ray]'")
     ray.init(num_cpus=2, include_dashboard=False, log_to_driver=False)
     try:
-        same(build("ray", "executor=ray", "executor.workers=2"))
+        same(two, build("ray", "executor=ray", "executor.workers=2"))    # one thread per worker on both: equal
     finally:
         ray.shutdown()
+
+
+def test_netvlad_describes_the_database_on_workers(tiny_world, tmp_path):
+    """A descriptor that learns nothing from the database (the shipped NetVLAD) describes it on two workers:
+    retrieval.npz holds, image by image, what describe() gives for that image in this process (at one torch
+    thread, as a worker: on two, the last bits of a descriptor differ, about 1e-8)."""
+    import semloc
+    from semloc.core.dataset import Dataset
+
+    cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", "retrieval=netvlad_synth",
+                                       "map=depth", "segmentation=synth", "executor.workers=2"])
+    comps = semloc.api.components(cfg)
+    assert comps.retrieval.fits_nothing() and executor.make(cfg.executor).workers_for(len(Dataset.open(tiny_world).database)) == 2
+    pipeline.build_map(cfg, comps)
+    ds = Dataset.open(tiny_world)
+    import torch
+
+    threads = torch.get_num_threads()
+    torch.set_num_threads(1)        # as in a worker: torch's convolutions sum in another order on 2 threads
+    try:
+        with np.load(tmp_path / "retrieval.npz") as z:
+            assert list(z["names"]) == [r.name for r in ds.database]
+            for name, d in zip(z["names"], z["descriptors"]):
+                assert np.array_equal(d, comps.retrieval.describe(ds.image(str(name)))), name
+    finally:
+        torch.set_num_threads(threads)
 
 
 def test_a_forked_worker_does_not_keep_the_map_locked(tmp_path):
