@@ -46,3 +46,7 @@ localize:
     min_inliers: 12               #   it has at least this many final inliers,  (calibrated on the default world,
     min_hull_fraction: 0.08       #   their convex hull covers at least this share of the image,   seed 1: docs/paper.md)
     min_image_score: 1            #   and (semantic runs) the image giving most of them has this semantic score
+
+evaluate:                 # the evaluation's thresholds; null/{} = the benchmark's (and DATASET/thresholds.txt's, if any)
+  thresholds: null        # for every condition, e.g. [[0.01,1],[0.02,2],[0.05,5]] ([position in scene units, degrees] x3)
+  thresholds_by_condition: {}   # per condition (exact or prefix, as top_k_by_condition), e.g. {night: [[0.5,2],[1,5],[5,10]]}

@@ -9,6 +9,8 @@
     DATASET/semantics/<name>.png              optional: uint8 Cityscapes train ids, 255 = void
     DATASET/benchmark.txt                     optional: the benchmark it was imported from (aachen | robotcar | cmu),
                                               which picks the evaluation's thresholds per condition
+    DATASET/thresholds.txt                    optional: the scene's own thresholds (`CONDITION p1 r1 p2 r2 p3 r3`,
+                                              `*` = every condition; a scene in other units than metres)
 
 Ground truth of queries is only reachable through `query_ground_truth()`, which evaluation and named
 oracle plugins call; the localizer never does.
@@ -34,6 +36,7 @@ QUERIES = "queries_with_intrinsics.txt"
 GROUND_TRUTH = "queries_gt.txt"
 CONDITIONS = "conditions.txt"
 BENCHMARK = "benchmark.txt"
+THRESHOLDS_FILE = "thresholds.txt"
 
 
 def _rows(path: Path) -> Iterable[tuple[int, list[str]]]:
@@ -187,7 +190,9 @@ class Dataset:
     model: colmap_model.ColmapModel
 
     @classmethod
-    def open(cls, root: str | Path) -> "Dataset":
+    def open(cls, root: str | Path | None) -> "Dataset":
+        if root is None or str(root) in ("", "???"):
+            raise DatasetError("no dataset given: set dataset.path=DATASET (a folder in the benchmark layout)")
         root = Path(root)
         if not root.is_dir():
             raise DatasetError(f"dataset folder {root} does not exist (set dataset.path=DATASET)")
@@ -264,6 +269,27 @@ class Dataset:
         """The benchmark the dataset was imported from (DATASET/benchmark.txt), None for any other."""
         path = self.root / BENCHMARK
         return path.read_text().strip() or None if path.exists() else None
+
+    @property
+    def thresholds(self) -> dict[str, tuple[tuple[float, float], ...]]:
+        """The evaluation thresholds the dataset declares (DATASET/thresholds.txt: `CONDITION p1 r1 p2 r2 p3 r3`
+        per line, position in the scene's units, rotation in degrees, `*` = every condition); {} without."""
+        path = self.root / THRESHOLDS_FILE
+        if not path.exists():
+            return {}
+        out = {}
+        for i, line in enumerate(path.read_text().splitlines(), 1):
+            f = line.split("#", 1)[0].split()
+            if not f:
+                continue
+            try:
+                vals = [float(x) for x in f[1:]]
+            except ValueError:
+                vals = []
+            if not vals or len(vals) % 2 or any(v <= 0 for v in vals):
+                raise DatasetError(f"{path}:{i}: expected `CONDITION p1 r1 [p2 r2 ...]` with positive numbers, got {line!r}")
+            out[f[0]] = tuple(zip(vals[0::2], vals[1::2]))
+        return out
 
     def query_ground_truth(self) -> dict[str, Pose]:
         """Ground-truth poses of the queries (for evaluation and oracle plugins only)."""

@@ -4,7 +4,10 @@ per condition, plus median errors. Queries without a pose count as failures.
 Each condition is reported at every threshold set and at the benchmark's own (`official_set`): Aachen
 Day-Night's night queries at (0.5 m, 2 deg) / (1 m, 5 deg) / (5 m, 10 deg), everything else at
 (0.25 m, 2 deg) / (0.5 m, 5 deg) / (5 m, 10 deg). Which benchmark a dataset is comes from
-DATASET/benchmark.txt, written by the importers."""
+DATASET/benchmark.txt, written by the importers. A scene in other units (an object-centred capture) sets its
+own: DATASET/thresholds.txt (lines `CONDITION p1 r1 p2 r2 p3 r3`, `*` for every condition) or the config's
+evaluate.thresholds / evaluate.thresholds_by_condition, which come first; those sets are named `custom`
+(`custom:CONDITION`) and become the conditions' official sets."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -46,18 +49,56 @@ def recall(errors: list[QueryError], thresholds: tuple[tuple[float, float], ...]
     return [float(np.mean([e.position <= t and e.rotation <= r for e in errors])) for t, r in thresholds]
 
 
-def official_set(condition: str, benchmark: str | None) -> str:
-    """The threshold set the benchmark scores `condition` with: Aachen's night (night, night-*, night_*)
-    at aachen_night, everything else at the standard set. `all` of Aachen mixes both: standard."""
+Thresholds = tuple[tuple[float, float], ...]
+
+
+def custom_set_name(key: str) -> str:
+    return "custom" if key == "*" else f"custom:{key}"
+
+
+def official_set(condition: str, benchmark: str | None, custom: dict[str, Thresholds] | None = None) -> str:
+    """The threshold set `condition` is scored with: a custom set for it (exact or prefix match, as
+    condition_matches; `*` for any), else the benchmark's: Aachen's night (night, night-*, night_*) at
+    aachen_night, everything else at the standard set. `all` of Aachen mixes both: standard."""
+    for key in sorted(custom or {}, key=lambda k: (k == "*", -len(k))):   # the most specific key first
+        if key == "*" or condition_matches(condition, key):
+            return custom_set_name(key)
     if benchmark == "aachen" and condition_matches(condition, "night"):
         return "aachen_night"
     return "benchmark"
 
 
+def threshold_sets(dataset_file: dict[str, Thresholds] | None, conf=None) -> dict[str, Thresholds]:
+    """The custom threshold sets: DATASET/thresholds.txt, then the config's `evaluate` node on top
+    (thresholds: for every condition; thresholds_by_condition: {condition: set})."""
+    out = dict(dataset_file or {})
+    if conf is not None:
+        if conf.get("thresholds"):
+            out["*"] = _as_set(conf.thresholds, "evaluate.thresholds")
+        for cond, th in (conf.get("thresholds_by_condition") or {}).items():
+            out[str(cond)] = _as_set(th, f"evaluate.thresholds_by_condition.{cond}")
+    return out
+
+
+def _as_set(value, where: str) -> Thresholds:
+    from .errors import ConfigError
+
+    try:
+        th = tuple((float(p), float(r)) for p, r in value)
+    except (TypeError, ValueError):
+        raise ConfigError(f"{where} must be a list of [position, degrees] pairs, e.g. [[0.01,1],[0.02,2],[0.05,5]]; "
+                          f"got {value!r}") from None
+    if not th or any(p <= 0 or r <= 0 for p, r in th):
+        raise ConfigError(f"{where}: every threshold must be positive, got {value!r}")
+    return th
+
+
 def evaluate(estimates: dict[str, Pose], ground_truth: dict[str, Pose], conditions: dict[str, str],
-             benchmark: str | None = None) -> dict:
+             benchmark: str | None = None, custom: dict[str, Thresholds] | None = None) -> dict:
     """{condition: {num_queries, localized, recall: {set: [r1, r2, r3]}, thresholds (the official set's
-    name), official (its recall), median_position, median_rotation}}; condition `all` pools every query."""
+    name), official (its recall), median_position, median_rotation}}; condition `all` pools every query.
+    `custom` ({condition or "*": set}, threshold_sets) adds sets that are their conditions' official ones."""
+    sets = {**THRESHOLDS, **{custom_set_name(k): tuple(v) for k, v in (custom or {}).items()}}
     errors = pose_errors(estimates, ground_truth, conditions)
     groups: dict[str, list[QueryError]] = {"all": list(errors)}
     for e in errors:
@@ -70,14 +111,14 @@ def evaluate(estimates: dict[str, Pose], ground_truth: dict[str, Pose], conditio
         table[cond] = {
             "num_queries": len(errs),
             "localized": int(np.isfinite(pos).sum()),
-            "recall": {name: recall(errs, th) for name, th in THRESHOLDS.items()},
-            "thresholds": official_set(cond, benchmark),
+            "recall": {name: recall(errs, th) for name, th in sets.items()},
+            "thresholds": official_set(cond, benchmark, custom),
             "median_position": float(np.median(pos)) if len(pos) else float("nan"),
             "median_rotation": float(np.median(rot)) if len(rot) else float("nan"),
         }
     for v in table.values():
         v["official"] = v["recall"][v["thresholds"]]
-    return {"benchmark": benchmark, "thresholds": {k: [list(t) for t in v] for k, v in THRESHOLDS.items()},
+    return {"benchmark": benchmark, "thresholds": {k: [list(t) for t in v] for k, v in sets.items()},
             "conditions": table, "errors": {e.name: [e.position, e.rotation] for e in errors}}
 
 
@@ -89,21 +130,22 @@ def format_table(result: dict, threshold_set: str | None = None, title: str = ""
     for cond, v in result["conditions"].items():
         name = threshold_set or v.get("thresholds", "benchmark")
         rec = " / ".join(f"{100 * x:5.1f}" for x in v["recall"][name])
-        head = " / ".join(f"{t:g}m,{r:g}°" for t, r in THRESHOLDS[name])
+        head = " / ".join(f"{t:g}m,{r:g}°" for t, r in result.get("thresholds", {}).get(name, THRESHOLDS.get(name, ())))
         rows.append(f"{cond:<10} {v['num_queries']:>7}  {rec:<21} {head:<24} {v['median_position']:>8.3f}m "
                     f"{v['median_rotation']:>8.2f}°")
     return "\n".join(rows)
 
 
 def acceptance(accepted: dict[str, bool], estimates: dict[str, Pose], ground_truth: dict[str, Pose],
-               conditions: dict[str, str], benchmark: str | None = None) -> dict:
+               conditions: dict[str, str], benchmark: str | None = None, custom: dict[str, Thresholds] | None = None) -> dict:
     """How well the run's acceptance flag predicts a right pose (within the finest threshold of the
     condition's official set), per condition: precision = right among accepted, rejected_wrong = wrong
     among rejected (a query without a pose counts as rejected and wrong), recall = accepted among right."""
+    sets = {**THRESHOLDS, **{custom_set_name(k): tuple(v) for k, v in (custom or {}).items()}}
     groups: dict[str, list[tuple[bool, bool]]] = {}
     for name, gt in ground_truth.items():
         cond = conditions.get(name, "all")
-        t, r = THRESHOLDS[official_set(cond, benchmark)][0]
+        t, r = sets[official_set(cond, benchmark, custom)][0]
         est = estimates.get(name)
         right = est is not None and (lambda e: e[0] <= t and e[1] <= r)(est.errors_to(gt))
         for key in ("all", cond) if cond != "all" else ("all",):

@@ -154,6 +154,23 @@ class MapBuilder(Component):
     #: set by build-map before `build`: where per-image work may run (core.executor; `map(fn, items, state)`);
     #: a builder that ignores it runs in the calling process
     executor: Any = None
+    #: set by build-map: the database has no segmentation (segmentation=none), so the points stay unlabelled
+    #: (void) and none is removed as void or dynamic
+    unlabelled: bool = False
+    #: set by build-map: times the builder's stages into map.json (core.mapdir.StageClock; `with self.stage(...)`)
+    clock: Any = None
+
+    def stage(self, name: str):
+        """A context timing one stage of the build (map.json: parts.map.stages.<name>); yields an object with
+        tick() (call it in long loops) and reused() (the stage's result was on disk already)."""
+        from contextlib import nullcontext
+
+        class _Untimed:
+            def tick(self) -> None: ...
+
+            def reused(self) -> None: ...
+
+        return self.clock(name) if self.clock is not None else nullcontext(_Untimed())
 
     @abc.abstractmethod
     def build(self, dataset: Any, out_dir: Path) -> MapHandle:

@@ -129,11 +129,20 @@ class Localizer:
         #: database pixels of these classes give no 2D-3D match (the paper removes them from the map)
         self.dynamic = ids_of(list(cfg.map.get("dynamic_classes", DEFAULT_DYNAMIC))) \
             if self.lc.get("drop_dynamic_matches", True) else np.zeros(0, np.uint8)
+        self.unlabelled = str(cfg.segmentation.name) == "none"
+        if self.unlabelled and len(self.dynamic):
+            raise ConfigError("segmentation=none: the database has no labels, so localize.drop_dynamic_matches=true "
+                              "cannot drop matches on dynamic classes; pass localize.drop_dynamic_matches=false, or "
+                              "build the map with a segmentation (e.g. segmentation=label_files)")
 
     # -- the run --------------------------------------------------------------------------------------
     def run(self, variants: dict[str, bool]) -> dict[str, list[QueryResult]]:
         """Localize every query once per variant ({name: semantic?}); matching and scoring are shared."""
         results: dict[str, list[QueryResult]] = {v: [] for v in variants}
+        if self.unlabelled and any(variants.values()):
+            raise ConfigError("segmentation=none: the map's points and the queries have no labels, so the semantic "
+                              "score cannot run; pass semantic=false, or build the map with a segmentation "
+                              "(e.g. segmentation=label_files or segmentation=synth)")
         queries = list(self.ds.queries)
         if self.lc.get("conditions"):
             want, have = [str(c) for c in self.lc.conditions], {q.condition for q in queries}

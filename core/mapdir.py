@@ -214,6 +214,8 @@ class MapDir:
         p = self.meta["parts"].get(part)
         resume = bool(p and p["hash"] == digest and p.get("data") == data)
         self.meta["parts"][part] = {"hash": digest, "data": data, "done": False}
+        if resume and p.get("stages"):      # the time already spent on its stages (StageClock)
+            self.meta["parts"][part]["stages"] = p["stages"]
         self._save()
         return resume
 
@@ -471,6 +473,59 @@ class MapDir:
             return LocalFeatures(kind, g["keypoints"][()], g["scores"][()], g["descriptors"][()].astype(np.float32))
         except OSError as exc:
             raise _damaged(f, name, exc) from None
+
+
+class StageClock:
+    """Times the stages of a part into map.json: parts.<part>.stages.<stage> = {seconds, [reused]}. Seconds
+    add up over the runs of one build (a killed build's resume keeps what the earlier runs spent; a stage
+    interrupted by a kill keeps its time up to its last tick); `reused` marks a stage whose result was
+    already on disk from an earlier build (its seconds are this build's, not what the result cost)."""
+
+    TICK_SECONDS = 10.0
+
+    def __init__(self, md: "MapDir", part: str) -> None:
+        self.md, self.part = md, part
+
+    def _stages(self) -> dict:
+        return self.md.meta["parts"][self.part].setdefault("stages", {})
+
+    @contextmanager
+    def __call__(self, stage: str) -> Iterator["_Stage"]:
+        st = _Stage(self, self._stages().setdefault(stage, {"seconds": 0.0}))
+        try:
+            yield st
+        finally:
+            st.save()
+
+    def total(self) -> float:
+        return round(sum(v.get("seconds", 0.0) for v in self._stages().values()), 2)
+
+
+class _Stage:
+    def __init__(self, clock: StageClock, rec: dict) -> None:
+        import time
+
+        self.clock, self.rec, self.base = clock, rec, float(rec.get("seconds", 0.0))
+        self.t0 = self.last = time.time()
+
+    def reused(self) -> None:
+        """The stage found its result on disk; `reused` unless an earlier run of this build computed it."""
+        if self.base == 0:
+            self.rec["reused"] = True
+
+    def tick(self) -> None:
+        """Save the time so far (at most every TICK_SECONDS): a kill loses less than that."""
+        import time
+
+        if time.time() - self.last >= StageClock.TICK_SECONDS:
+            self.save()
+
+    def save(self) -> None:
+        import time
+
+        self.last = time.time()
+        self.rec["seconds"] = round(self.base + self.last - self.t0, 2)
+        self.clock.md._save()
 
 
 def _damaged(f: h5py.File, name: str, exc: Exception) -> SemlocError:

@@ -23,7 +23,7 @@ from .components import Components, part_hashes
 from .dataset import Dataset
 from .localizer import Localizer, hull_area, map_up
 from . import executor, fingerprint
-from .mapdir import ImageStore, MapDir, pack_arrays, pack_features
+from .mapdir import ImageStore, MapDir, StageClock, pack_arrays, pack_features
 from .results import QueryResult, write_results
 
 __all__ = ["Components", "Localizer", "QueryResult", "build_map", "hull_area", "map_up", "part_hashes", "write_results"]
@@ -49,6 +49,10 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
         hashes = part_hashes(cfg)
         data = {part: fingerprint.digest(fp, part) for part in hashes}
         _build_parts(cfg, ds, md, comps, hashes, data, executor.make(cfg.get("executor")))
+        from semloc.api import map_build_config
+
+        md.meta["build_config"] = map_build_config(cfg)    # `semloc localize` reads it (api.adopt_map_options)
+        md._save()
         if not any(p.is_file() for p in (md.path / "staging").rglob("*")):
             shutil.rmtree(md.path / "staging", ignore_errors=True)   # only the empty folders of finished parts
     return md
@@ -154,14 +158,17 @@ def _per_image(md: MapDir, part: str, hashes: dict, data: dict, db, desc: str, c
     yet, on the executor's workers; this process alone writes the results, in the database's order.
     Returns the store to pack, or None when the part is already done."""
     if md.part_done(part, hashes[part], data[part]):
+        logger.info("build-map: %s is up to date in %s: reused", part, md.path)
         return None
     store = md.staging(part)
     if not md.begin_part(part, hashes[part], data[part]):
         store.clear()                       # other config or data: earlier per-image results are not reused
     todo = [rec for rec in db if not store.has(rec.name)]
-    done = ex.map(_compute_item, todo, compute)
-    for name, arrays in tqdm(done, desc=desc, unit="img", total=len(db), initial=len(db) - len(todo)):
-        store.put(name, **arrays)
+    with StageClock(md, part)("compute") as st:
+        done = ex.map(_compute_item, todo, compute)
+        for name, arrays in tqdm(done, desc=desc, unit="img", total=len(db), initial=len(db) - len(todo)):
+            store.put(name, **arrays)
+            st.tick()
     return store
 
 
@@ -170,31 +177,39 @@ def _build_parts(cfg: DictConfig, ds: Dataset, md: MapDir, comps: Components, ha
     names = [r.name for r in db]
     for label in comps.features:
         part = f"features/{label}"
-        t0 = time.time()
         store = _per_image(md, part, hashes, data, db, f"features {label}", _ImageWork(cfg, comps, part, ds), ex)
         if store is not None:
-            pack_features(md, label, names, store)
-            md.finish_part(part, {"seconds": round(time.time() - t0, 2)})
+            with StageClock(md, part)("pack"):
+                pack_features(md, label, names, store)
+            md.finish_part(part, {"seconds": StageClock(md, part).total()})
+    for part in ("retrieval", "map"):
+        if md.part_done(part, hashes[part], data[part]):
+            logger.info("build-map: %s is up to date in %s: reused", part, md.path)
     if not md.part_done("retrieval", hashes["retrieval"], data["retrieval"]):
         md.begin_part("retrieval", hashes["retrieval"], data["retrieval"])
         t0 = time.time()
-        descs = _database_descriptors(cfg, ds, comps, ex)
+        with StageClock(md, "retrieval")("describe"):
+            descs = _database_descriptors(cfg, ds, comps, ex)
         state = {f"state_{k}": v for k, v in comps.retrieval.state().items()}
         path = md.path / "retrieval.npz"
         np.savez(path.with_name("retrieval.tmp.npz"), names=np.array(names), descriptors=descs, **state)
         path.with_name("retrieval.tmp.npz").replace(path)
         md.finish_part("retrieval", {"seconds": round(time.time() - t0, 2)})
-    t0 = time.time()
     store = _per_image(md, "semantics", hashes, data, db, "segment database", _ImageWork(cfg, comps, "semantics", ds), ex)
     if store is not None:
-        pack_arrays(md, "semantics.h5", names, store, "labels")
-        md.finish_part("semantics", {"seconds": round(time.time() - t0, 2)})
+        with StageClock(md, "semantics")("pack"):
+            pack_arrays(md, "semantics.h5", names, store, "labels")
+        md.finish_part("semantics", {"seconds": StageClock(md, "semantics").total()})
     if not md.part_done("map", hashes["map"], data["map"]):
         if not md.begin_part("map", hashes["map"], data["map"]):
             md.staging("map").clear()
             for name in ("depth.h5", "points.ply", "visibility.h5"):
                 md.reset_file(name)
-        t0 = time.time()
         comps.map.executor = ex           # map=mvs: PatchMatch's depth maps on the workers
+        comps.map.unlabelled = str(cfg.segmentation.name) == "none"
+        comps.map.clock = StageClock(md, "map")   # map.json: the time of each of the builder's stages
+        t0, before = time.time(), comps.map.clock.total()
         handle = comps.map.build(ds, md.path)
-        md.finish_part("map", {"builder": handle.builder, "seconds": round(time.time() - t0, 2)})
+        with comps.map.clock("other") as st:      # what the builder's own stages leave out (all of it: no stages)
+            st.base += max(0.0, time.time() - t0 - (comps.map.clock.total() - before))
+        md.finish_part("map", {"builder": handle.builder, "seconds": StageClock(md, "map").total()})

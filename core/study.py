@@ -54,7 +54,7 @@ def run(configs: dict[str, DictConfig], dataset_path: str, out: str | Path,
     """Run every pipeline config ({name: composed config}); returns the rows in the given order."""
     from . import pipeline
     from .dataset import Dataset
-    from .evaluation import evaluate
+    from .evaluation import evaluate, threshold_sets
 
     out = Path(out)
     ds = Dataset.open(dataset_path)
@@ -68,7 +68,9 @@ def run(configs: dict[str, DictConfig], dataset_path: str, out: str | Path,
     cfgs: dict[str, DictConfig] = {}
     comps_of: dict[str, object] = {}
     for name, cfg in configs.items():
-        row = rows[name] = Row(name, str(cfg.method.get("description", "")))
+        from semloc.commands import method_of
+
+        row = rows[name] = Row(name, method_of(cfg, bool(cfg.semantic))["description"])
         cfg = cfg.copy()
         OmegaConf.update(cfg, "map_dir", str(out / "maps" / name), force_add=True)
         if not cfg.localize.get("query_cache"):   # pipelines with the same feature config extract each query once
@@ -106,7 +108,8 @@ def run(configs: dict[str, DictConfig], dataset_path: str, out: str | Path,
                                                                      "provenance": loc.provenance(semantic)})
             rows[n].flags = block["flags"]
             rows[n].provenance = block
-            rows[n].result = evaluate({r.name: r.cam_from_world for r in res if r.localized}, gt, conds, ds.benchmark)
+            rows[n].result = evaluate({r.name: r.cam_from_world for r in res if r.localized}, gt, conds, ds.benchmark,
+                                      threshold_sets(ds.thresholds, cfgs[n].get("evaluate")))
             rows[n].seconds_per_query = float(np.median([r.timings.get("total", np.nan) for r in res])) if res else float("nan")
     return [rows[n] for n in configs]
 

@@ -94,7 +94,83 @@ def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
     with _lock:
         GlobalHydra.instance().clear()
         with initialize_config_module(config_module="semloc.conf", version_base=None):
-            return apply_weight_set(hydra_compose(config_name=config_name, overrides=list(overrides)))
+            return _segmentation_when_needed(apply_weight_set(hydra_compose(config_name=config_name, overrides=list(overrides))))
+
+
+def group_options(group: str) -> list[str]:
+    """The options of a config group (`semloc localize GROUP=...`): semloc's files and the plugins' nodes."""
+    from hydra import initialize_config_module
+    from hydra.core.global_hydra import GlobalHydra
+
+    registry()
+    with _lock:
+        GlobalHydra.instance().clear()
+        with initialize_config_module(config_module="semloc.conf", version_base=None):
+            return sorted(GlobalHydra.instance().config_loader().get_group_options(group))
+
+
+def _segmentation_when_needed(cfg: DictConfig) -> DictConfig:
+    """A run that uses no label (semantic=false and localize.drop_dynamic_matches=false) gets
+    segmentation=none: build-map runs no segmenter and reads no label file for it. Logged, and every
+    output names the segmentation (results.json, the provenance block)."""
+    from omegaconf import OmegaConf
+
+    if not (OmegaConf.is_dict(cfg) and "segmentation" in cfg and "localize" in cfg and OmegaConf.is_dict(cfg.segmentation)):
+        return cfg
+    if cfg.get("semantic", True) or cfg.localize.get("drop_dynamic_matches", True) or cfg.segmentation.get("name") == "none":
+        return cfg
+    import logging
+
+    logging.getLogger(__name__).info("segmentation=none (was %s): semantic=false with localize.drop_dynamic_matches=false "
+                                     "uses no label, so no segmenter runs and no label file is read",
+                                     cfg.segmentation.get("name"))
+    cfg.segmentation = OmegaConf.create({"name": "none"})
+    return cfg
+
+
+#: the config nodes a map is built from; `semloc localize` takes them from the map unless told otherwise
+MAP_NODES = ("features", "retrieval", "segmentation", "map")
+
+
+def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = "localize") -> tuple[DictConfig, list[str]]:
+    """The map's own build options (MAP/map.json `build_config`, written by build-map) for every node of
+    MAP_NODES that the command line leaves alone: no override names it (`features...`, `map.patchmatch...`;
+    `weights=` counts for features and retrieval) and no `pipeline=` sets it. Returns the config and the
+    nodes taken from the map. A node set on the command line stays as given, and the Localizer still
+    refuses a map built otherwise."""
+    import json
+    from pathlib import Path
+
+    from omegaconf import OmegaConf
+
+    path = Path(str(cfg.get("map_dir", ""))) / "map.json"
+    try:
+        recorded = json.loads(path.read_text()).get("build_config") if path.is_file() else None
+    except ValueError:
+        recorded = None                   # a damaged map.json: the Localizer says so
+    if not recorded:
+        return cfg, []
+    keys = [o.lstrip("+~").split("=", 1)[0] for o in overrides]
+    named = {k.split(".", 1)[0] for k in keys}
+    if "weights" in named:
+        named |= {"features", "retrieval"}
+    pipelines = [o.split("=", 1)[1] for o, k in zip(overrides, keys) if k == "pipeline"]
+    if pipelines:                         # what the pipeline file changes from the defaults
+        base, piped = compose(command, []), compose(command, [f"pipeline={pipelines[-1]}"])
+        named |= {n for n in MAP_NODES if OmegaConf.to_container(base.get(n)) != OmegaConf.to_container(piped.get(n))}
+    taken = [n for n in MAP_NODES if n in recorded and n not in named]
+    if taken:
+        cfg = cfg.copy()
+        for n in taken:
+            cfg[n] = OmegaConf.create(recorded[n])
+    return cfg, taken
+
+
+def map_build_config(cfg: DictConfig) -> dict:
+    """What build-map records for adopt_map_options: the MAP_NODES, interpolations kept (${dataset.path})."""
+    from omegaconf import OmegaConf
+
+    return {n: OmegaConf.to_container(cfg[n], resolve=False) for n in MAP_NODES if n in cfg}
 
 
 #: weights=synth: (kind, component name) -> the options of semloc's model trained on synthetic worlds.

@@ -84,11 +84,16 @@ COMMANDS: dict[str, Command] = {
 }
 
 
+#: commands that read a dataset (dataset.path is null in the config files, as the demo sets it itself)
+NEEDS_DATASET = ("build-map", "localize", "evaluate", "compare")
+
+
 def _usage() -> str:
-    lines = ["usage: semloc <command> [--help] [--cfg] [key=value ...]", "", "commands:"]
+    lines = ["usage: semloc <command> [--help] [--cfg] [-v] [key=value ...]", "", "commands:"]
     lines += [f"  {name:<16} {cmd.summary}" for name, cmd in COMMANDS.items()]
     lines += [f"  {'plugins':<16} List every registered component, its kind and the package it came from."]
-    lines += ["", "Options are Hydra overrides, e.g. `semloc localize pipeline=hybrid features=[sift,r2d2] ...`."]
+    lines += ["", "Options are Hydra overrides, e.g. `semloc localize pipeline=hybrid features=[sift,r2d2] ...`.",
+              "-v shows the libraries' own messages below WARNING too (semloc's progress is always shown)."]
     return "\n".join(lines)
 
 
@@ -106,9 +111,88 @@ def plugins_table() -> str:
     return "\n".join(out)
 
 
+def configure_logging(verbose: bool = False) -> None:
+    """semloc's own messages at INFO; other libraries' below WARNING (faiss's loader, numba, Ray) only
+    when verbose (-v)."""
+    logging.basicConfig(format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    logging.getLogger().setLevel(logging.INFO if verbose else logging.WARNING)
+    logging.getLogger("semloc").setLevel(logging.INFO)
+
+
+def explain_config_error(exc: Exception, command: str, overrides: Sequence[str]) -> str:
+    """One message for a Hydra composition error that names what exists: the options of a group
+    (`features=[nonexistent]`) or the keys of a node (`features.sift.bogus=1`)."""
+    import re
+
+    from . import api
+
+    text = str(exc).strip()
+    first = text.splitlines()[0]
+    m = re.search(r"Could not (?:find|load) '([^']+)/([^'/]+)'", first)
+    if m:
+        group, option = m.groups()
+        options = api.group_options(group)
+        listed = ", ".join(options) if options else "none"
+        return f"unknown {group} option {option!r}; available {group} options: {listed}"
+    m = re.search(r"Could not override '([^']+)'", first)
+    if m:
+        key = m.group(1)
+        rest = [o for o in overrides if o.lstrip("~").split("=", 1)[0] != key]
+        try:
+            cfg = api.compose(api.COMMAND_CONFIGS.get(command, command), rest)
+        except Exception:
+            return first
+        parts = key.split(".")
+        node, path = cfg, []
+        for p in parts[:-1]:          # the deepest node of the key that exists
+            if not OmegaConf.is_dict(node) or p not in node:
+                break
+            node, path = node[p], path + [p]
+        where = ".".join(path) or "the top level"
+        missing = parts[len(path)]
+        if not OmegaConf.is_dict(node):
+            return f"{where} is a value, not a group of options: it has no key {missing!r}"
+        keys = ", ".join(sorted(map(str, node.keys())))
+        options = _component_options(path, node)
+        if options is not None:       # a component's node: its Conf says which options exist
+            kind, comp = options[0], node["name"]
+            if missing in options[1] and len(path) == len(parts) - 1:
+                return (f"{kind} {comp!r} has the option {missing!r} but its config file does not list it: "
+                        f"write +{key}=...")
+            others = sorted(set(options[1]) - set(map(str, node.keys())))
+            return (f"unknown option {missing!r} for {kind} {comp!r} ({where}); set in its config: {keys}"
+                    + (f"; its other options (set with +{where}.OPTION=...): {', '.join(others)}" if others else ""))
+        return (f"unknown key {missing!r} in {where} (from {key}); its keys: {keys}. To add a key that is not in "
+                f"the config, write +{key}=...")
+    return first
+
+
+def _component_options(path: list[str], node) -> tuple[str, list[str]] | None:
+    """(kind, option names of its Conf) when `path` is a component's config node (solver, features.sift,
+    temp_solver, retrieval.first, ...), else None."""
+    import dataclasses
+
+    from . import api
+    from .core.interfaces import KINDS
+
+    if not path or "name" not in node:
+        return None
+    kind = {"temp_solver": "solver"}.get(path[0], path[0])
+    if kind not in KINDS:
+        return None
+    try:
+        conf = api.registry().get(kind, str(node["name"])).cls.Conf
+    except Exception:
+        return None
+    extra = ["matcher"] if kind == "features" else []     # each feature's own matcher options
+    return kind, [f.name for f in dataclasses.fields(conf)] + extra
+
+
 def main(argv: Sequence[str] | None = None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
-    logging.basicConfig(level=logging.INFO, format="%(asctime)s %(levelname)s %(name)s: %(message)s", stream=sys.stderr)
+    verbose = any(a in ("-v", "--verbose") for a in argv)
+    argv = [a for a in argv if a not in ("-v", "--verbose")]
+    configure_logging(verbose)
     if not argv or argv[0] in ("-h", "--help", "help"):
         print(_usage())
         return 0 if argv else 2
@@ -136,12 +220,19 @@ def main(argv: Sequence[str] | None = None) -> int:
             cfg = api.compose(name, feature_overrides(overrides, None))
         else:
             cfg = api.compose(name, overrides)
+        if name == "localize":    # the map knows how it was built: its options, unless the command line sets them
+            cfg, taken = api.adopt_map_options(cfg, overrides)
+            if taken:
+                logger.info("localize: %s as the map was built (%s/map.json); set them here to change them",
+                            ", ".join(taken), cfg.map_dir)
         if show_help or show_cfg:
             if show_help:
                 print(f"semloc {name}: {cmd.summary}\n\nusage: {cmd.usage}\n\nconfig (with the overrides given):")
             print(OmegaConf.to_yaml(cfg))
             return 0
         missing = sorted(OmegaConf.missing_keys(cfg))
+        if name in NEEDS_DATASET and cfg.get("dataset") is not None and cfg.dataset.get("path") in (None, ""):
+            missing = ["dataset.path", *missing]
         if missing:
             raise SemlocError(f"missing required option(s): {', '.join(missing)}; usage: {cmd.usage}")
         if name == "compare":
@@ -152,7 +243,7 @@ def main(argv: Sequence[str] | None = None) -> int:
         return 2
     except Exception as exc:  # Hydra composition errors: unknown group option, bad override syntax
         if type(exc).__module__.startswith(("hydra", "omegaconf")):
-            print(f"semloc {name}: config error: {str(exc).strip().splitlines()[0]}", file=sys.stderr)
+            print(f"semloc {name}: config error: {explain_config_error(exc, name, overrides)}", file=sys.stderr)
             return 2
         raise
 

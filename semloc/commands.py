@@ -24,13 +24,34 @@ def _meta(cfg: DictConfig, semantic: bool, loc) -> dict:
     from omegaconf import OmegaConf
 
     return {
-        "method": OmegaConf.to_container(cfg.method, resolve=True),
+        "method": method_of(cfg, semantic),
         "semantic": semantic,
         "segmentation": cfg.segmentation.name,
         "oracle_segmentation": bool(cfg.segmentation.get("oracle", False)),
         "provenance": loc.provenance(semantic),
         "config": OmegaConf.to_container(cfg, resolve=True),
     }
+
+
+#: how pipeline descriptions name the semantic weighting, replaced in a run without it
+_WEIGHTING = ("semantic-score-weighted RANSAC", "per-match semantic consistency weights", "weighted RANSAC")
+
+
+def method_of(cfg: DictConfig, semantic: bool) -> dict:
+    """The pipeline's method block as this run ran it: a run with semantic=false says uniform RANSAC (the
+    pipeline file describes the semantic run), and a map without segmentation says it is unlabelled."""
+    from omegaconf import OmegaConf
+
+    m = OmegaConf.to_container(cfg.method, resolve=True)
+    d = str(m.get("description", ""))
+    if not semantic:
+        for words in _WEIGHTING:
+            if words in d:
+                d = d.replace(words, "uniform RANSAC (semantic=false: no semantic score)")
+                break
+    if str(cfg.segmentation.name) == "none":
+        d = d.replace("dense semantic map", "dense map without labels (segmentation=none)")
+    return {**m, "description": d, "semantic": semantic}
 
 
 def _summary(res, block: dict) -> str:
@@ -76,7 +97,9 @@ def localize(cfg: DictConfig) -> int:
     return 0
 
 
-def evaluate_results(dataset_path, out) -> dict:
+def evaluate_results(dataset_path, out, conf=None) -> dict:
+    """RESULTS/eval.json from RESULTS/poses.txt (and results.json): recall per condition at the benchmark's
+    thresholds, or the dataset's (DATASET/thresholds.txt) and the config's (`conf`: the `evaluate` node)."""
     import json
     import os
     from pathlib import Path
@@ -93,14 +116,15 @@ def evaluate_results(dataset_path, out) -> dict:
         raise SemlocError(f"{poses_path} is missing; run `semloc localize ... out={out}` first")
     conds = {q.name: q.condition or "all" for q in ds.queries}
     estimates = dataset.read_poses(poses_path)
-    result = evaluation.evaluate(estimates, gt, conds, ds.benchmark)
+    custom = evaluation.threshold_sets(ds.thresholds, conf)
+    result = evaluation.evaluate(estimates, gt, conds, ds.benchmark, custom)
     if (Path(out) / "results.json").exists():
         doc = json.loads((Path(out) / "results.json").read_text())
         retrieved = {q["name"]: [d["name"] for d in q["retrieved"]] for q in doc["queries"]}
         result["retrieval"] = evaluation.retrieval_recall(
             retrieved, {r.name: r.cam_from_world for r in ds.database}, gt, conds)
         result["acceptance"] = evaluation.acceptance(
-            {q["name"]: bool(q.get("accepted")) for q in doc["queries"]}, estimates, gt, conds, ds.benchmark)
+            {q["name"]: bool(q.get("accepted")) for q in doc["queries"]}, estimates, gt, conds, ds.benchmark, custom)
         result["provenance"] = doc.get("provenance") or {"flags": ["provenance unknown (results.json has none)"]}
     else:
         result["provenance"] = {"flags": [f"provenance unknown (no {Path(out) / 'results.json'})"]}
@@ -118,7 +142,7 @@ def evaluate(cfg: DictConfig) -> int:
 
     from .core import provenance
 
-    result = evaluate_results(cfg.dataset.path, cfg.out)
+    result = evaluate_results(cfg.dataset.path, cfg.out, cfg.get("evaluate"))
     print(evaluation.format_table(result, title=provenance.title(f"recall, {cfg.out}", result.get("provenance", {}))))
     if "acceptance" in result:
         print("\n" + evaluation.format_acceptance(result["acceptance"]))
@@ -310,6 +334,9 @@ def demo(cfg: DictConfig) -> int:
     t = time.time()
     if not (data / "synthetic.json").exists():
         world.write_world(cfg.preset, int(cfg.seed), data, overwrite=True)
+    else:
+        logger.info("demo: reusing the world in %s and what of the map in %s is up to date (delete %s to start "
+                    "afresh)", data, root / "map", root)
     times["world"] = time.time() - t
     cfg = cfg.copy()
     OmegaConf.update(cfg, "dataset.path", str(data))
@@ -325,7 +352,7 @@ def demo(cfg: DictConfig) -> int:
     times["localize (both variants)"] = time.time() - t
     for variant, res in runs.items():
         block = pipeline.write_results(root / variant, res, _meta(cfg, variant == "semantic", loc))
-        result = evaluate_results(data, root / variant)
+        result = evaluate_results(data, root / variant, cfg.get("evaluate"))
         print(evaluation.format_table(result, title=provenance.title(
             f"\n{cfg.method.name} pipeline, {variant.replace('_', ' ')} (segmentation: {cfg.segmentation.name}"
             + (f" {cfg.segmentation.weights}" if cfg.segmentation.get("weights") else "") + ")", block)))

@@ -19,7 +19,11 @@ if os.environ.get("PYTEST_XDIST_WORKER"):   # `pytest -n 2`: one torch thread pe
 def shared() -> Path:
     """The project's shared folder (reference vectors, small real datasets); CI lays it beside the clone."""
     if not (SHARED / "reference").is_dir() or not (SHARED / "data").is_dir():
-        pytest.fail(f"{SHARED} is missing: tests need ../shared (reference/ and data/) beside the repository")
+        why = (f"{SHARED} is missing: this test needs ../shared (reference/ and data/) beside the repository; "
+               "tests/README.md says what it holds and where each file comes from")
+        if os.environ.get("CI"):
+            pytest.fail(why)              # CI lays it beside the clone: its absence is a broken setup
+        pytest.skip(why)
     return SHARED
 
 

@@ -37,7 +37,8 @@ def test_unknown_command_and_unknown_option(capsys):
     assert main(["localise"]) == 2
     assert "unknown command 'localise'" in capsys.readouterr().err
     assert main(["localize", "features=[surf]", "map_dir=m", "out=o"]) == 2
-    assert "features/surf" in capsys.readouterr().err
+    err = capsys.readouterr().err
+    assert "unknown features option 'surf'" in err and "sift" in err
 
 
 def test_missing_required_option_is_one_line_reason(capsys):

@@ -74,6 +74,11 @@ def test_build_map_killed_in_every_stage_resumes_to_the_same_map(tiny_world, tmp
     assert done.returncode == 0, done.stderr[-3000:]
     assert all(f.stat().st_mtime_ns == t for f, t in kept.items()), "PatchMatch depth maps were redone after a kill"
     assert not (cut / "staging").exists()
+    # map.json times each stage across the runs: SfM ran once (in the run killed in PatchMatch) and keeps its
+    # time through the later kills and the resume, which found its points on disk
+    stages = _part(cut, "map")["stages"]
+    assert stages["sfm"]["seconds"] > 0 and "reused" not in stages["sfm"], stages
+    assert stages["patchmatch photometric"]["seconds"] > 0 and stages["patchmatch geometric"]["seconds"] > 0
     a, b = map_arrays(ref), map_arrays(cut)
     assert sorted(a) == sorted(b)
     different = [k for k in a if a[k].shape != b[k].shape or not np.array_equal(a[k], b[k])]

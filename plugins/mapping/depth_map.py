@@ -88,7 +88,13 @@ class DepthSemanticMap(MapBuilder):
         c = self.conf
         md = MapDir(out_dir)
         db = dataset.database
-        store_depths(md, db, lambda r: self.load_depth(dataset, r.name, (r.camera.height, r.camera.width)), c.depth_dtype)
+        with self.stage("depth maps"):    # map=mvs: the filtered PatchMatch depths
+            store_depths(md, db, lambda r: self.load_depth(dataset, r.name, (r.camera.height, r.camera.width)), c.depth_dtype)
+        with self.stage("points"):        # fusion, visibility, label votes
+            return self._points(md, db)
+
+    def _points(self, md: MapDir, db) -> MapHandle:
+        c = self.conf
         samples, sample_img = [], []
         with md.h5("depth.h5") as fd:
             for k, rec in enumerate(tqdm(db, desc="lift samples", unit="img")):
@@ -106,7 +112,7 @@ class DepthSemanticMap(MapBuilder):
         labels = np.argmax(votes[:, :NUM_CLASSES], 1).astype(np.uint8)
         labels[votes[:, :NUM_CLASSES].sum(1) == 0] = VOID
         seen = np.bincount(obs_pt, minlength=len(xyz)) > 0
-        keep = seen & (labels != VOID) & ~np.isin(labels, ids_of(list(c.dynamic_classes)))
+        keep = seen & (self.unlabelled | ((labels != VOID) & ~np.isin(labels, ids_of(list(c.dynamic_classes)))))
         remap = np.full(len(xyz), -1, np.int64)
         remap[keep] = np.arange(keep.sum())
         sel = keep[obs_pt]
@@ -115,7 +121,8 @@ class DepthSemanticMap(MapBuilder):
         centers = np.array([r.cam_from_world.center for r in db])
         points = SemanticPoints(xyz, labels, *visibility_statistics(xyz, obs_pt, centers[obs_img], np.radians(c.min_cone_deg)))
         write_semantic_points(md, points, obs_pt, obs_img, [r.name for r in db])
-        logger.info("semantic map: %d points (%d removed as dynamic/void/unseen)", len(points), int((~keep).sum()))
+        logger.info("semantic map: %d points (%d removed as %s)", len(points), int((~keep).sum()),
+                    "unseen; unlabelled: segmentation=none" if self.unlabelled else "dynamic/void/unseen")
         return MapHandle(md.path, "depth", ("depth", "points", "visibility"))
 
     def _fuse(self, pts: np.ndarray) -> np.ndarray:

@@ -71,24 +71,27 @@ class MVSSemanticMap(DepthSemanticMap):
 
     def build(self, dataset, out_dir: Path) -> MapHandle:
         md = MapDir(out_dir)
-        self._model = self._sparse(dataset, md)
+        with self.stage("sfm") as st:
+            self._model = self._sparse(dataset, md, st)
         self._compute_raw(dataset, md)
         self._md = md
         handle = super().build(dataset, out_dir)
         return MapHandle(handle.path, "mvs", handle.parts)
 
     # -- SfM points ------------------------------------------------------------------------------------
-    def _sparse(self, dataset, md: MapDir) -> colmap_model.ColmapModel:
+    def _sparse(self, dataset, md: MapDir, st) -> colmap_model.ColmapModel:
         c = self.conf
         if mvs_uses_dataset_points(c.sfm, dataset):
             if not len(dataset.model.point_ids):
                 raise DatasetError(f"{dataset.root / 'sparse'} has no 3D points; use map.sfm=triangulate")
+            st.reused()                       # the dataset's own SfM points
             return dataset.model
         done = md.path / "sfm" / "triangulated" / "points3D.txt"
         key = json.dumps({"max_features": c.sfm_max_features, "pairs": c.sfm_pairs, "images": len(dataset.database),
                           "data": _geometry_digest(md)})
         stamp = md.path / "sfm" / "conf.json"
         if done.exists() and stamp.exists() and stamp.read_text() == key:
+            st.reused()
             return colmap_model.read_text(done.parent)
         shutil.rmtree(md.path / "sfm", ignore_errors=True)   # other options (or an interrupted run): triangulated anew
         db = dataset.database
@@ -146,9 +149,13 @@ class MVSSemanticMap(DepthSemanticMap):
             return name, {"depth": depth.astype(c.depth_dtype), "normal": normal.astype(np.float16),
                           "cost": cost.astype(np.float16)}
 
-        done = self._on_workers(device, photometric_map, todo)
-        for name, arrays in tqdm(done, desc="patchmatch", unit="img", total=len(names), initial=len(names) - len(todo)):
-            store.put(name, **arrays)
+        with self.stage("patchmatch photometric") as st:
+            if not todo:
+                st.reused()
+            done = self._on_workers(device, photometric_map, todo)
+            for name, arrays in tqdm(done, desc="patchmatch", unit="img", total=len(names), initial=len(names) - len(todo)):
+                store.put(name, **arrays)
+                st.tick()
         if pc.geom_iterations > 0:
             gkey = json.dumps({k: getattr(pc, k) for k in GEOM_OPTIONS}, sort_keys=True)
             _keyed(gstore, gkey)   # other geometric options: those maps are redone, the photometric kept
@@ -187,10 +194,14 @@ class MVSSemanticMap(DepthSemanticMap):
             return name, {"depth": depth.astype(self.conf.depth_dtype), "cost": cost.astype(np.float16)}
 
         todo = [name for name in names if not gstore.has(name)]
-        done = self._on_workers(device, geometric_map, todo)
-        for name, arrays in tqdm(done, desc="patchmatch geometric", unit="img", total=len(names),
-                                 initial=len(names) - len(todo)):
-            gstore.put(name, **arrays)
+        with self.stage("patchmatch geometric") as st:
+            if not todo:
+                st.reused()
+            done = self._on_workers(device, geometric_map, todo)
+            for name, arrays in tqdm(done, desc="patchmatch geometric", unit="img", total=len(names),
+                                     initial=len(names) - len(todo)):
+                gstore.put(name, **arrays)
+                st.tick()
 
     # -- filtered depth, read by DepthSemanticMap.build ------------------------------------------------------
     def load_depth(self, dataset, name: str, shape: tuple[int, int]) -> np.ndarray:

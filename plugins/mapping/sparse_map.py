@@ -70,7 +70,7 @@ class SparseSemanticMap(MapBuilder):
         lab = np.argmax(votes[:, :NUM_CLASSES], 1).astype(np.uint8)
         lab[votes[:, :NUM_CLASSES].sum(1) == 0] = VOID
         track_len = np.bincount(obs_pt, minlength=len(lab))
-        keep = (track_len >= c.min_track_length) & (lab != VOID) & ~np.isin(lab, ids_of(list(c.dynamic_classes)))
+        keep = (track_len >= c.min_track_length) & (self.unlabelled | ((lab != VOID) & ~np.isin(lab, ids_of(list(c.dynamic_classes)))))
         remap = np.full(len(lab), -1, np.int64)
         remap[keep] = np.arange(keep.sum())
         sel = keep[obs_pt]

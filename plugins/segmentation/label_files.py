@@ -33,7 +33,9 @@ class LabelFiles(Segmenter):
     def segment(self, image: Image) -> LabelMap:
         path = self.path_for(image.name)
         if not path.is_file():
-            raise DatasetError(f"no label map for {image.name!r}: expected {path} (uint8 PNG of Cityscapes train ids)")
+            raise DatasetError(f"no label map for {image.name!r}: expected {path} (uint8 PNG of Cityscapes train ids). "
+                               "Without label maps: a segmenter (segmentation=deeplabv3plus with its weights), or, for a run "
+                               "without semantics, semantic=false localize.drop_dynamic_matches=false (no labels needed)")
         labels = cv2.imread(str(path), cv2.IMREAD_UNCHANGED)
         if labels is None or labels.ndim != 2 or labels.dtype != np.uint8:
             raise DatasetError(f"{path} is not a single-channel uint8 PNG of train ids")
@@ -42,6 +44,19 @@ class LabelFiles(Segmenter):
         return LabelMap(labels, source="oracle:label_files" if self.conf.oracle else "label_files", oracle=self.conf.oracle)
 
 
+class NoSegmentation(Segmenter):
+    """`segmentation=none`: no segmenter runs and no label file is read; every pixel is void. A map built
+    with it keeps its points unlabelled (none is removed as dynamic), so it serves runs without the
+    semantic score and without the dynamic-class filter (semantic=false localize.drop_dynamic_matches=false),
+    and a run that needs labels refuses it."""
+
+    def segment(self, image: Image) -> LabelMap:
+        from semloc.core.labels import VOID
+
+        return LabelMap(np.full(image.pixels.shape[:2], VOID, np.uint8), source="none", oracle=False)
+
+
 @hookimpl
 def semloc_register_segmentation(register):
     register("label_files", LabelFiles)
+    register("none", NoSegmentation)

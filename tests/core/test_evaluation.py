@@ -76,3 +76,44 @@ def test_acceptance_precision_and_rejected_wrong_by_hand():
     acc = acceptance({"a": True, "b": True, "c": False, "d": False, "e": False}, est, gt, {k: "day" for k in gt})
     assert pytest.approx(acc["all"]) == {"queries": 5, "accepted": 2, "right": 2, "precision": 0.5,
                                          "rejected_wrong": 2 / 3, "recall": 0.5}
+
+
+def test_thresholds_of_the_config_and_of_the_dataset_replace_the_benchmarks(tmp_path):
+    """A scene in other units: errors of 0.015 and 0.04 units read 100 % at the metric thresholds; a custom
+    set (config, or DATASET/thresholds.txt) scores them by hand: 0.015 is within (0.02, 2) and (0.05, 5),
+    not (0.01, 1); 0.04 only within (0.05, 5)."""
+    from types import SimpleNamespace
+
+    from omegaconf import OmegaConf
+
+    from semloc.core.dataset import Dataset
+    from semloc.core.errors import ConfigError, DatasetError
+    from semloc.core.evaluation import acceptance, threshold_sets
+
+    gt = {"a": Pose.identity(), "b": Pose.identity()}
+    est = {"a": Pose(np.array([1.0, 0, 0, 0]), np.array([0.015, 0, 0])), "b": Pose(np.array([1.0, 0, 0, 0]), np.array([0, 0.04, 0]))}
+    conds = {"a": "day", "b": "night"}
+    assert evaluate(est, gt, conds)["conditions"]["all"]["official"] == [1.0, 1.0, 1.0]
+    conf = OmegaConf.create({"thresholds": [[0.01, 1], [0.02, 2], [0.05, 5]], "thresholds_by_condition": {}})
+    res = evaluate(est, gt, conds, None, threshold_sets({}, conf))
+    c = res["conditions"]
+    assert c["all"]["thresholds"] == "custom" and c["all"]["official"] == [0.0, 0.5, 1.0]
+    assert c["day"]["official"] == [0.0, 1.0, 1.0] and c["night"]["official"] == [0.0, 0.0, 1.0]
+    assert c["all"]["recall"]["benchmark"] == [1.0, 1.0, 1.0]          # the benchmark's sets are still reported
+    assert "0.01m,1°" in format_table(res)
+    # the dataset's file, per condition; the config's set for every condition comes on top of its `*`
+    (tmp_path / "thresholds.txt").write_text("# scene units\n* 0.1 1 0.2 2 0.5 5\nnight 0.03 1 0.04 2 0.05 5\n")
+    declared = Dataset.thresholds.fget(SimpleNamespace(root=tmp_path))
+    assert declared == {"*": ((0.1, 1.0), (0.2, 2.0), (0.5, 5.0)), "night": ((0.03, 1.0), (0.04, 2.0), (0.05, 5.0))}
+    res = evaluate(est, gt, conds, None, threshold_sets(declared, None))["conditions"]
+    assert res["night"]["thresholds"] == "custom:night" and res["night"]["official"] == [0.0, 1.0, 1.0]
+    assert res["day"]["thresholds"] == "custom" and res["day"]["official"] == [1.0, 1.0, 1.0]
+    assert threshold_sets(declared, conf)["*"] == ((0.01, 1.0), (0.02, 2.0), (0.05, 5.0))
+    # acceptance judges "right" at the finest official threshold: 0.03 units for night (b at 0.04 is wrong)
+    acc = acceptance({"a": True, "b": True}, est, gt, conds, None, threshold_sets(declared, None))
+    assert acc["day"]["precision"] == 1.0 and acc["night"]["precision"] == 0.0
+    with pytest.raises(ConfigError, match="evaluate.thresholds"):
+        threshold_sets({}, OmegaConf.create({"thresholds": [[0.01]]}))
+    (tmp_path / "thresholds.txt").write_text("night 0.5 2 1\n")
+    with pytest.raises(DatasetError, match="thresholds.txt:1"):
+        Dataset.thresholds.fget(SimpleNamespace(root=tmp_path))
