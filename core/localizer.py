@@ -244,8 +244,12 @@ class Localizer:
                 weights = self.match_weights(corr, q.camera, labels_q, images)
         clusters = self._clusters([d["name"] for d in diag]) if self.lc.get("clustering", "none") == "covisibility" else None
         shared = time.perf_counter() - t0 + cached_seconds
-        return {variant: self._result(q, semantic, corr, weights if semantic else None, clusters, diag, timings, shared)
-                for variant, semantic in variants.items()}
+        seg_png = encode_labels(labels_q) if labels_q is not None else None   # the report's figures; untimed
+        out = {variant: self._result(q, semantic, corr, weights if semantic else None, clusters, diag, timings, shared)
+               for variant, semantic in variants.items()}
+        for res in out.values():
+            res.segmentation_png = seg_png
+        return out
 
     def _result(self, q: ImageRecord, semantic: bool, corr: Correspondences2D3D, weights: np.ndarray | None,
                 clusters, diag: list[dict], timings: dict[str, float], shared: float) -> QueryResult:
@@ -267,6 +271,7 @@ class Localizer:
                 res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
                 res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (used.kind_ids == i))) for i, k in enumerate(used.kinds)}
                 res.inlier_hull_area = hull_area(used.points2d[est.inlier_mask])
+                res.inliers = {k: used.points2d[est.inlier_mask & (used.kind_ids == i)] for i, k in enumerate(used.kinds)}
                 res.confidence = confidence(est, used, q.camera, diag if semantic else None)
                 res.accepted = accepted(res.confidence, self.lc.accept)
         skipped = 0.0 if semantic else sum(v for k, v in timings.items() if k in SEMANTIC_STAGES)
@@ -542,6 +547,17 @@ def map_up(database) -> np.ndarray:
         return np.array([0.0, 0.0, 1.0])
     m = np.mean(ups, axis=0)
     return m / np.linalg.norm(m) if np.linalg.norm(m) > 1e-9 else np.array([0.0, 0.0, 1.0])
+
+
+def encode_labels(labels: np.ndarray) -> bytes:
+    """PNG bytes of a (H, W) uint8 train-id map (DESIGN's label-map format), small enough to send back
+    from a worker and keep for every query."""
+    import cv2
+
+    ok, buf = cv2.imencode(".png", np.ascontiguousarray(labels, np.uint8))
+    if not ok:
+        raise SemlocError(f"could not encode a {labels.shape} label map as PNG")
+    return buf.tobytes()
 
 
 def hull_area(points: np.ndarray) -> float:
