@@ -140,12 +140,14 @@ def retrieval_recall(retrieved: dict[str, list[str]], db_poses: dict[str, Pose],
     `max_angle` degrees. Queries with no correct database image at all are counted (as misses)."""
     groups: dict[str, list[list[bool]]] = {}
     for name, gt in ground_truth.items():
-        z = gt.R[2]
-        hits = []
-        for db in retrieved.get(name, []):
-            p = db_poses[db]
-            ok = np.linalg.norm(p.center - gt.center) <= max_distance and float(np.clip(p.R[2] @ z, -1, 1)) >= np.cos(np.radians(max_angle))
-            hits.append(bool(ok))
+        hits = [same_scene(db_poses[db], gt, max_distance, max_angle) for db in retrieved.get(name, [])]
         for cond in ("all", conditions.get(name, "all")):
             groups.setdefault(cond, []).append(hits)
     return {cond: {f"@{k}": float(np.mean([any(h[:k]) for h in hs])) for k in ks} for cond, hs in groups.items()}
+
+
+def same_scene(db_pose: Pose, query_pose: Pose, max_distance: float = 10.0, max_angle: float = 45.0) -> bool:
+    """A database image is a true neighbour of a query (retrieval_recall; the report's green frames): camera
+    centres within `max_distance` and viewing directions within `max_angle` degrees."""
+    near = np.linalg.norm(db_pose.center - query_pose.center) <= max_distance
+    return bool(near and float(np.clip(db_pose.R[2] @ query_pose.R[2], -1, 1)) >= np.cos(np.radians(max_angle)))

@@ -213,6 +213,43 @@ def semantic_scores(
     n_poses = len(R)
     if len(points) == 0 or n_poses == 0:
         return np.zeros(n_poses, np.int64), np.zeros(n_poses, np.int64)
+    _, q = _project(points, R, centers, camera, query_labels, distance_margin, cone_margin, visibility)
+    known = q != VOID
+    return np.sum(known & (q == points.labels[None]), axis=1), np.sum(known, axis=1)
+
+
+@dataclass(frozen=True)
+class SemanticProjection:
+    """The points a pose's semantic score counts, for pictures (the report): index (K,) into the points
+    given, their pixel positions uv (K, 2) (COLMAP convention), map labels (K,) and the query's labels
+    there (K,); `agree` is the score's per-point term, so agree.sum() is semantic_score's score."""
+
+    index: np.ndarray
+    uv: np.ndarray
+    labels: np.ndarray
+    query_labels: np.ndarray
+
+    @property
+    def agree(self) -> np.ndarray:
+        return self.labels == self.query_labels
+
+
+def semantic_projection(points: SemanticPoints, cam_from_world: Pose, camera: Camera, query_labels: np.ndarray,
+                        distance_margin: float = 0.0, cone_margin: float = 0.0, visibility: str = "paper") -> SemanticProjection:
+    """semantic_score's points one by one: the visible points that land on a non-void query label."""
+    if len(points) == 0:
+        e = np.zeros(0, np.int64)
+        return SemanticProjection(e, np.zeros((0, 2)), e.astype(np.uint8), e.astype(np.uint8))
+    uv, q = _project(points, cam_from_world.R[None], cam_from_world.center[None], camera, query_labels,
+                     distance_margin, cone_margin, visibility)
+    idx = np.flatnonzero(q[0] != VOID)
+    return SemanticProjection(idx, uv[0, idx], points.labels[idx], q[0, idx].astype(np.uint8))
+
+
+def _project(points: SemanticPoints, R: np.ndarray, centers: np.ndarray, camera: Camera, query_labels: np.ndarray,
+             distance_margin: float, cone_margin: float, visibility: str) -> tuple[np.ndarray, np.ndarray]:
+    """(uv (P, M, 2), query label under each point (P, M), VOID where the point does not count) of P poses."""
+    n_poses = len(R)
     rel = points.xyz[None] - centers[:, None]                       # (P, M, 3) camera centre -> point
     ok = _visible(points, rel, distance_margin, cone_margin, visibility)
     cam = rel @ R.transpose(0, 2, 1)                                # (P, M, 3); matmul, not einsum: 10x faster
@@ -223,6 +260,4 @@ def semantic_scores(
     col = np.floor(uv[..., 0]).astype(np.int64)  # COLMAP pixel convention: pixel j spans [j, j+1)
     row = np.floor(uv[..., 1]).astype(np.int64)
     ok &= (col >= 0) & (row >= 0) & (col < w) & (row < h)
-    q = np.where(ok, query_labels[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], VOID)
-    known = q != VOID
-    return np.sum(known & (q == points.labels[None]), axis=1), np.sum(known, axis=1)
+    return uv, np.where(ok, query_labels[np.clip(row, 0, h - 1), np.clip(col, 0, w - 1)], VOID)
