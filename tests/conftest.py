@@ -2,6 +2,7 @@
 from __future__ import annotations
 
 import os
+import shutil
 from pathlib import Path
 
 import pytest
@@ -51,6 +52,51 @@ def tiny_map(tiny_world, tmp_path_factory):
     comps = semloc.api.components(cfg)
     pipeline.build_map(cfg, comps)
     return cfg, comps
+
+
+@pytest.fixture(scope="session")
+def tiny_results(tiny_map, tmp_path_factory):
+    """(config, RESULTS, {variant: [QueryResult]}): the tiny world localized once with and once without
+    semantics, written as `semloc demo` writes them (RESULTS/semantic/, RESULTS/no_semantic/: poses.txt,
+    results.json, segmentation/, eval.json). Read-only for the tests that share it."""
+    from semloc.commands import _meta, evaluate_results
+    from semloc.core import pipeline
+
+    cfg, comps = tiny_map
+    out = tmp_path_factory.mktemp("results")
+    loc = pipeline.Localizer(cfg, comps)
+    runs = loc.run({"semantic": True, "no_semantic": False})
+    for name, res in runs.items():
+        pipeline.write_results(out / name, res, _meta(cfg, name == "semantic", loc))
+        evaluate_results(cfg.dataset.path, out / name)
+    return cfg, out, runs
+
+
+#: headless Chromium builds the tests can drive, in the order tried (Debian: chromium-headless-shell, chromium)
+CHROMIUM = ("chromium-headless-shell", "chromium", "chromium-browser", "google-chrome")
+
+
+@pytest.fixture(scope="session")
+def browser():
+    """The system's headless Chromium, driven by playwright (no browser download: executable_path). It
+    skips with the reason where there is none, and fails under CI (env CI set), whose .ci/run installs it."""
+    exe = next((shutil.which(n) for n in CHROMIUM if shutil.which(n)), None)
+    why = None
+    try:
+        from playwright.sync_api import sync_playwright
+    except ImportError:
+        why = "playwright is not installed (it is in semloc's test extra: pip install -e '.[test]')"
+    if why is None and exe is None:
+        why = (f"no headless Chromium on PATH (tried {', '.join(CHROMIUM)}); Debian/Ubuntu: "
+               "apt-get install chromium-headless-shell (.ci/run does)")
+    if why:
+        if os.environ.get("CI"):
+            pytest.fail(f"CI needs a browser for the report tests: {why}")
+        pytest.skip(why)
+    with sync_playwright() as p:
+        b = p.chromium.launch(executable_path=exe)
+        yield b
+        b.close()
 
 
 def map_arrays(map_dir: Path) -> dict:

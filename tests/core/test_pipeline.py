@@ -10,21 +10,14 @@ import pytest
 
 import semloc
 from semloc.cli import main
-from semloc.commands import evaluate_results
 from semloc.core import pipeline
 from semloc.core.dataset import Dataset, read_poses
 
 
 @pytest.fixture(scope="module")
-def localized(tiny_map, tmp_path_factory):
-    cfg, comps = tiny_map
-    out = tmp_path_factory.mktemp("results")
-    loc = pipeline.Localizer(cfg, comps)
-    runs = loc.run({"semantic": True, "no_semantic": False})
-    for name, res in runs.items():
-        pipeline.write_results(out / name, res, {"semantic": name == "semantic", "provenance": loc.provenance(name == "semantic")})
-        evaluate_results(cfg.dataset.path, out / name)
-    return cfg, out, runs
+def localized(tiny_results):
+    """(config, RESULTS, runs) of the tiny world with and without semantics (conftest; the report tests share it)."""
+    return tiny_results
 
 
 def test_day_queries_within_25cm_2deg(localized):
