@@ -6,3 +6,4 @@ defaults:
 pipelines: [default]
 threshold_sets: [official]       # official: each condition at its benchmark's set (Aachen night: aachen_night); or benchmark, aachen_night
 out: ???
+report: true             # also write OUT/report/ (semloc report): recall and time charts, every query of every pipeline

@@ -5,3 +5,4 @@ defaults:
   - _self_
 preset: default
 out: semloc_demo          # world, map and results go under this folder
+report: true              # also write OUT/report/ (semloc report): pages and pictures of every query

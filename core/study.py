@@ -102,8 +102,10 @@ def run(configs: dict[str, DictConfig], dataset_path: str, out: str | Path,
             continue
         for n, res in runs.items():
             semantic = bool(cfgs[n].semantic)
+            config = OmegaConf.to_container(cfgs[n], resolve=True)
+            config["map_dir"] = str(cfgs[lead].map_dir)      # the map this run read (its group's lead's)
             block = pipeline.write_results(out / "results" / n, res, {"pipeline": n, "semantic": semantic,
-                                                                     "provenance": loc.provenance(semantic)})
+                                                                     "provenance": loc.provenance(semantic), "config": config})
             rows[n].flags = block["flags"]
             rows[n].provenance = block
             rows[n].result = evaluate({r.name: r.cam_from_world for r in res if r.localized}, gt, conds, ds.benchmark)

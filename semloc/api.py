@@ -29,6 +29,8 @@ COMMAND_CONFIGS: dict[str, str] = {
     "evaluate": "evaluate",
     "compare": "compare",
     "import": "import",
+    "report": "report",
+    "export-map": "export_map",
 }
 
 

@@ -81,7 +81,20 @@ COMMANDS: dict[str, Command] = {
         _lazy("semloc.commands", "compare"),
         "semloc compare pipeline=[hybrid,sift,...] dataset.path=DATASET out=RESULTS [overrides for all]",
     ),
+    "report": Command(
+        "HTML pages and pictures of a run or a study: recall curves, and per query its inliers, semantics, retrieved images.",
+        _lazy("semloc.commands", "report"),
+        "semloc report RESULTS [out=DIR] [dataset=DATASET map_dir=MAP top_k=10 max_queries=N]",
+    ),
+    "export-map": Command(
+        "Write a map's dense semantic point cloud as a PLY coloured by Cityscapes class (MeshLab, CloudCompare, open3d).",
+        _lazy("semloc.commands", "export_map"),
+        "semloc export-map MAP out=FILE.ply",
+    ),
 }
+
+#: commands whose first argument may be a bare value: `semloc report RESULTS` is `semloc report results=RESULTS`
+POSITIONAL: dict[str, str] = {"import": "format", "report": "results", "export-map": "map_dir"}
 
 
 def _usage() -> str:
@@ -123,8 +136,8 @@ def main(argv: Sequence[str] | None = None) -> int:
     show_help = any(a in ("-h", "--help") for a in rest)
     show_cfg = "--cfg" in rest
     overrides = [a for a in rest if a not in ("-h", "--help", "--cfg")]
-    if name == "import" and overrides and "=" not in overrides[0]:  # `semloc import kapture ...`
-        overrides = [f"format={overrides[0]}", *overrides[1:]]
+    if name in POSITIONAL and overrides and "=" not in overrides[0]:  # `semloc import kapture ...`
+        overrides = [f"{POSITIONAL[name]}={overrides[0]}", *overrides[1:]]
     if name == "compare":  # pipeline=[a,b] lists the pipelines to compare, not configs to merge
         overrides = [("pipelines=" + a.split("=", 1)[1]) if a.startswith("pipeline=") else a for a in overrides]
     try:

@@ -247,6 +247,46 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     sets = tuple(cfg.get("threshold_sets") or ["official"])
     print(study.write_tables(rows, cfg.out, sets))
     print(f"\ntables in {cfg.out}/comparison.md, comparison.csv, comparison.json")
+    if cfg.get("report", True) and any(r.result is not None for r in rows):
+        _report(cfg.out)
+    return 0
+
+
+def _report(results) -> None:
+    """The report of a demo's or a study's folder, with the defaults of `semloc report`."""
+    from .core.report import write_report
+
+    index = write_report(results)
+    print(f"report: {index} (open it in a browser)")
+
+
+def report(cfg: DictConfig) -> int:
+    """`semloc report RESULTS`: core.report with the config's options."""
+    from omegaconf import OmegaConf
+
+    from .core.config import conf_from_options
+    from .core.report import ReportConf, write_report
+
+    opts = OmegaConf.to_container(cfg, resolve=True)
+    results = opts.pop("results")
+    index = write_report(results, conf_from_options(ReportConf, opts, "report"))
+    print(f"report: {index} (open it in a browser)")
+    return 0
+
+
+def export_map(cfg: DictConfig) -> int:
+    """`semloc export-map MAP out=FILE.ply`: the map's points coloured by class (core.export)."""
+    from pathlib import Path
+
+    from .core.errors import ConfigError
+    from .core.export import write_coloured_ply
+    from .core.mapdir import read_points_ply
+
+    if Path(cfg.out).suffix.lower() != ".ply":
+        raise ConfigError(f"export-map writes a PLY file: out={cfg.out} must end in .ply")
+    points = read_points_ply(Path(cfg.map_dir) / "points.ply")
+    path = write_coloured_ply(points, cfg.out)
+    print(f"{len(points)} points of {cfg.map_dir} written to {path} (colours: Cityscapes palette; label: train id)")
     return 0
 
 
@@ -330,4 +370,6 @@ def demo(cfg: DictConfig) -> int:
             f"\n{cfg.method.name} pipeline, {variant.replace('_', ' ')} (segmentation: {cfg.segmentation.name}"
             + (f" {cfg.segmentation.weights}" if cfg.segmentation.get("weights") else "") + ")", block)))
     print("\ntime: " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + f"; results in {root}")
+    if cfg.get("report", True):
+        _report(root)
     return 0

@@ -20,7 +20,7 @@ def test_plugins_lists_builtins(capsys):
         assert [kind, name, "semloc"] in rows
 
 
-@pytest.mark.parametrize("command", ["demo", "synth", "build-map", "localize", "evaluate", "compare"])
+@pytest.mark.parametrize("command", ["demo", "synth", "build-map", "localize", "evaluate", "compare", "report", "export-map"])
 def test_help_says_what_and_shows_config(command, capsys):
     assert main([command, "--help"]) == 0
     out = capsys.readouterr().out

@@ -42,6 +42,12 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
     assert len([d for d in (tmp_path / "query_features").iterdir() if d.is_dir()]) == 1
     assert (tmp_path / "comparison.md").read_text().startswith("| method |")
     assert (tmp_path / "results" / "sift" / "poses.txt").exists()
+    # and its report: a page per pipeline that ran, recall per condition and pipeline, time per stage
+    index = (tmp_path / "report" / "index.html").read_text()
+    assert "recall_bars_finest.png" in index and "time.png" in index and "skipped: MissingWeightsError" in index
+    for name in ("default", "sift"):
+        page = (tmp_path / "report" / f"{name}.html").read_text()
+        assert page.count('<section class="query ') == 12 and "GT depth" in page
 
 
 def test_feature_options_apply_only_to_the_pipelines_with_that_feature():
