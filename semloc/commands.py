@@ -238,7 +238,8 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     from .core import study
 
     _threads(cfg)
-    base = [o for o in (overrides or []) if not o.startswith(("out=", "map_dir="))]
+    # compare's own options (compare.yaml) are not options of the pipelines' localize configs
+    base = [o for o in (overrides or []) if not o.startswith(("out=", "map_dir=", "report=", "threshold_sets="))]
     configs = {}
     for name in cfg.pipelines:
         configs[str(name)] = api.compose("localize", [f"pipeline={name}", *feature_overrides(base, name), f"out={cfg.out}",

@@ -26,7 +26,7 @@ def report(tiny_results, tmp_path_factory):
 
 
 @pytest.mark.slow
-def test_report_opens_in_a_browser_with_every_picture_and_a_section_per_query(tiny_results, report, browser):
+def test_report_opens_in_a_browser_with_every_picture_and_a_section_per_query(browser, tiny_results, report):
     """index.html and both run pages load without a console error, page error or failed request; every
     <img> decodes in the browser and its file exists and is not blank; each run page has one section per
     query of its results.json; each page's header shows every provenance flag of the runs it shows."""

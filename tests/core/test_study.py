@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import csv
 
+import pytest
+
 import semloc
 from semloc.core import study
 from semloc.core.mapdir import MapDir
@@ -17,12 +19,13 @@ def test_pipelines_that_differ_only_in_semantics_share_one_localization_run():
     assert study._share_key(_cfg("hybrid")) != study._share_key(_cfg("sift"))
 
 
+@pytest.mark.slow
 def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
     from semloc.cli import main
 
     monkeypatch.delenv("SEMLOC_SUPERPOINT_WEIGHTS", raising=False)
     rc = main(["compare", "pipeline=[default,sift,superpoint]", f"dataset.path={tiny_world}", f"out={tmp_path}",
-               "localize.top_k=5", "localize.top_k_by_condition={}"])
+               "localize.top_k=5", "localize.top_k_by_condition={}", "report=true"])   # compare's own option
     assert rc == 0
     out = capsys.readouterr().out
     assert "skipped: MissingWeightsError" in out and "random weights: retrieval netvlad" in out
