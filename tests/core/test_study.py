@@ -3,6 +3,8 @@ from __future__ import annotations
 
 import csv
 
+import pytest
+
 import semloc
 from semloc.core import study
 from semloc.core.mapdir import MapDir
@@ -17,12 +19,13 @@ def test_pipelines_that_differ_only_in_semantics_share_one_localization_run():
     assert study._share_key(_cfg("hybrid")) != study._share_key(_cfg("sift"))
 
 
+@pytest.mark.slow
 def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
     from semloc.cli import main
 
     monkeypatch.delenv("SEMLOC_SUPERPOINT_WEIGHTS", raising=False)
     rc = main(["compare", "pipeline=[default,sift,superpoint]", f"dataset.path={tiny_world}", f"out={tmp_path}",
-               "localize.top_k=5", "localize.top_k_by_condition={}"])
+               "localize.top_k=5", "localize.top_k_by_condition={}", "report=true"])   # compare's own option
     assert rc == 0
     out = capsys.readouterr().out
     assert "skipped: MissingWeightsError" in out and "random weights: retrieval netvlad" in out
@@ -42,6 +45,12 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
     assert len([d for d in (tmp_path / "query_features").iterdir() if d.is_dir()]) == 1
     assert (tmp_path / "comparison.md").read_text().startswith("| method |")
     assert (tmp_path / "results" / "sift" / "poses.txt").exists()
+    # and its report: a page per pipeline that ran, recall per condition and pipeline, time per stage
+    index = (tmp_path / "report" / "index.html").read_text()
+    assert "recall_bars_finest.png" in index and "time.png" in index and "skipped: MissingWeightsError" in index
+    for name in ("default", "sift"):
+        page = (tmp_path / "report" / f"{name}.html").read_text()
+        assert page.count('<section class="query ') == 12 and "GT depth" in page
 
 
 def test_feature_options_apply_only_to_the_pipelines_with_that_feature():
