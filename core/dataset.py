@@ -286,9 +286,11 @@ class Dataset:
                 vals = [float(x) for x in f[1:]]
             except ValueError:
                 vals = []
-            if not vals or len(vals) % 2 or any(v <= 0 for v in vals):
-                raise DatasetError(f"{path}:{i}: expected `CONDITION p1 r1 [p2 r2 ...]` with positive numbers, got {line!r}")
-            out[f[0]] = tuple(zip(vals[0::2], vals[1::2]))
+            pairs = tuple(zip(vals[0::2], vals[1::2]))
+            if not vals or len(vals) % 2 or any(v <= 0 for v in vals) or list(pairs) != sorted(pairs):
+                raise DatasetError(f"{path}:{i}: expected `CONDITION p1 r1 [p2 r2 ...]`, positive, from the finest "
+                                   f"threshold to the coarsest; got {line!r}")
+            out[f[0]] = pairs
         return out
 
     def query_ground_truth(self) -> dict[str, Pose]:

@@ -69,12 +69,13 @@ def official_set(condition: str, benchmark: str | None, custom: dict[str, Thresh
 
 
 def threshold_sets(dataset_file: dict[str, Thresholds] | None, conf=None) -> dict[str, Thresholds]:
-    """The custom threshold sets: DATASET/thresholds.txt, then the config's `evaluate` node on top
-    (thresholds: for every condition; thresholds_by_condition: {condition: set})."""
+    """The custom threshold sets: the config's `evaluate` node first (thresholds: for every condition, which
+    replaces DATASET/thresholds.txt as a whole; thresholds_by_condition: {condition: set} on top of either),
+    else DATASET/thresholds.txt."""
     out = dict(dataset_file or {})
     if conf is not None:
         if conf.get("thresholds"):
-            out["*"] = _as_set(conf.thresholds, "evaluate.thresholds")
+            out = {"*": _as_set(conf.thresholds, "evaluate.thresholds")}
         for cond, th in (conf.get("thresholds_by_condition") or {}).items():
             out[str(cond)] = _as_set(th, f"evaluate.thresholds_by_condition.{cond}")
     return out
@@ -90,6 +91,8 @@ def _as_set(value, where: str) -> Thresholds:
                           f"got {value!r}") from None
     if not th or any(p <= 0 or r <= 0 for p, r in th):
         raise ConfigError(f"{where}: every threshold must be positive, got {value!r}")
+    if list(th) != sorted(th):
+        raise ConfigError(f"{where}: thresholds go from the finest to the coarsest, got {value!r}")
     return th
 
 
@@ -130,8 +133,9 @@ def format_table(result: dict, threshold_set: str | None = None, title: str = ""
     for cond, v in result["conditions"].items():
         name = threshold_set or v.get("thresholds", "benchmark")
         rec = " / ".join(f"{100 * x:5.1f}" for x in v["recall"][name])
-        head = " / ".join(f"{t:g}m,{r:g}°" for t, r in result.get("thresholds", {}).get(name, THRESHOLDS.get(name, ())))
-        rows.append(f"{cond:<10} {v['num_queries']:>7}  {rec:<21} {head:<24} {v['median_position']:>8.3f}m "
+        unit = "m" if name in THRESHOLDS else ""     # a custom set is in the scene's units
+        head = " / ".join(f"{t:g}{unit},{r:g}°" for t, r in result.get("thresholds", {}).get(name, THRESHOLDS.get(name, ())))
+        rows.append(f"{cond:<10} {v['num_queries']:>7}  {rec:<21} {head:<24} {v['median_position']:>8.3f}{unit or ' '} "
                     f"{v['median_rotation']:>8.2f}°")
     return "\n".join(rows)
 

@@ -10,7 +10,10 @@ starts with the components already built from the config (models loaded once, th
 included) and no copy is sent; each worker opens the map's files itself and uses one thread for torch,
 OpenCV, faiss and BLAS (numba's kernels are single-threaded), so N workers use N cores and do not oversubscribe the machine. Results come back in
 order; what a worker computes does not depend on which worker computes it (the work of an item is
-seeded by the config, not by a shared random stream), so N workers give the results of one.
+seeded by the config, not by a shared random stream), so N workers give the results of one, bit for bit,
+except float sums whose order follows the thread count: a worker runs at one BLAS / torch thread, so
+learned or BLAS-made descriptors (NetVLAD's, DenseVLAD's VLADs) differ from a multi-threaded process's in
+the last bits (about 1e-7); poses, matches and every other map array are the same.
 """
 from __future__ import annotations
 

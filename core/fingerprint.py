@@ -64,7 +64,11 @@ def of_dataset(ds: Dataset, previous: dict | None = None, label_path=None, depth
         for key, (folder, suffix) in _FILES.items():
             path = ds.root / folder / rec.name if suffix is None else per_image_path(ds.root, folder, rec.name, suffix)
             if key == "semantics" and label_path is not None:
-                path = Path(label_path(rec.name))
+                where = label_path(rec.name)
+                if where is None:            # the segmenter reads no label file (segmentation=none)
+                    e[key] = None
+                    continue
+                path = Path(where)
             if key == "depth" and depth_path is not None and depth_path(rec.name) is not None:
                 path = Path(depth_path(rec.name))
             e[key] = _file(path, old.get(key))

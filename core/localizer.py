@@ -75,6 +75,12 @@ def _localize_item(loc: "Localizer", item) -> dict:
     return loc._localize_safe(q, variants)
 
 
+#: a map built without segmentation serves only runs that use no label
+NO_LABELS = ("segmentation=none: the map's points have no labels, so neither the semantic score nor the dynamic-class "
+             "filter can run; localize it with semantic=false localize.drop_dynamic_matches=false, or rebuild the map "
+             "with a segmentation (segmentation=label_files, synth or deeplabv3plus)")
+
+
 class Localizer:
     """Localizes queries of a dataset against a built map."""
 
@@ -131,18 +137,14 @@ class Localizer:
             if self.lc.get("drop_dynamic_matches", True) else np.zeros(0, np.uint8)
         self.unlabelled = str(cfg.segmentation.name) == "none"
         if self.unlabelled and len(self.dynamic):
-            raise ConfigError("segmentation=none: the database has no labels, so localize.drop_dynamic_matches=true "
-                              "cannot drop matches on dynamic classes; pass localize.drop_dynamic_matches=false, or "
-                              "build the map with a segmentation (e.g. segmentation=label_files)")
+            raise ConfigError(NO_LABELS)
 
     # -- the run --------------------------------------------------------------------------------------
     def run(self, variants: dict[str, bool]) -> dict[str, list[QueryResult]]:
         """Localize every query once per variant ({name: semantic?}); matching and scoring are shared."""
         results: dict[str, list[QueryResult]] = {v: [] for v in variants}
         if self.unlabelled and any(variants.values()):
-            raise ConfigError("segmentation=none: the map's points and the queries have no labels, so the semantic "
-                              "score cannot run; pass semantic=false, or build the map with a segmentation "
-                              "(e.g. segmentation=label_files or segmentation=synth)")
+            raise ConfigError(NO_LABELS)
         queries = list(self.ds.queries)
         if self.lc.get("conditions"):
             want, have = [str(c) for c in self.lc.conditions], {q.condition for q in queries}

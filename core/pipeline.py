@@ -41,6 +41,10 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
     finishes with the same map."""
     ds = Dataset.open(cfg.dataset.path)
     md = MapDir(cfg.map_dir)
+    if str(cfg.segmentation.name) == "none" and (cfg.get("semantic", True) or cfg.localize.get("drop_dynamic_matches", True)):
+        logger.warning("segmentation=none: this map's points get no labels; it serves only runs with semantic=false "
+                       "localize.drop_dynamic_matches=false (the config here has semantic=%s, drop_dynamic_matches=%s)",
+                       cfg.get("semantic", True), cfg.localize.get("drop_dynamic_matches", True))
     with md.lock():
         for line in md.drop_damaged():
             logger.warning("damaged map file, its part is rebuilt: %s", line)
@@ -69,6 +73,10 @@ class _ImageWork:
         self.component = comps.segmentation if part == "semantics" else comps.features[part.split("/", 1)[1]]
 
     def __call__(self, rec) -> dict:
+        if self.part == "semantics" and str(self.cfg.segmentation.name) == "none":   # no image to read
+            from semloc.core.labels import VOID
+
+            return {"labels": np.full((rec.camera.height, rec.camera.width), VOID, np.uint8)}
         image = self.ds.image(rec.name)
         if self.part == "semantics":
             return {"labels": self.component.segment(image).labels}
@@ -187,14 +195,13 @@ def _build_parts(cfg: DictConfig, ds: Dataset, md: MapDir, comps: Components, ha
             logger.info("build-map: %s is up to date in %s: reused", part, md.path)
     if not md.part_done("retrieval", hashes["retrieval"], data["retrieval"]):
         md.begin_part("retrieval", hashes["retrieval"], data["retrieval"])
-        t0 = time.time()
         with StageClock(md, "retrieval")("describe"):
             descs = _database_descriptors(cfg, ds, comps, ex)
         state = {f"state_{k}": v for k, v in comps.retrieval.state().items()}
         path = md.path / "retrieval.npz"
         np.savez(path.with_name("retrieval.tmp.npz"), names=np.array(names), descriptors=descs, **state)
         path.with_name("retrieval.tmp.npz").replace(path)
-        md.finish_part("retrieval", {"seconds": round(time.time() - t0, 2)})
+        md.finish_part("retrieval", {"seconds": StageClock(md, "retrieval").total()})
     store = _per_image(md, "semantics", hashes, data, db, "segment database", _ImageWork(cfg, comps, "semantics", ds), ex)
     if store is not None:
         with StageClock(md, "semantics")("pack"):

@@ -68,8 +68,11 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
                   "lift_radius": float(cfg.localize.get("lift_radius", 1.0))},
         "segmentation": {"name": str(seg.name), "oracle": bool(seg.get("oracle", False)),
                          "weights": str(seg.get("weights")) if seg.get("weights") else None,
-                         "used_for": ", ".join(["map labels"] + (["query scores"] if semantic else [])
-                                               + (["dynamic-class filter"] if cfg.localize.get("drop_dynamic_matches") else []))},
+                         "auto": bool(cfg.get("segmentation_auto", False)),   # none, picked for a run without labels
+                         "used_for": "nothing (no labels)" if str(seg.name) == "none" else
+                         ", ".join(["map labels"] + (["query scores"] if semantic else [])
+                                   + (["dynamic-class filter"] if cfg.localize.get("drop_dynamic_matches") else []))},
+        "adopted_from_map": [str(n) for n in (cfg.get("adopted_from_map") or [])],
         "retrieval": {"name": str(cfg.retrieval.name), "weights": _weights_of(cfg.retrieval)},
         "weights": str(cfg.get("weights", "default")),
         "random_weights": random,
@@ -115,6 +118,8 @@ def flags(block: dict[str, Any]) -> list[str]:
     seg = block.get("segmentation", {})
     if seg.get("oracle"):
         out.append("oracle labels")
+    if seg.get("name") == "none":
+        out.append("unlabelled map (segmentation=none" + (", picked: the run uses no label)" if seg.get("auto") else ")"))
     for what in block.get("random_weights", []):
         out.append(f"random weights: {what}")
     for f in block.get("dropped_features", []):

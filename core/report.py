@@ -136,7 +136,9 @@ def write_report(results: str | Path, conf: ReportConf = ReportConf()) -> Path:
         ds = src.dataset(_config_path(run, conf.dataset, "dataset", "dataset"), run)
         run.conditions = {q.name: q.condition or "all" for q in ds.queries}
         if run.eval is None and ds.query_ground_truth():      # an evaluation, not a pose: the poses are the run's
-            run.eval = evaluation.evaluate(poses(run.doc), ds.query_ground_truth(), run.conditions, ds.benchmark)
+            evaluate_conf = ((run.doc.get("config") or {}).get("evaluate")) or None   # the run's evaluate.thresholds
+            run.eval = evaluation.evaluate(poses(run.doc), ds.query_ground_truth(), run.conditions, ds.benchmark,
+                                           evaluation.threshold_sets(ds.thresholds, evaluate_conf))
         map_dir = _config_path(run, conf.map_dir, "map_dir", "map")
         pages.append(run_page(run, ds, src.points(map_dir), map_dir, out, conf))
     _index(root, runs, pages, out)

@@ -81,7 +81,9 @@ def build_features(nodes: Any) -> dict[str, Component]:
 
 
 def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
-    """The config `semloc <command> <overrides...>` would run with.
+    """The config `semloc <command> <overrides...>` composes (the CLI then adds two things: a build-map
+    that uses no label gets segmentation=none, and localize takes the map's build options;
+    `command_config` does all of it).
 
     Args:
         command: a CLI command (demo, synth, build-map, localize, evaluate, compare) or a top config name.
@@ -96,7 +98,7 @@ def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
     with _lock:
         GlobalHydra.instance().clear()
         with initialize_config_module(config_module="semloc.conf", version_base=None):
-            return _segmentation_when_needed(apply_weight_set(hydra_compose(config_name=config_name, overrides=list(overrides))))
+            return apply_weight_set(hydra_compose(config_name=config_name, overrides=list(overrides)))
 
 
 def group_options(group: str) -> list[str]:
@@ -111,22 +113,58 @@ def group_options(group: str) -> list[str]:
             return sorted(GlobalHydra.instance().config_loader().get_group_options(group))
 
 
-def _segmentation_when_needed(cfg: DictConfig) -> DictConfig:
-    """A run that uses no label (semantic=false and localize.drop_dynamic_matches=false) gets
-    segmentation=none: build-map runs no segmenter and reads no label file for it. Logged, and every
-    output names the segmentation (results.json, the provenance block)."""
+def command_config(command: str, overrides: Sequence[str] = ()) -> DictConfig:
+    """The config the CLI runs `semloc <command> <overrides>` with: `compose`, then for build-map
+    segmentation=none when the run uses no label (segmentation_when_needed), and for localize the map's
+    own build options where the command line leaves them alone (adopt_map_options)."""
+    cfg = compose(command, overrides)
+    if command in ("build-map", "build_map"):
+        cfg = segmentation_when_needed(cfg, overrides)
+    if command == "localize":
+        cfg = adopt_map_options(cfg, overrides)
+    return cfg
+
+
+def _named(overrides: Sequence[str]) -> tuple[set[str], list[str]]:
+    """(top-level nodes the overrides set, the features.LABEL.matcher.* keys among them: matcher options
+    only, which no map part depends on)."""
+    keys = [o.lstrip("+~").split("=", 1)[0] for o in overrides]
+    matcher = [k for k in keys if k.startswith("features.") and ".matcher" in k]
+    named = {k.split(".", 1)[0] for k in keys if k not in matcher}
+    if "weights" in named:
+        named |= {"features", "retrieval"}
+    return named, matcher
+
+
+def _pipeline_sets(command: str, pipeline: str) -> set[str]:
+    """The MAP_NODES (and segmentation) a pipeline file changes from the defaults."""
     from omegaconf import OmegaConf
 
-    if not (OmegaConf.is_dict(cfg) and "segmentation" in cfg and "localize" in cfg and OmegaConf.is_dict(cfg.segmentation)):
-        return cfg
+    base, piped = compose(command, []), compose(command, [f"pipeline={pipeline}"])
+    return {n for n in MAP_NODES if OmegaConf.to_container(base.get(n)) != OmegaConf.to_container(piped.get(n))}
+
+
+def segmentation_when_needed(cfg: DictConfig, overrides: Sequence[str] = ()) -> DictConfig:
+    """build-map for a run that uses no label (semantic=false and localize.drop_dynamic_matches=false)
+    gets segmentation=none when neither the command line nor the pipeline file chose a segmentation: no
+    segmenter runs and no label file is read. It is recorded (`segmentation_auto`: the provenance block and
+    results.json say so) and logged."""
+    from omegaconf import OmegaConf
+
     if cfg.get("semantic", True) or cfg.localize.get("drop_dynamic_matches", True) or cfg.segmentation.get("name") == "none":
+        return cfg
+    named, _ = _named(overrides)
+    pipelines = [o.split("=", 1)[1] for o in overrides if o.lstrip("+~").split("=", 1)[0] == "pipeline"]
+    if "segmentation" in named or (pipelines and "segmentation" in _pipeline_sets("build_map", pipelines[-1])):
         return cfg
     import logging
 
-    logging.getLogger(__name__).info("segmentation=none (was %s): semantic=false with localize.drop_dynamic_matches=false "
-                                     "uses no label, so no segmenter runs and no label file is read",
-                                     cfg.segmentation.get("name"))
+    logging.getLogger(__name__).info("segmentation=none (instead of %s): semantic=false with localize.drop_dynamic_matches=false "
+                                     "uses no label, so no segmenter runs and no label file is read; set segmentation= "
+                                     "to build the labels anyway", cfg.segmentation.get("name"))
+    cfg = cfg.copy()
     cfg.segmentation = OmegaConf.create({"name": "none"})
+    OmegaConf.update(cfg, "segmentation_auto", True, force_add=True)
     return cfg
 
 
@@ -134,13 +172,14 @@ def _segmentation_when_needed(cfg: DictConfig) -> DictConfig:
 MAP_NODES = ("features", "retrieval", "segmentation", "map")
 
 
-def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = "localize") -> tuple[DictConfig, list[str]]:
-    """The map's own build options (MAP/map.json `build_config`, written by build-map) for every node of
-    MAP_NODES that the command line leaves alone: no override names it (`features...`, `map.patchmatch...`;
-    `weights=` counts for features and retrieval) and no `pipeline=` sets it. Returns the config and the
-    nodes taken from the map. A node set on the command line stays as given, and the Localizer still
-    refuses a map built otherwise."""
+def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = "localize") -> DictConfig:
+    """The map's own build options (MAP/map.json `build_config`, written by build-map): its pipeline when
+    the command line names none, and each of MAP_NODES that the command line leaves alone (no override
+    names it, matcher options aside: `features.sift.matcher.ratio_test=...` keeps the map's features; no
+    `pipeline=` sets it). The config records the nodes taken (`adopted_from_map`, in the provenance block).
+    A node set on the command line stays as given, and the Localizer still refuses a map built otherwise."""
     import json
+    import logging
     from pathlib import Path
 
     from omegaconf import OmegaConf
@@ -151,28 +190,53 @@ def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = 
     except ValueError:
         recorded = None                   # a damaged map.json: the Localizer says so
     if not recorded:
-        return cfg, []
-    keys = [o.lstrip("+~").split("=", 1)[0] for o in overrides]
-    named = {k.split(".", 1)[0] for k in keys}
-    if "weights" in named:
-        named |= {"features", "retrieval"}
-    pipelines = [o.split("=", 1)[1] for o, k in zip(overrides, keys) if k == "pipeline"]
-    if pipelines:                         # what the pipeline file changes from the defaults
-        base, piped = compose(command, []), compose(command, [f"pipeline={pipelines[-1]}"])
-        named |= {n for n in MAP_NODES if OmegaConf.to_container(base.get(n)) != OmegaConf.to_container(piped.get(n))}
-    taken = [n for n in MAP_NODES if n in recorded and n not in named]
-    if taken:
-        cfg = cfg.copy()
-        for n in taken:
+        return cfg
+    named, matcher = _named(overrides)
+    taken = []
+    pipelines = [o.split("=", 1)[1] for o in overrides if o.lstrip("+~").split("=", 1)[0] == "pipeline"]
+    built_with = recorded.get("pipeline")
+    if not pipelines and built_with and built_with != cfg.method.get("name") and built_with in group_options("pipeline"):
+        composed = compose(command, [f"pipeline={built_with}", *overrides])
+        pipelines, taken = [built_with], ["pipeline"]
+    else:
+        composed = cfg
+    if pipelines and not taken:           # a pipeline= of the command line: what its file sets is the user's
+        named |= _pipeline_sets(command, pipelines[-1])
+    cfg = composed.copy()
+    for n in MAP_NODES:
+        if n in recorded and n not in named:
             cfg[n] = OmegaConf.create(recorded[n])
-    return cfg, taken
+            taken.append(n)
+            if n == "segmentation" and recorded.get("segmentation_auto"):
+                OmegaConf.update(cfg, "segmentation_auto", True, force_add=True)
+    for key in matcher:                   # the command line's matcher options, on the map's features
+        value = OmegaConf.select(composed, key)
+        if value is not None:
+            OmegaConf.update(cfg, key, value, force_add=True)
+    if taken:
+        OmegaConf.update(cfg, "adopted_from_map", taken, force_add=True)
+        logging.getLogger(__name__).info("localize: %s as the map was built (%s); set them on the command line to change "
+                                         "them", ", ".join(taken), path)
+    return cfg
 
 
 def map_build_config(cfg: DictConfig) -> dict:
-    """What build-map records for adopt_map_options: the MAP_NODES, interpolations kept (${dataset.path})."""
+    """What build-map records for adopt_map_options: the pipeline and the MAP_NODES, resolved, with the
+    dataset folder written as ${dataset.path} (the same data in another folder is the same map)."""
     from omegaconf import OmegaConf
 
-    return {n: OmegaConf.to_container(cfg[n], resolve=False) for n in MAP_NODES if n in cfg}
+    root = str(cfg.dataset.path).rstrip("/") if cfg.get("dataset") and cfg.dataset.get("path") else None
+
+    def portable(v):
+        if isinstance(v, dict):
+            return {k: portable(x) for k, x in v.items()}
+        if isinstance(v, list):
+            return [portable(x) for x in v]
+        return "${dataset.path}" if root is not None and isinstance(v, str) and v.rstrip("/") == root else v
+
+    out = {n: portable(OmegaConf.to_container(cfg[n], resolve=True)) for n in MAP_NODES if n in cfg}
+    return {"pipeline": str(cfg.method.get("name", "")) if cfg.get("method") else None,
+            "segmentation_auto": bool(cfg.get("segmentation_auto", False)), **out}
 
 
 #: weights=synth: (kind, component name) -> the options of semloc's model trained on synthetic worlds.

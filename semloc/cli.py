@@ -166,6 +166,9 @@ def explain_config_error(exc: Exception, command: str, overrides: Sequence[str])
         if not OmegaConf.is_dict(node):
             return f"{where} is a value, not a group of options: it has no key {missing!r}"
         keys = ", ".join(sorted(map(str, node.keys())))
+        if missing in node:           # the key exists: its value could not be merged (a mapping given whole)
+            return (f"could not set {key} ({first}); a new entry of a mapping is set one at a time: "
+                    f"+{key}.NAME=VALUE, or ++{key}=VALUE replaces it whole")
         options = _component_options(path, node)
         if options is not None:       # a component's node: its Conf says which options exist
             kind, comp = options[0], node["name"]
@@ -175,8 +178,11 @@ def explain_config_error(exc: Exception, command: str, overrides: Sequence[str])
             others = sorted(set(options[1]) - set(map(str, node.keys())))
             return (f"unknown option {missing!r} for {kind} {comp!r} ({where}); set in its config: {keys}"
                     + (f"; its other options (set with +{where}.OPTION=...): {', '.join(others)}" if others else ""))
-        return (f"unknown key {missing!r} in {where} (from {key}); its keys: {keys}. To add a key that is not in "
-                f"the config, write +{key}=...")
+        import difflib
+
+        close = difflib.get_close_matches(missing, [str(k) for k in node.keys()], n=3)
+        return (f"unknown key {missing!r} in {where} (from {key})" + (f"; did you mean {' or '.join(close)}?" if close else "")
+                + f" Its keys: {keys}")
     return first
 
 
@@ -231,13 +237,8 @@ def main(argv: Sequence[str] | None = None) -> int:
             from .commands import feature_overrides
 
             cfg = api.compose(name, feature_overrides(overrides, None))
-        else:
-            cfg = api.compose(name, overrides)
-        if name == "localize":    # the map knows how it was built: its options, unless the command line sets them
-            cfg, taken = api.adopt_map_options(cfg, overrides)
-            if taken:
-                logger.info("localize: %s as the map was built (%s/map.json); set them here to change them",
-                            ", ".join(taken), cfg.map_dir)
+        else:     # localize: the map's own build options where the command line leaves them alone
+            cfg = api.command_config(name, overrides)
         if show_help or show_cfg:
             if show_help:
                 print(f"semloc {name}: {cmd.summary}\n\nusage: {cmd.usage}\n\nconfig (with the overrides given):")

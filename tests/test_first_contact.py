@@ -57,19 +57,45 @@ def test_a_missing_dataset_path_is_one_line(command, capsys):
 
 
 def test_libraries_below_warning_are_quiet_unless_verbose():
-    root, level = logging.getLogger(), logging.getLogger().level
-    try:
-        configure_logging(False)
-        assert not logging.getLogger("faiss.loader").isEnabledFor(logging.INFO)
-        assert logging.getLogger("faiss.loader").isEnabledFor(logging.WARNING)
-        assert logging.getLogger("semloc.core.pipeline").isEnabledFor(logging.INFO)
-        configure_logging(True)
-        assert logging.getLogger("faiss.loader").isEnabledFor(logging.INFO)
-    finally:
-        root.setLevel(level)
-        logging.getLogger("semloc").setLevel(logging.NOTSET)
+    """faiss logs "Loading faiss with AVX2 support" / "Could not load library with AVX512..." at INFO when
+    imported: quiet by default, shown with -v; semloc's own INFO lines are shown either way."""
+    import subprocess
+    import sys
+
+    code = ("import logging, sys; from semloc.cli import configure_logging; configure_logging({v}); import faiss; "
+            "logging.getLogger('semloc.core.pipeline').info('semloc progress')")
+    quiet, verbose = (subprocess.run([sys.executable, "-c", code.format(v=v)], capture_output=True, text=True).stderr
+                      for v in (False, True))
+    assert "faiss" in verbose and "semloc progress" in verbose
+    assert "faiss" not in quiet and "semloc progress" in quiet
 
 
+def test_localize_takes_the_maps_pipeline_and_options(tmp_path):
+    """api.adopt_map_options on a map.json written by hand: the map's pipeline and nodes come in where the
+    command line is silent, a matcher-only option keeps the map's features, the dataset folder stays the
+    localize run's, and a seed on the command line does not reach the map's recorded retrieval seed."""
+    import semloc
+    from semloc import api
+
+    (tmp_path / "map.json").write_text(json.dumps({"format_version": 1, "parts": {}, "build_config": {
+        "pipeline": "sift", "segmentation_auto": False,
+        "features": {"sift": {"name": "sift", "max_keypoints": 700, "contrast_threshold": 0.01}},
+        "retrieval": {"name": "densevlad", "clusters": 32, "seed": 0, "step": 4},
+        "segmentation": {"name": "label_files", "root": "${dataset.path}", "oracle": True},
+        "map": {"name": "depth", "voxel_size": 0.3}}}))
+    over = [f"map_dir={tmp_path}", "out=o", "dataset.path=/data/elsewhere", "seed=3", "features.sift.matcher.ratio_test=0.7"]
+    cfg = api.command_config("localize", over)
+    assert cfg.method.name == "sift" and semloc.compose("localize", over).method.name == "default"
+    assert cfg.features.sift.max_keypoints == 700 and cfg.features.sift.matcher.ratio_test == 0.7
+    assert cfg.retrieval.clusters == 32 and cfg.retrieval.seed == 0 and cfg.seed == 3
+    assert cfg.segmentation.root == "/data/elsewhere" and cfg.map.voxel_size == 0.3
+    assert set(cfg.adopted_from_map) == {"pipeline", "features", "retrieval", "segmentation", "map"}
+    # what the command line names stays its own
+    cfg = api.command_config("localize", [*over, "features.sift.max_keypoints=900", "pipeline=hybrid"])
+    assert cfg.method.name == "hybrid" and cfg.features.sift.max_keypoints == 900 and "features" not in cfg.adopted_from_map
+
+
+@pytest.mark.slow
 def test_a_map_without_labels_and_localize_with_the_maps_options(tiny_world, tmp_path, capsys):
     """build-map for a run without semantics reads no label file (the world's semantics/ is moved away)
     and keeps the points a labelled map removes as dynamic; `semloc localize` takes the map's build options
@@ -108,6 +134,8 @@ def test_a_map_without_labels_and_localize_with_the_maps_options(tiny_world, tmp
     doc = json.loads((out / "results.json").read_text())
     assert doc["config"]["features"]["sift"]["max_keypoints"] == 700 and doc["config"]["map"]["voxel_size"] == 0.3
     assert doc["segmentation"] == "none" and len(doc["queries"]) == 2
+    assert "unlabelled map (segmentation=none, picked: the run uses no label)" in doc["provenance"]["flags"]
+    assert {"features", "map", "segmentation"} <= set(doc["provenance"]["adopted_from_map"])
     assert "uniform RANSAC" in doc["method"]["description"] and "semantic-score-weighted" not in doc["method"]["description"]
     # a build option given on the command line that the map was not built with: refused
     assert main(["localize", *run, f"out={tmp_path / 'o2'}", "features.sift.max_keypoints=900"]) == 2

@@ -50,6 +50,10 @@ class NoSegmentation(Segmenter):
     semantic score and without the dynamic-class filter (semantic=false localize.drop_dynamic_matches=false),
     and a run that needs labels refuses it."""
 
+    def path_for(self, name: str) -> None:
+        """No label file is read (the map's fingerprint hashes none)."""
+        return None
+
     def segment(self, image: Image) -> LabelMap:
         from semloc.core.labels import VOID
 

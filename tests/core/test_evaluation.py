@@ -100,7 +100,7 @@ def test_thresholds_of_the_config_and_of_the_dataset_replace_the_benchmarks(tmp_
     assert c["all"]["thresholds"] == "custom" and c["all"]["official"] == [0.0, 0.5, 1.0]
     assert c["day"]["official"] == [0.0, 1.0, 1.0] and c["night"]["official"] == [0.0, 0.0, 1.0]
     assert c["all"]["recall"]["benchmark"] == [1.0, 1.0, 1.0]          # the benchmark's sets are still reported
-    assert "0.01m,1°" in format_table(res)
+    assert "0.01,1° / 0.02,2°" in format_table(res)     # in the scene's units, not metres
     # the dataset's file, per condition; the config's set for every condition comes on top of its `*`
     (tmp_path / "thresholds.txt").write_text("# scene units\n* 0.1 1 0.2 2 0.5 5\nnight 0.03 1 0.04 2 0.05 5\n")
     declared = Dataset.thresholds.fget(SimpleNamespace(root=tmp_path))
@@ -108,12 +108,19 @@ def test_thresholds_of_the_config_and_of_the_dataset_replace_the_benchmarks(tmp_
     res = evaluate(est, gt, conds, None, threshold_sets(declared, None))["conditions"]
     assert res["night"]["thresholds"] == "custom:night" and res["night"]["official"] == [0.0, 1.0, 1.0]
     assert res["day"]["thresholds"] == "custom" and res["day"]["official"] == [1.0, 1.0, 1.0]
-    assert threshold_sets(declared, conf)["*"] == ((0.01, 1.0), (0.02, 2.0), (0.05, 5.0))
+    # the config's set for every condition replaces the whole file: night too is scored with it
+    both = threshold_sets(declared, conf)
+    assert both == {"*": ((0.01, 1.0), (0.02, 2.0), (0.05, 5.0))}
+    assert evaluate(est, gt, conds, None, both)["conditions"]["night"]["official"] == [0.0, 0.0, 1.0]
+    by_cond = OmegaConf.create({"thresholds": None, "thresholds_by_condition": {"day": [[0.001, 1], [0.002, 2], [0.02, 5]]}})
+    assert set(threshold_sets(declared, by_cond)) == {"*", "night", "day"}
     # acceptance judges "right" at the finest official threshold: 0.03 units for night (b at 0.04 is wrong)
     acc = acceptance({"a": True, "b": True}, est, gt, conds, None, threshold_sets(declared, None))
     assert acc["day"]["precision"] == 1.0 and acc["night"]["precision"] == 0.0
     with pytest.raises(ConfigError, match="evaluate.thresholds"):
         threshold_sets({}, OmegaConf.create({"thresholds": [[0.01]]}))
+    with pytest.raises(ConfigError, match="finest"):                 # the first pair is the finest
+        threshold_sets({}, OmegaConf.create({"thresholds": [[0.05, 5], [0.01, 1], [0.02, 2]]}))
     (tmp_path / "thresholds.txt").write_text("night 0.5 2 1\n")
     with pytest.raises(DatasetError, match="thresholds.txt:1"):
         Dataset.thresholds.fget(SimpleNamespace(root=tmp_path))
