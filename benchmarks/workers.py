@@ -1,5 +1,6 @@
 """Localization throughput with 1 and N worker processes (executor=local), the same queries in one run,
-and a check that the poses are the same; with --build, the map build's per-image parts instead.
+and a check that the poses are the same; with --build, the map build's per-image parts instead (features and labels
+compared array for array; the retrieval descriptors' largest difference, BLAS rounding: one thread per worker).
 
     semloc build-map dataset.path=worlds/default map_dir=maps/default segmentation=synth
     python benchmarks/workers.py worlds/default maps/default [--workers 1 2] [overrides ...]
@@ -28,7 +29,7 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=None,
                     help="torch, OpenCV and faiss threads of the calling process (the 1-worker row; workers use 1)")
     ap.add_argument("--build", action="store_true",
-                    help="time build-map's per-image parts (features, segmentation) into MAP_DIR/wN per row")
+                    help="time build-map's per-image parts (features, retrieval descriptors, segmentation) into MAP_DIR/wN per row")
     ap.add_argument("overrides", nargs="*", help="config overrides (as on the command line), e.g. segmentation=synth")
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -94,15 +95,20 @@ def build_rows(args, comps) -> None:
         for name in ("features.h5", "semantics.h5"):
             with h5py.File(out / name, "r") as f:
                 f.visititems(lambda k, v: arrays.__setitem__(f"{name}/{k}", v[()]) if isinstance(v, h5py.Dataset) else None)
-        rows.append((n, {p: v.get("seconds", float("nan")) for p, v in parts.items()}, arrays))
-    ref = rows[0][2]
-    per_image = [p for p in rows[0][1] if p.startswith("features/") or p == "semantics"]
-    print(f"{'workers':>7}" + "".join(f"{p + ' s':>18}" for p in per_image) + f"{'speedup':>9} {'same arrays':>12}")
-    for n, secs, arrays in rows:
+        with np.load(out / "retrieval.npz") as z:
+            descriptors = z["descriptors"]
+        rows.append((n, {p: v.get("seconds", float("nan")) for p, v in parts.items()}, arrays, descriptors))
+    ref, ref_desc = rows[0][2], rows[0][3]
+    per_image = [p for p in rows[0][1] if p.startswith("features/") or p in ("retrieval", "semantics")]
+    print(f"{'workers':>7}" + "".join(f"{p + ' s':>18}" for p in per_image) + f"{'speedup':>9} {'same arrays':>12}"
+          f"{'retrieval max diff':>20}")
+    for n, secs, arrays, desc in rows:
         same = arrays.keys() == ref.keys() and all(np.array_equal(arrays[k], ref[k]) for k in ref)
         total = sum(secs[p] for p in per_image)
         base = sum(rows[0][1][p] for p in per_image)
-        print(f"{n:>7}" + "".join(f"{secs[p]:>18.1f}" for p in per_image) + f"{base / total:>9.2f} {str(same):>12}")
+        diff = float(np.max(np.abs(desc - ref_desc))) if desc.shape == ref_desc.shape else float("nan")
+        print(f"{n:>7}" + "".join(f"{secs[p]:>18.1f}" for p in per_image) + f"{base / total:>9.2f} {str(same):>12}"
+              f"{diff:>20.2e}")
 
 
 if __name__ == "__main__":

@@ -13,7 +13,8 @@ order; what a worker computes does not depend on which worker computes it (the w
 seeded by the config, not by a shared random stream), so N workers give the results of one, bit for bit,
 except float sums whose order follows the thread count: a worker runs at one BLAS / torch thread, so
 learned or BLAS-made descriptors (NetVLAD's, DenseVLAD's VLADs) differ from a multi-threaded process's in
-the last bits (about 1e-7); poses, matches and every other map array are the same.
+the last bits (about 1e-7), and a segmenter's argmax can flip at a near-tie (measured: 1 pixel of the default
+world's 37 M database pixels); the tiny world's map and every pose tested are the same bit for bit.
 """
 from __future__ import annotations
 

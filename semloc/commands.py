@@ -373,7 +373,13 @@ def demo(cfg: DictConfig) -> int:
     data = root / f"world_{cfg.preset}_seed{cfg.seed}"
     times = {}
     t = time.time()
-    if not (data / "synthetic.json").exists():
+    import json
+
+    meta = data / "synthetic.json"
+    stale = meta.exists() and json.loads(meta.read_text()).get("format_version") != world.FORMAT_VERSION
+    if stale:
+        logger.info("demo: the world in %s was rendered by another semloc version: rendering it again", data)
+    if stale or not meta.exists():
         world.write_world(cfg.preset, int(cfg.seed), data, overwrite=True)
     else:
         logger.info("demo: reusing the world in %s and what of the map in %s is up to date (delete %s to start "

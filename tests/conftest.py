@@ -120,3 +120,9 @@ def map_arrays(map_dir: Path) -> dict:
         with np.load(f) as z:
             out.update({f"{f.relative_to(map_dir)}/{k}": z[k] for k in z.files})
     return out
+
+
+def pytest_collection_modifyitems(config, items):
+    """The slow tests first: `pytest -n 2` hands tests out in this order, so the two workers start on the
+    long ones and the short ones fill in at the end, instead of one long test running alone last."""
+    items.sort(key=lambda item: item.get_closest_marker("slow") is None)   # stable: file order within each

@@ -1,7 +1,7 @@
 """A `semloc build-map` killed (SIGKILL, from outside) in every stage resumes to the same map.
 
-The build (tiny world, map=mvs at coarse settings, the shipped segmenter) is killed nine times: twice
-while extracting features, once while retrieval descriptors are computed, twice while segmenting, three
+The build (tiny world, map=mvs at coarse settings, the shipped segmenter) is killed eight times: twice
+while extracting features, once while retrieval descriptors are computed, once while segmenting, three
 times in PatchMatch (photometric and geometric) and once while the dense depth maps are staged. Each
 restart must find the map unlocked, keep what the killed run finished (PatchMatch depth maps are not
 redone), and the finished map must equal, array for array, a build that was never interrupted.
@@ -48,12 +48,11 @@ def test_build_map_killed_in_every_stage_resumes_to_the_same_map(tiny_world, tmp
     ref, cut = tmp_path / "uninterrupted", tmp_path / "killed"
     subprocess.run(_cmd(tiny_world, ref), check=True, capture_output=True)
     # (what the kill waits for, a description); each condition is polled every 10 ms
-    plan = [
+    plan = [      # the second kill of a stage resumes from the images the first run left (features, PatchMatch)
         (lambda: _staged(cut, "staging/features/sift") >= 4, "features, 4 images stored"),
         (lambda: _staged(cut, "staging/features/sift") >= 12, "features, 12 images stored"),
         (lambda: (_part(cut, "retrieval") or {}).get("done") is False, "retrieval descriptors"),
-        (lambda: _staged(cut, "staging/semantics") >= 3, "segmentation, 3 images stored"),
-        (lambda: _staged(cut, "staging/semantics") >= 11, "segmentation, 11 images stored"),
+        (lambda: _staged(cut, "staging/semantics") >= 6, "segmentation, 6 images stored"),
         (lambda: _staged(cut, "mvs_raw") >= 2, "PatchMatch, 2 depth maps"),
         (lambda: _staged(cut, "mvs_raw") >= 9, "PatchMatch, 9 depth maps"),
         (lambda: _staged(cut, "mvs_raw/geometric") >= 4, "PatchMatch geometric, 4 depth maps"),

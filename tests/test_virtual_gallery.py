@@ -11,6 +11,8 @@ maps are 240x135 (1/8 of the images): one depth pixel spans ~1.3 cm per metre of
 2-6 m deep, so 3D points carry errors of a few centimetres; hundreds of inliers average them down."""
 from __future__ import annotations
 
+import pytest
+
 import numpy as np
 
 import semloc
@@ -27,6 +29,7 @@ class _NoLabels:
         return LabelMap(np.full(image.pixels.shape[:2], 2, np.uint8), source="constant", oracle=False)
 
 
+@pytest.mark.slow
 def test_virtual_gallery_localizes_its_queries(shared, tmp_path, monkeypatch):
     root = shared / "data" / "virtual_gallery_tutorial"
     data = importers.import_kapture(root / "mapping", tmp_path / "data", root / "query", prefix=("mapping/", "query/"))

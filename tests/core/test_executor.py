@@ -8,6 +8,7 @@ from semloc.core import executor, pipeline
 from semloc.core.errors import ConfigError
 
 
+@pytest.mark.slow
 def test_two_workers_give_the_poses_of_one(tiny_map):
     cfg, comps = tiny_map
     runs = {}
@@ -58,6 +59,7 @@ def test_a_worker_exception_reaches_the_caller_and_results_keep_their_order():
         list(ex.map(boom, range(4), None))
 
 
+@pytest.mark.slow
 def test_build_map_on_two_workers_and_on_ray_writes_the_map_of_one(tiny_world, tmp_path):
     """The per-image work of build-map (features, DenseVLAD's samples and VLADs, the shipped segmenter's
     labels, PatchMatch's photometric and geometric depth maps) on two local workers, then on two Ray actors
@@ -98,6 +100,7 @@ def test_build_map_on_two_workers_and_on_ray_writes_the_map_of_one(tiny_world, t
         ray.shutdown()
 
 
+@pytest.mark.slow
 def test_netvlad_describes_the_database_on_workers(tiny_world, tmp_path):
     """A descriptor that learns nothing from the database (the shipped NetVLAD) describes it on two workers:
     retrieval.npz holds, image by image, what describe() gives for that image in this process (at one torch

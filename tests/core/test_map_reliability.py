@@ -208,6 +208,7 @@ DAMAGE = {
 FILES = ["features.h5", "depth.h5", "semantics.h5", "visibility.h5", "points.ply", "retrieval.npz", "map.json"]
 
 
+@pytest.mark.slow
 def test_damaged_map_files_are_named_by_localize_and_rebuilt_by_build_map(copied, capsys):
     world, map_dir, cfg, comps = copied
     args = ["localize", f"dataset.path={world}", f"map_dir={map_dir}", f"out={map_dir.parent / 'res'}"]

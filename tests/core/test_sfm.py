@@ -75,6 +75,7 @@ def test_pairs_from_poses_are_the_nearest_cameras_facing_the_same_way():
     assert len(colmap.pairs_from_poses(names, centers, axes, num=10, max_angle_deg=180.0)) == 15   # all pairs
 
 
+@pytest.mark.slow
 def test_import_of_images_without_poses_agrees_with_the_reference_model(shared, tmp_path):
     """Sceaux castle, unknown poses, through `semloc import images`: every image registered and in the
     dataset; after a similarity alignment the camera centres and orientations agree with the published

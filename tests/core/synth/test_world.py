@@ -54,6 +54,7 @@ def test_colmap_model_reads_back_with_pycolmap_exactly(tiny):
         assert np.allclose(pose.matrix, rec.cam_from_world.matrix, rtol=0, atol=1e-12)
 
 
+@pytest.mark.slow
 def test_same_seed_identical_files_other_seed_other_world(tiny, tmp_path):
     again = write_world("tiny", 0, tmp_path / "again", progress=False)
     assert tree_digest(again) == tree_digest(tiny)
@@ -107,6 +108,7 @@ def test_ground_truth_depth_and_labels_are_self_consistent(tiny):
         assert (src[static] == dst[static]).mean() >= 0.95, (a.name, b.name)
 
 
+@pytest.mark.slow
 def test_night_is_hard_for_sift_while_geometry_stays():
     """The tiny preset's (non-reverse) query poses rendered under day, dusk and night, each matched to its
     nearest database image: mean SIFT mutual-NN + ratio 0.8 matches rank day > dusk > night, night < day / 2.
@@ -143,6 +145,7 @@ def test_night_is_hard_for_sift_while_geometry_stays():
     assert means["night"] < 0.5 * means["day"]
 
 
+@pytest.mark.slow
 def test_presets_sizes_and_reverse_queries():
     for name, (lo, hi, nq) in {"tiny": (18, 22, 12), "default": (110, 130, 60)}.items():
         w = make_world(name, 0)

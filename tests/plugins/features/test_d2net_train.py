@@ -61,6 +61,7 @@ def test_sample_positions_of_a_fronto_parallel_plane_are_the_hand_computed_shift
     np.testing.assert_allclose(pos_b[0], pos_a[0] + 0.125, atol=1e-4)
 
 
+@pytest.mark.slow
 def test_resume_equals_an_uninterrupted_run_and_the_file_loads_officially(tiny_world, tmp_path):
     torch.set_num_threads(1)
     conf = lambda out, **kw: D.TrainConf(data=[str(tiny_world)], out=str(out), **{**SMALL, **kw})

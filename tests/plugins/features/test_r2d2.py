@@ -46,6 +46,7 @@ def test_random_checkpoint_and_unknown_net_string(shared, tmp_path):
 
 @pytest.mark.parametrize("weights,parity", [("r2d2_random.pt", "r2d2_parity.npz"),
                                             ("official_weights/naver_r2d2/r2d2_WASF_N16.pt", "r2d2_WASF_N16_official_parity.npz")])
+@pytest.mark.slow
 def test_parity_with_official_code(shared, weights, parity):
     ref = np.load(shared / "reference" / parity)
     net = load_r2d2(shared / "reference" / weights)

@@ -92,6 +92,7 @@ def test_pairs_see_the_same_place_and_the_warp_agrees_with_the_written_labels(ti
     assert np.median(agree) >= 0.98 and np.min(agree) >= 0.95
 
 
+@pytest.mark.slow
 def test_resume_equals_an_uninterrupted_run_and_the_file_loads_officially(tiny_world, held_out_copy, tmp_path):
     torch.set_num_threads(1)
     conf = lambda out, **kw: T.TrainConf(data=[str(tiny_world)], val=[str(held_out_copy)], out=str(out), **{**SMALL, **kw})

@@ -31,6 +31,7 @@ def _filtered_depth_against_truth(md: MapDir, ds: Dataset) -> tuple[float, np.nd
     return float(np.mean(kept)), np.concatenate(errs)
 
 
+@pytest.mark.slow
 def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     # one process (executor.workers=1): the recordings below see the calls PatchMatch makes
     cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "executor.workers=1"])

@@ -327,6 +327,7 @@ def _textured_static(gray, gt, labels):
     return (gt > 0) & ~np.isin(labels, ids_of(list(DEFAULT_DYNAMIC))) & (std > 0.02)
 
 
+@pytest.mark.slow
 def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
     """Accuracy and completeness against ground truth on four database images of the tiny world facing the
     same way; a stricter N keeps fewer but more accurate depths. Numbers are printed; the bounds are what

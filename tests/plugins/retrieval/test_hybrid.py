@@ -14,6 +14,7 @@ def test_union_interleaves_without_repeats_and_rrf_ranks():
     assert rrf[0] == "y" and set(rrf) == {"x", "y", "z", "w"}  # y: 1/3 + 1/2 beats x: 1/2 + 1/4
 
 
+@pytest.mark.slow
 def test_hybrid_members_state_and_query(tiny_world):
     from semloc.core.dataset import Dataset
 

@@ -84,6 +84,7 @@ def test_backbone_starts_from_the_shipped_segmenters_encoder(tiny_world, tmp_pat
     np.testing.assert_allclose(c.norm(dim=0).numpy(), 1, atol=1e-5)   # unit centres from k-means
 
 
+@pytest.mark.slow
 def test_resume_after_interruption_equals_an_uninterrupted_run(tiny_world, held_out_copy, tmp_path):
     torch.set_num_threads(1)
     whole = T.train(_conf(tiny_world, held_out_copy, tmp_path / "whole"))

@@ -36,6 +36,7 @@ def test_shipped_files_are_small_and_carry_their_architecture():
     assert ckpt["arch"]["backbone"] == "mobilenetv2" and ckpt["label_set"] == "train_id"
 
 
+@pytest.mark.slow
 def test_day_miou_and_the_night_fine_tuning_gain(held_out):
     day_model = D.load_model(D.shipped_model_path("synth_day"))[0]
     night_model = D.load_model(D.shipped_model_path("synth_night"))[0]
@@ -61,6 +62,7 @@ def test_demo_segments_queries_with_the_shipped_model():
     assert out.labels.shape == (48, 64) and not out.oracle
 
 
+@pytest.mark.slow
 def test_the_plugin_channels_last_gives_the_models_labels(held_out):
     """The plugin runs its convolutions channels-last (faster on CPU): on the held-out night images its
     labels are the plain (contiguous) model's argmax, pixel for pixel."""

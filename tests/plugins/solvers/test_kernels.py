@@ -67,6 +67,7 @@ def test_p3p_refuses_collinear_and_coincident_points():
 
 @pytest.mark.parametrize("outliers,options", [(0.5, {}), (0.9, {}), (0.7, {"score": "weighted", "preemptive": 0})],
                          ids=["50%", "90%", "70%-weighted-full"])
+@pytest.mark.slow
 def test_the_compiled_solver_is_the_numpy_solver(scene, outliers, options):
     """Same seed, same samples: the compiled loop and the numpy loop calling PoseLib's P3P pick the same
     hypothesis on each of 10 scenes (inlier masks equal, poses within 1e-6), with weights on the inliers."""

@@ -19,6 +19,7 @@ def test_recovers_pose_within_1cm_and_0_1deg(scene, options):
     assert (est.inlier_mask == good).mean() > 0.98
 
 
+@pytest.mark.slow
 def test_weights_beat_uniform_sampling_at_90_percent_outliers(scene):
     """Same iteration budget (64 samples); inliers carry 5x the weight of outliers."""
     ok = {"weighted": 0, "uniform": 0}
