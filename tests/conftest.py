@@ -123,6 +123,22 @@ def map_arrays(map_dir: Path) -> dict:
 
 
 def pytest_collection_modifyitems(config, items):
-    """The slow tests first: `pytest -n 2` hands tests out in this order, so the two workers start on the
-    long ones and the short ones fill in at the end, instead of one long test running alone last."""
-    items.sort(key=lambda item: item.get_closest_marker("slow") is None)   # stable: file order within each
+    """The slow tests, a block per module (their module fixtures set up once), spread evenly over the first
+    half of the run. `pytest -n 2` hands each worker runs of consecutive tests (pytest-xdist's load
+    scheduling), so slow tests bunched together (or all first) land on one worker; spread, both workers get
+    their share early and the short tests fill the end instead of one long test running alone last."""
+    slow = [it for it in items if it.get_closest_marker("slow") is not None]
+    if not slow or len(slow) == len(items):
+        return
+    blocks: dict[str, list] = {}
+    for it in slow:
+        blocks.setdefault(it.nodeid.split("::", 1)[0], []).append(it)
+    fast = [it for it in items if it.get_closest_marker("slow") is None]
+    step = max(1, len(fast) // 2 // len(blocks))
+    order = []
+    for k, block in enumerate(blocks.values()):
+        order += fast[(k - 1) * step:k * step] if k else []
+        order += block
+    order += fast[(len(blocks) - 1) * step:]
+    assert len(order) == len(items) and len(set(map(id, order))) == len(items)
+    items[:] = order
