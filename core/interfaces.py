@@ -148,6 +148,17 @@ class Segmenter(Component):
         """(H, W) uint8 train ids (255 = void) at the image's resolution."""
 
 
+class _Untimed:
+    """The stage of a builder that no build-map times (a builder used on its own)."""
+
+    def tick(self) -> None: ...
+
+    def reused(self) -> None: ...
+
+
+_UNTIMED = _Untimed()
+
+
 class MapBuilder(Component):
     """Builds a (dense semantic) map of a dataset's database images into a directory."""
 
@@ -165,12 +176,7 @@ class MapBuilder(Component):
         tick() (call it in long loops) and reused() (the stage's result was on disk already)."""
         from contextlib import nullcontext
 
-        class _Untimed:
-            def tick(self) -> None: ...
-
-            def reused(self) -> None: ...
-
-        return self.clock(name) if self.clock is not None else nullcontext(_Untimed())
+        return self.clock(name) if self.clock is not None else nullcontext(_UNTIMED)
 
     @abc.abstractmethod
     def build(self, dataset: Any, out_dir: Path) -> MapHandle:

@@ -23,6 +23,7 @@ import json
 import logging
 import os
 import shutil
+import time
 from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
@@ -503,8 +504,6 @@ class StageClock:
 
 class _Stage:
     def __init__(self, clock: StageClock, rec: dict) -> None:
-        import time
-
         self.clock, self.rec, self.base = clock, rec, float(rec.get("seconds", 0.0))
         self.t0 = self.last = time.time()
 
@@ -515,14 +514,10 @@ class _Stage:
 
     def tick(self) -> None:
         """Save the time so far (at most every TICK_SECONDS): a kill loses less than that."""
-        import time
-
         if time.time() - self.last >= StageClock.TICK_SECONDS:
             self.save()
 
     def save(self) -> None:
-        import time
-
         self.last = time.time()
         self.rec["seconds"] = round(self.base + self.last - self.t0, 2)
         self.clock.md._save()

@@ -19,7 +19,7 @@ import numpy as np
 from omegaconf import DictConfig
 from tqdm import tqdm
 
-from .components import Components, part_hashes
+from .components import Components, map_build_config, part_hashes
 from .dataset import Dataset
 from .localizer import Localizer, hull_area, map_up
 from . import executor, fingerprint
@@ -53,8 +53,6 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
         hashes = part_hashes(cfg)
         data = {part: fingerprint.digest(fp, part) for part in hashes}
         _build_parts(cfg, ds, md, comps, hashes, data, executor.make(cfg.get("executor")))
-        from semloc.api import map_build_config
-
         md.meta["build_config"] = map_build_config(cfg)    # `semloc localize` reads it (api.adopt_map_options)
         md._save()
         if not any(p.is_file() for p in (md.path / "staging").rglob("*")):

@@ -168,8 +168,7 @@ def segmentation_when_needed(cfg: DictConfig, overrides: Sequence[str] = ()) -> 
     return cfg
 
 
-#: the config nodes a map is built from; `semloc localize` takes them from the map unless told otherwise
-MAP_NODES = ("features", "retrieval", "segmentation", "map")
+from .core.components import MAP_NODES, map_build_config  # noqa: E402,F401  (build-map records, localize reads)
 
 
 def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = "localize") -> DictConfig:
@@ -218,25 +217,6 @@ def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = 
         logging.getLogger(__name__).info("localize: %s as the map was built (%s); set them on the command line to change "
                                          "them", ", ".join(taken), path)
     return cfg
-
-
-def map_build_config(cfg: DictConfig) -> dict:
-    """What build-map records for adopt_map_options: the pipeline and the MAP_NODES, resolved, with the
-    dataset folder written as ${dataset.path} (the same data in another folder is the same map)."""
-    from omegaconf import OmegaConf
-
-    root = str(cfg.dataset.path).rstrip("/") if cfg.get("dataset") and cfg.dataset.get("path") else None
-
-    def portable(v):
-        if isinstance(v, dict):
-            return {k: portable(x) for k, x in v.items()}
-        if isinstance(v, list):
-            return [portable(x) for x in v]
-        return "${dataset.path}" if root is not None and isinstance(v, str) and v.rstrip("/") == root else v
-
-    out = {n: portable(OmegaConf.to_container(cfg[n], resolve=True)) for n in MAP_NODES if n in cfg}
-    return {"pipeline": str(cfg.method.get("name", "")) if cfg.get("method") else None,
-            "segmentation_auto": bool(cfg.get("segmentation_auto", False)), **out}
 
 
 #: weights=synth: (kind, component name) -> the options of semloc's model trained on synthetic worlds.
