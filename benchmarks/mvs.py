@@ -1,6 +1,15 @@
 """PatchMatch MVS: time per depth map, and accuracy / completeness against ground-truth depth for N = 1, 2, 3.
 
-    python benchmarks/mvs.py WORLD [num_refs] [key=value PatchMatchConf overrides ...]
+    python benchmarks/mvs.py WORLD [num_refs] [--kernels torch,numba] [key=value PatchMatchConf overrides ...]
+    python benchmarks/mvs.py WORLD --cost
+
+--cost times one full-resolution cost evaluation (the middle database image's planes from its true depth,
+5 sources) per kernel and thread count, the unit the search repeats: 80 evaluations per photometric map
+(34 at quarter, 34 at half, 12 at full resolution), 24 at full resolution per geometric pass.
+
+--kernels runs the whole measurement once per cost kernel (PatchMatchConf.kernel) in this one process and
+prints the speed table side by side (torch = the tensor code, the CUDA path and the CPU path before the
+compiled kernel; numba = the CPU default).
 
 WORLD is a synthetic world (`semloc synth preset=tiny|default ...`): its database has ground-truth depth.
 Depth maps are computed for the `num_refs` database images (default 8) nearest the middle one and facing
@@ -114,14 +123,73 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     return out
 
 
+def time_cost(world: str, repeats: int = 3) -> None:
+    from semloc.core.dataset import Dataset
+    from semloc.plugins.mapping import patchmatch as P
+
+    ds = Dataset.open(world)
+    db, model = ds.database, ds.model
+    _, tracks, centers, axes = P.sparse_neighbourhood(model)
+    k = len(db) // 2
+    cpu = torch.device("cpu")
+    view = lambda j: P.undistorted(ds.image(db[j].name).pixels, db[j].camera) + (db[j].cam_from_world.R, db[j].cam_from_world.tvec)  # noqa: E731
+    src = P.select_sources(centers, axes, tracks, model.xyz, k, 5, 1.0)
+    gt = ds.depth(db[k].name)
+    depth = torch.tensor(np.where(gt > 0, gt, 50.0), dtype=torch.float32)
+    normal = torch.zeros(*gt.shape, 3)
+    normal[..., 2] = -1
+    print(f"one cost evaluation of {db[k].name} ({gt.shape[1]}x{gt.shape[0]}, {len(src)} sources), best of {repeats}:")
+    print("| kernel | warp | threads | seconds |\n|---|---|---:|---:|")
+    threads = torch.get_num_threads()
+    for kernel in ("numba", "torch"):
+        for warp in ("exact", "first_order"):
+            pm = P.PatchMatch(P.PatchMatchConf(kernel=kernel, warp=warp), cpu)
+            ref = P.make_view(*view(k), cpu, 1.0, pm.c.blur)
+            svs = [P.make_view(*view(j), cpu, 1.0, pm.c.blur) for j in src]
+            pm._prepare(ref)
+            pm.cost(ref, svs, depth, normal)   # compile / warm
+            for th in sorted({1, threads}):
+                torch.set_num_threads(th)
+                best = float("inf")
+                for _ in range(repeats):
+                    t = time.perf_counter()
+                    pm.cost(ref, svs, depth, normal)
+                    best = min(best, time.perf_counter() - t)
+                print(f"| {kernel} | {warp} | {th} | {best:.3f} |")
+            torch.set_num_threads(threads)
+
+
 def main() -> None:
-    if len(sys.argv) < 2:
+    args = sys.argv[1:]
+    if "--cost" in args:
+        args.remove("--cost")
+        return time_cost(args[0])
+    kernels = None
+    if "--kernels" in args:
+        i = args.index("--kernels")
+        kernels = args[i + 1].split(",")
+        del args[i: i + 2]
+    if not args:
         sys.exit(__doc__)
-    num = int(sys.argv[2]) if len(sys.argv) > 2 and "=" not in sys.argv[2] else 8
-    over = dict(a.split("=", 1) for a in sys.argv[2:] if "=" in a)
+    num = int(args[1]) if len(args) > 1 and "=" not in args[1] else 8
+    over = dict(a.split("=", 1) for a in args[1:] if "=" in a)
     over = {k: (int(v) if v.lstrip("-").isdigit() else float(v) if v.replace(".", "", 1).isdigit() else v) for k, v in over.items()}
-    res = run(sys.argv[1], num, over)
-    print(f"PatchMatch on {sys.argv[1]}: {res['seconds_per_map']:.1f} s per {res['size'][0]}x{res['size'][1]} depth map "
+    if kernels:
+        table = []
+        for k in kernels:
+            res = run(args[0], num, {**over, "kernel": k})
+            report(args[0], res, {**over, "kernel": k})
+            table.append((k, res))
+        print(f"\n| kernel | photometric s / map | geometric s / map | keypoints within 5 % (N = 1) |")
+        print("|---|---:|---:|---:|")
+        for k, res in table:
+            print(f"| {k} | {res['seconds_per_map']:.2f} | {res['seconds_geometric']:.2f} | {100 * res['rows'][0]['keypoint_coverage']:.1f} % |")
+        return
+    report(args[0], run(args[0], num, over), over)
+
+
+def report(world: str, res: dict, over: dict) -> None:
+    print(f"PatchMatch on {world}: {res['seconds_per_map']:.1f} s per {res['size'][0]}x{res['size'][1]} depth map "
           f"+ {res['seconds_geometric']:.1f} s geometric ({res['maps']} maps, {torch.get_num_threads()} threads, {over or 'defaults'})")
     sens = res["sensitivity"]
     print(f"a 1% depth change moves a textured pixel by {sens['median_px']:.2f} px (median, in its best source view); "

@@ -14,8 +14,8 @@ patchmatch:
   levels: 3
   iterations: 3
   fine_iterations: 1
-  fine_candidates: local  # full-resolution and geometric rounds: propagation at 1 px + refinement (all: + 5 px, random depth/normal)
-  warp: first_order       # the patch's homography linearized about each pixel; exact: divided per sample (docs/mvs.md)
+  fine_candidates: all    # full-resolution and geometric rounds: propagation at 1 and 5 px, refinement, random depth/normal (local: 1 px + refinement)
+  warp: exact             # the patch's homography divided per sample, as COLMAP's; first_order: linearized about each pixel (docs/mvs.md)
   geom_iterations: 2      # > 0: rounds with the forward-backward reprojection error through neighbour depths (COLMAP's geom_consistency)
   scale: 1.0
   depth_near: 0.5         # hypotheses reach down to half the nearest sparse point (0: COLMAP's 1st-percentile rule alone)
@@ -23,3 +23,4 @@ patchmatch:
   min_views: 1            # N: the paper's permissive choice
   tau: 0.01
   device: ${device}
+  kernel: auto            # the matching cost: numba (compiled per pixel) on a CPU, torch on CUDA; torch = the tensor code everywhere

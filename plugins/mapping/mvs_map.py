@@ -52,13 +52,13 @@ class MVSMapConf(DepthMapConf):
             raise ValueError(f"sfm must be auto, triangulate or dataset, got {self.sfm!r}")
 
 
-FILTER_OPTIONS = ("max_cost", "min_views", "tau", "device")
+FILTER_OPTIONS = ("max_cost", "min_views", "tau", "device", "kernel")
 GEOM_OPTIONS = ("geom_iterations", "geom_weight", "geom_max_error")
 
 
 def raw_options(pc: P.PatchMatchConf) -> dict:
     """The PatchMatch options the photometric depth maps depend on: the filter's (N, tau, max cost), the
-    device and the geometric pass's do not, so sweeping N (the paper's trade-off), filtering on CPU what a
+    device, the cost's kernel (torch or numba: the same cost, to float rounding) and the geometric pass's do not, so sweeping N (the paper's trade-off), filtering on CPU what a
     GPU computed or trying geometric rounds reuses mvs_raw/'s photometric maps."""
     out = {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS + GEOM_OPTIONS}
     if not out.get("depth_near"):   # 0 is the range before the option existed: those maps stay valid

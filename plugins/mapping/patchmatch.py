@@ -5,8 +5,9 @@
       -> iterations of: propagation (every pixel tries the planes of neighbours at distance 1 and 5,
          all pixels at once) and random refinement (perturbed depth/normal, new depth, new normal)
       -> cost = 1 - bilaterally weighted NCC over a sparse patch, per source view, the patch warped by
-         the plane-induced homography (to first order about the pixel: two maps per sample); the views are
-         aggregated by the mean of the best half (a view where the pixel is occluded drops out)
+         the plane-induced homography (exact, or to first order about the pixel); the views are
+         aggregated by the mean of the best half (a view where the pixel is occluded drops out); on a CPU
+         one compiled pass per pixel computes it (patchmatch_kernel.py), on CUDA the tensor code below
       -> geometric-consistency iterations (refine_geometric, COLMAP's geom_consistency): + forward-backward
          reprojection error through the source views' photometric depth maps
     filter: a depth is kept when its reprojection agrees with at least N neighbour depth maps within a
@@ -34,10 +35,11 @@ class PatchMatchConf:
     iterations: int = 3             # photometric propagation + refinement rounds per coarse level
     fine_iterations: int = 1        # rounds at full resolution
     blur: float = 0.8               # Gaussian sigma (pixels) applied to the grey images against sensor noise
-    warp: str = "first_order"       # patch warp: first_order (the plane's homography linearized about each pixel) or exact
-    fine_candidates: str = "local"  # rounds that start from earlier planes (the full-resolution photometric round and the
+    warp: str = "exact"             # patch warp: exact (the plane's homography divided per sample, as COLMAP) or
+                                    # first_order (linearized about each pixel: the torch kernel's cheaper option)
+    fine_candidates: str = "all"    # rounds that start from earlier planes (the full-resolution photometric round and the
                                     # geometric rounds): all (propagation at 1 and 5 px, refinement, random depth, random
-                                    # normal) or local (propagation at 1 px and refinement only)
+                                    # normal, as every round) or local (propagation at 1 px and refinement only)
     geom_iterations: int = 2        # map=mvs: rounds with geometric consistency after all photometric maps (0 = none)
     geom_weight: float = 0.3        # cost += weight * min(reprojection error, geom_max_error) / geom_max_error
     geom_max_error: float = 3.0     # pixels
@@ -55,6 +57,8 @@ class PatchMatchConf:
     min_views: int = 1              # filter: N
     tau: float = 0.01               # filter: relative depth tolerance
     device: str = "cpu"
+    kernel: str = "auto"            # the matching cost: torch (any device), numba (CPU, compiled per pixel:
+                                    # patchmatch_kernel.py, the same cost), auto = numba on a CPU, torch on CUDA
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -64,6 +68,8 @@ class PatchMatchConf:
             raise ValueError("num_sources, iterations, patch_radius and patch_step must be >= 1")
         if self.warp not in ("first_order", "exact"):
             raise ValueError(f"warp must be first_order or exact, got {self.warp!r}")
+        if self.kernel not in ("auto", "torch", "numba"):
+            raise ValueError(f"kernel must be auto, torch or numba, got {self.kernel!r}")
         if self.fine_candidates not in ("all", "local"):
             raise ValueError(f"fine_candidates must be all or local, got {self.fine_candidates!r}")
         if self.min_views < 1 or self.tau <= 0 or not 0 < self.scale <= 1:
@@ -100,16 +106,21 @@ class PatchMatch:
     """Depth and normal maps of one reference view from its source views."""
 
     def __init__(self, conf: PatchMatchConf, device: torch.device) -> None:
+        if conf.kernel == "numba" and device.type != "cpu":
+            raise ValueError(f"map.patchmatch.kernel=numba runs on the CPU only (device is {device}): use kernel=auto or torch")
         self.c, self.device = conf, device
         r, s = conf.patch_radius, conf.patch_step
         o = torch.arange(-r, r + 1, s, dtype=torch.float32, device=device)
         self.steps = o                                                    # offsets along a patch row or column
         oy, ox = torch.meshgrid(o, o, indexing="ij")
         self.offsets = torch.stack([ox.reshape(-1), oy.reshape(-1)], 1)   # (K, 2) pixels
+        self.compiled = conf.kernel == "numba" or (conf.kernel == "auto" and device.type == "cpu")
+        self._sources_key, self._sources = None, None
 
     # -- setup ----------------------------------------------------------------------------------------
     def _prepare(self, ref: View) -> None:
         c, dev = self.c, self.device
+        self._sources_key = None
         h, w = ref.gray.shape
         v, u = torch.meshgrid(torch.arange(h, device=dev, dtype=torch.float32), torch.arange(w, device=dev, dtype=torch.float32),
                               indexing="ij")
@@ -128,6 +139,11 @@ class PatchMatch:
         self.ref_mean = (self.wts * patches).sum(0)
         self.ref_var = (self.wts * patches ** 2).sum(0) - self.ref_mean ** 2
         self.wref = self.wts * patches
+        if self.compiled:
+            from . import patchmatch_kernel as PK
+
+            self._reference = PK.Reference(self.rays.numpy(), ref.K.numpy(), self.wts.numpy(), self.wref.numpy(),
+                                           self.ref_mean.numpy(), self.ref_var.numpy(), self.offsets.numpy())
 
     # -- cost -----------------------------------------------------------------------------------------
     def _warp(self, ref: View, src: View, depth: torch.Tensor, normal: torch.Tensor):
@@ -223,6 +239,8 @@ class PatchMatch:
     def cost(self, ref: View, sources: list[View], depth, normal, src_depths=None) -> torch.Tensor:
         """(H, W) aggregated cost: the mean of the best `best_views` source views among those that see the
         plane (a pixel near the border that only one view sees keeps that view's cost); 2 where none does."""
+        if self.compiled:
+            return self._compiled_cost(ref, sources, depth, normal, src_depths)
         costs = torch.stack([self._view_cost(ref, s, depth, normal, None if src_depths is None else src_depths[i])
                              for i, s in enumerate(sources)])
         k = min(self.c.best_views or math.ceil(len(sources) / 2), len(sources))
@@ -231,6 +249,21 @@ class PatchMatch:
         n = seen.sum(0)
         mean = torch.where(seen, best, torch.zeros_like(best)).sum(0) / n.clamp(min=1)
         return torch.where(n > 0, mean, torch.full_like(mean, 2.0))
+
+    def _compiled_cost(self, ref: View, sources: list[View], depth, normal, src_depths) -> torch.Tensor:
+        from . import patchmatch_kernel as PK
+
+        key = (id(ref), tuple(id(s) for s in sources), None if src_depths is None else tuple(id(x) for x in src_depths))
+        if key != self._sources_key:   # the stacked sources are built once per run, not per candidate
+            np_ = lambda a: a.numpy().astype(np.float64)  # noqa: E731
+            self._sources = PK.Sources(np_(ref.K), np_(ref.R), np_(ref.t), [(s.gray.numpy(), np_(s.K), np_(s.R), np_(s.t))
+                                                                          for s in sources],
+                                       None if src_depths is None else [x.numpy() for x in src_depths])
+            self._sources_key = key
+        k = min(self.c.best_views or math.ceil(len(sources) / 2), len(sources))
+        out = PK.cost(self._reference, self._sources, depth.numpy(), normal.numpy(), exact=self.c.warp == "exact", best=k,
+                      geom_weight=self.c.geom_weight, geom_max=self.c.geom_max_error, threads=torch.get_num_threads())
+        return torch.from_numpy(out)
 
     # -- hypotheses -----------------------------------------------------------------------------------
     def _random_normal(self, shape, gen) -> torch.Tensor:

@@ -235,11 +235,13 @@ def test_geometric_refinement_keeps_the_plane_and_returns_the_photometric_cost()
                            _plane_views.depths[1:])
 
 
-def test_a_pixel_seen_by_fewer_views_keeps_the_cost_of_those_that_see_it():
+@pytest.mark.parametrize("kernel, tol", [("torch", 1e-6), ("numba", 2e-4)])
+def test_a_pixel_seen_by_fewer_views_keeps_the_cost_of_those_that_see_it(kernel, tol):
     """Best-half aggregation over the views that see the plane: where only one source sees a pixel, its
-    cost is that view's cost, not a penalty for the views that cannot see it (forward-moving capture)."""
+    cost is that view's cost, not a penalty for the views that cannot see it (forward-moving capture).
+    The per-view costs are the torch code's; the compiled kernel (float64) aggregates its own to 2e-4."""
     views, gt, normal = _plane_views()
-    pm = P.PatchMatch(P.PatchMatchConf(best_views=2), torch.device("cpu"))
+    pm = P.PatchMatch(P.PatchMatchConf(best_views=2, kernel=kernel), torch.device("cpu"))
     ref = P.make_view(*views[0], torch.device("cpu"))
     src = [P.make_view(*v, torch.device("cpu")) for v in views[1:]]
     pm._prepare(ref)
@@ -250,11 +252,48 @@ def test_a_pixel_seen_by_fewer_views_keeps_the_cost_of_those_that_see_it():
     seen = np.isfinite(per_view)
     one = seen.sum(0) == 1
     assert one.any() and (seen.sum(0) >= 2).any()
-    np.testing.assert_allclose(agg[one], np.where(seen, per_view, 0).sum(0)[one], atol=1e-6)
+    np.testing.assert_allclose(agg[one], np.where(seen, per_view, 0).sum(0)[one], atol=tol)
     two = seen.all(0)
-    np.testing.assert_allclose(agg[two], np.sort(per_view[:, two], 0)[:2].mean(0), atol=1e-6)
+    np.testing.assert_allclose(agg[two], np.sort(per_view[:, two], 0)[:2].mean(0), atol=tol)
     far = torch.full((H, W), 1e4)   # a plane behind every source's field of view: no view sees it
     assert (pm.cost(ref, src, -far, n).numpy() == 2.0).all()
+
+
+@pytest.mark.parametrize("warp", ["first_order", "exact"])
+def test_the_compiled_cost_is_the_tensor_cost(warp):
+    """kernel=numba (one compiled pass per pixel, the CPU default) against the torch tensor code (the CUDA
+    path), both warps, with and without the geometric term: planes perturbed around the truth, source depth
+    maps perturbed 2 %. The torch code computes in float32, the kernel in float64: they agree to 2e-4 and mark
+    the same pixels unseen (cost 2)."""
+    views, gt, normal = _plane_views()
+    cpu = torch.device("cpu")
+    rng = np.random.default_rng(1)
+    d = torch.tensor(gt * np.exp(rng.normal(0, 0.05, gt.shape)), dtype=torch.float32)
+    d[:4] = 1e4                                    # a band no source sees
+    n = torch.tensor(normal + rng.normal(0, 0.1, (H, W, 3)), dtype=torch.float32)
+    n = n / n.norm(dim=-1, keepdim=True)
+    sd = [torch.tensor(x * np.exp(rng.normal(0, 0.02, x.shape)), dtype=torch.float32) for x in _plane_views.depths[1:]]
+    sd[0][:, : W // 2] = 0                         # no depth there: the error term's maximum
+    for src_depths in (None, sd):
+        costs = {}
+        for kernel in ("torch", "numba"):
+            pm = P.PatchMatch(P.PatchMatchConf(kernel=kernel, warp=warp), cpu)
+            assert pm.compiled == (kernel == "numba")
+            ref = P.make_view(*views[0], cpu, 1.0, 0.8)
+            pm._prepare(ref)
+            costs[kernel] = pm.cost(ref, [P.make_view(*v, cpu, 1.0, 0.8) for v in views[1:]], d, n, src_depths).numpy()
+        a, b = costs["torch"], costs["numba"]
+        assert ((a == 2) == (b == 2)).all() and 0.01 < (a == 2).mean() < 0.2
+        assert np.abs(a - b).max() < 2e-4 and a.std() > 0.05
+
+
+def test_the_compiled_kernel_is_refused_on_cuda_and_auto_picks_by_device():
+    assert P.PatchMatch(P.PatchMatchConf(), torch.device("cpu")).compiled
+    assert not P.PatchMatch(P.PatchMatchConf(kernel="torch"), torch.device("cpu")).compiled
+    with pytest.raises(ValueError, match="kernel=numba runs on the CPU"):
+        P.PatchMatch(P.PatchMatchConf(kernel="numba"), torch.device("cuda"))
+    with pytest.raises(ValueError, match="kernel must be"):
+        P.PatchMatchConf(kernel="cuda")
 
 
 def test_depth_sensitivity_is_the_pixel_shift_of_a_relative_depth_change():
