@@ -8,8 +8,12 @@ own database SIFT keypoints (features.h5) with a true depth count as covered whe
 lifts them by (depth.h5 through core.lift.sample_depth) is within 5 % of the truth: the issue-16 target, on
 the map itself rather than on benchmarks/mvs.py's six references with ground-truth sparse points. Rows:
 the filtered map (what lifts), and the raw geometric-round PatchMatch maps with only the cost threshold
-(the ceiling any filter or lift-only tolerance could reach); then the split by class and by true depth,
-and the PatchMatch depth range of each image against its true nearest depth.
+(the ceiling any filter or lift-only tolerance could reach), and "filled": the filtered map where each
+empty pixel takes the nearest depth the 8 nearest database cameras facing its way put there (their filtered
+depths projected, z-buffered, no consistency check): what filling keypoints' missing depth from the fused
+cloud for lifting only would give at most this simply; then the split by class and by true depth, the
+PatchMatch depth range of each image against its true nearest depth, and whether the filtered map's misses
+are missing depth or wrong depth.
 """
 from __future__ import annotations
 
@@ -25,6 +29,7 @@ def main() -> None:
     from semloc.core import colmap_model
     from semloc.core.dataset import Dataset
     from semloc.core.labels import NAMES
+    from semloc.core import lift
     from semloc.core.lift import sample_depth
     from semloc.core.mapdir import MapDir
     from semloc.plugins.mapping import patchmatch as P
@@ -43,10 +48,32 @@ def main() -> None:
     model = colmap_model.read_text(Path(sys.argv[2]) / "sfm" / "triangulated")
     names, tracks, _, _ = P.sparse_neighbourhood(model)
     recs = {r.name: r for r in ds.database}
-    kinds = ("filtered", "raw")
+    kinds = ("filtered", "raw", "filled")
     ok = {k: [] for k in kinds}
-    cls, zt_all, below = [], [], 0
+    cls, zt_all, below, missing = [], [], 0, []
+    db = list(ds.database)
+    centers = np.array([r.cam_from_world.center for r in db])
+    axes = np.array([r.cam_from_world.R[2] for r in db])
     with md.h5("depth.h5") as fd, md.h5("features.h5") as ff:
+        def filled(rec, depth):
+            k = next(i for i, r in enumerate(db) if r.name == rec.name)
+            dist = np.linalg.norm(centers - centers[k], axis=1)
+            dist[k] = np.inf
+            h, w = depth.shape
+            zbuf = np.full(h * w, np.inf, np.float32)
+            for j in [j for j in np.argsort(dist) if axes[j] @ axes[k] > 0.5][:8]:
+                dj = MapDir.get_array(fd, "", db[j].name).astype(np.float32)
+                v, u = np.nonzero(dj > 0)
+                X = lift.backproject(np.stack([u + 0.5, v + 0.5], 1), dj[v, u], db[j].camera, db[j].cam_from_world)
+                cam = rec.cam_from_world.transform(X)
+                front = cam[:, 2] > 0.05
+                uv = rec.camera.project(cam[front])
+                col, row = np.floor(uv[:, 0]).astype(np.int64), np.floor(uv[:, 1]).astype(np.int64)
+                inside = (col >= 0) & (row >= 0) & (col < w) & (row < h)
+                np.minimum.at(zbuf, row[inside] * w + col[inside], cam[front, 2][inside].astype(np.float32))
+            zb = np.where(np.isfinite(zbuf), zbuf, 0).reshape(h, w)
+            return np.where(depth > 0, depth, zb)
+
         for kidx in range(0, len(names), step):
             n = names[kidx]
             rec = recs[n]
@@ -57,9 +84,11 @@ def main() -> None:
             r = fr.get(n)
             raw = np.where(r["cost"].astype(np.float32) <= conf.max_cost, r["depth"].astype(np.float32), 0)
             raw = P.depth_to_camera_grid(raw, P.scaled_K(rec.camera, conf.scale), rec.camera)   # as load_depth
-            for kind, dmap in (("filtered", MapDir.get_array(fd, "", n).astype(np.float32)), ("raw", raw)):
+            filt = MapDir.get_array(fd, "", n).astype(np.float32)
+            for kind, dmap in (("filtered", filt), ("raw", raw), ("filled", filled(rec, filt))):
                 z = sample_depth(dmap, kp)[has]
                 ok[kind].append(np.abs(z - zt[has]) < 0.05 * zt[has])
+            missing.append(sample_depth(filt, kp)[has] <= 0)
             u = np.clip(kp[has, 0].astype(int), 0, gt.shape[1] - 1)
             v = np.clip(kp[has, 1].astype(int), 0, gt.shape[0] - 1)
             cls.append(lab[v, u])
@@ -68,6 +97,7 @@ def main() -> None:
             lo = P.depth_range(z, conf.depth_margin, (0.5, 200.0), conf.depth_near)[0]
             below += int(np.sum(zt[has] < lo))
     ok = {k: np.concatenate(v) for k, v in ok.items()}
+    missing = np.concatenate(missing)
     cls, zt_all = np.concatenate(cls), np.concatenate(zt_all)
     n_img = len(names[::step])
     print(f"{sys.argv[2]} (depth_near={conf.depth_near:g}): {n_img} database images, {len(zt_all)} SIFT keypoints with a "
@@ -83,6 +113,8 @@ def main() -> None:
         m = (zt_all >= lo) & (zt_all < hi)
         label = f"  true depth {lo:g}-{hi:g} m" if hi < 1e9 else f"  true depth >= {lo:g} m"
         print(f"{label:<22} {100 * m.mean():>6.1f}% " + " ".join(f"{100 * ok[k][m].mean():>17.1f}%" for k in kinds))
+    print(f"filtered map, keypoints not within 5 %: {100 * missing.mean():.1f} % have no depth, "
+          f"{100 * (~missing & ~ok['filtered']).mean():.1f} % a wrong one")
 
 
 if __name__ == "__main__":

@@ -42,9 +42,10 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     assert md.meta["parts"]["map"]["builder"] == "mvs"
     kept, e = _filtered_depth_against_truth(md, ds)
     print(f"\nmap=mvs (half resolution): {100 * kept:.1f}% of pixels kept, median relative error {np.median(e):.4f}")
-    # half resolution, forward-moving street cameras, triangulated SfM points: measured 25.8 % kept at 3.2 % error
-    # (N = 2: 8.0 % at 2.0 %); full resolution is in benchmarks/mvs.py
-    assert kept > 0.05 and np.median(e) < 0.06
+    # half resolution, forward-moving street cameras, triangulated SfM points: measured 36.3 % kept at 1.89 %
+    # error with the exact warp and every candidate in every round (the defaults since issue 16's compiled
+    # cost; 25.8 % at 3.2 % before, N = 2 8.0 % at 2.0 %); full resolution is in benchmarks/mvs.py
+    assert kept > 0.25 and np.median(e) < 0.03
     assert len(read_points_ply(tmp_path / "points.ply")) > 1000
     # other geometric options redo the geometric rounds only, from the stored photometric maps; back to the
     # first options, the same again
@@ -132,12 +133,14 @@ def test_localizes_from_a_map_built_from_the_images_alone(tiny_world, tmp_path):
     e = np.concatenate(errs)
     print(f"\nmap=mvs from images alone: queries within (0.25 m, 2) / (0.5 m, 5) / (5 m, 10): {hits}; "
           f"{100 * np.mean(kept):.1f}% of pixels with a depth, median relative error {100 * np.median(e):.2f}%")
-    # measured in two runs: 1 / 1 / 3 and 1 / 3 / 4 of 12 queries (map=depth on this world: 4 of 12 within
-    # (0.25 m, 2)); 30.0% of the pixels with a depth at 1.50% median error. The tiny world's 320x240 forward-moving capture is where MVS is weakest; the
-    # accuracy targets are measured on the default world (docs/mvs.md). Asked here: localization from
-    # images alone happens, on depth close to the truth.
-    assert hits["all"][2] >= 2
-    assert np.median(e) < 0.03 and np.mean(kept) > 0.05
+    # measured with the defaults since issue 16's compiled cost (exact warp, every candidate in every round):
+    # 5 / 5 / 5 of 12 queries, 42.8 % of the pixels with a depth at 0.96 % median error (map=depth on this
+    # world: 4 of 12 within (0.25 m, 2)); before, in two runs, 1 / 1 / 3 and 1 / 3 / 4, 30.0 % at 1.50 %.
+    # The tiny world's 320x240 forward-moving capture is where MVS is weakest; the accuracy targets are
+    # measured on the default world (docs/mvs.md). Asked here: localization from images alone happens, on
+    # depth close to the truth.
+    assert hits["all"][0] >= 2 and hits["all"][2] >= 3
+    assert np.median(e) < 0.015 and np.mean(kept) > 0.3
     # localize.lift=sfm_then_depth on the same map: database keypoints on a triangulated observation take its
     # SfM point, and every such point is one of the map's triangulated points
     from semloc.core import colmap_model

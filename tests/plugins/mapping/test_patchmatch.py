@@ -370,11 +370,12 @@ def _textured_static(gray, gt, labels):
 def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
     """Accuracy and completeness against ground truth on four database images of the tiny world facing the
     same way; a stricter N keeps fewer but more accurate depths. Numbers are printed; the bounds are what
-    this implementation reaches on these renderings, with map=mvs's photometric + geometric rounds
-    (measured N=1 1.72% / 9.1%, N=2 1.06%; photometric only with the older, slower schedule 1.4% / 7.7%, N=2
-    0.8%; before the aggregation over seeing views and the coverage-aware view selection 161% / 0.9%). The
-    completeness bound (8%) sits just under today's 9.1%. Issue 8 asks for 1% / 70%: the forward-moving
-    capture cannot give it, see the median depth sensitivity asserted below."""
+    this implementation reaches on these renderings, with map=mvs's photometric + geometric rounds, with a
+    margin (measured with the exact warp and every candidate in every round, the defaults since issue 16's
+    compiled cost: N=1 1.13% / 15.8%, N=2 0.76%; with the linearized warp and local fine rounds before it
+    1.72% / 9.1%, N=2 1.06%; before the aggregation over seeing views and the coverage-aware view selection
+    161% / 0.9%). Bounds: N=1 below 1.5% and above 12% complete, N=2 below 1%. Issue 8 asks for 1% / 70%:
+    the forward-moving capture cannot give it, see the median depth sensitivity asserted below."""
     from semloc.core.dataset import Dataset
 
     ds = Dataset.open(tiny_world)
@@ -412,7 +413,7 @@ def test_synthetic_world_depth_and_the_filter_trade_off(tiny_world):
         rows[n] = (float(np.median(e)), hit / total, len(e))
         print(f"\nN={n}: median relative error {rows[n][0]:.4f}, completeness {rows[n][1]:.3f}, kept {rows[n][2]} px")
     assert rows[2][0] < rows[1][0] and rows[2][1] <= rows[1][1] and 0 < rows[2][2] < rows[1][2]
-    assert rows[1][0] < 0.02 and rows[1][1] > 0.08 and rows[2][0] < 0.015
+    assert rows[1][0] < 0.015 and rows[1][1] > 0.12 and rows[2][0] < 0.01
     # most textured pixels move by less than half a pixel when their depth changes by 1%
     k = refs[0]
     srcs = [(views[j][1], views[j][2], views[j][3], views[j][0].shape) for j in P.select_sources(centers, axes, tracks, model.xyz, k, 4)]
