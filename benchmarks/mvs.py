@@ -2,10 +2,14 @@
 
     python benchmarks/mvs.py WORLD [num_refs] [--kernels torch,numba] [key=value PatchMatchConf overrides ...]
     python benchmarks/mvs.py WORLD --cost
+    python benchmarks/mvs.py WORLD --profile [key=value ...]
 
 --cost times one full-resolution cost evaluation (the middle database image's planes from its true depth,
 5 sources) per kernel and thread count, the unit the search repeats: 80 evaluations per photometric map
 (34 at quarter, 34 at half, 12 at full resolution), 24 at full resolution per geometric pass.
+
+--profile runs one photometric depth map of the middle database image under cProfile (after one run to
+compile and warm) and prints where the time goes, by function's own time.
 
 --kernels runs the whole measurement once per cost kernel (PatchMatchConf.kernel) in this one process and
 prints the speed table side by side (torch = the tensor code, the CUDA path and the CPU path before the
@@ -159,8 +163,40 @@ def time_cost(world: str, repeats: int = 3) -> None:
             torch.set_num_threads(threads)
 
 
+def profile(world: str, overrides: dict) -> None:
+    import cProfile
+    import pstats
+
+    from semloc.core.dataset import Dataset
+    from semloc.plugins.mapping import patchmatch as P
+
+    ds = Dataset.open(world)
+    db, model = ds.database, ds.model
+    _, tracks, centers, axes = P.sparse_neighbourhood(model)
+    k = len(db) // 2
+    conf = P.PatchMatchConf(**overrides)
+    pm = P.PatchMatch(conf, torch.device(conf.device))
+    view = lambda j: P.undistorted(ds.image(db[j].name).pixels, db[j].camera) + (db[j].cam_from_world.R, db[j].cam_from_world.tvec)  # noqa: E731
+    src = [view(j) for j in P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)]
+    r = db[k]
+    z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2]
+    rng = P.depth_range(z, conf.depth_margin, (0.5, 200.0), conf.depth_near)
+    P.estimate(pm, view(k), src, rng)
+    prof = cProfile.Profile()
+    t = time.perf_counter()
+    prof.enable()
+    P.estimate(pm, view(k), src, rng)
+    prof.disable()
+    print(f"{db[k].name}: {time.perf_counter() - t:.2f} s per photometric map ({overrides or 'defaults'})")
+    pstats.Stats(prof).sort_stats("tottime").print_stats(12)
+
+
 def main() -> None:
     args = sys.argv[1:]
+    if "--profile" in args:
+        args.remove("--profile")
+        over = dict(a.split("=", 1) for a in args[1:] if "=" in a)
+        return profile(args[0], over)
     if "--cost" in args:
         args.remove("--cost")
         return time_cost(args[0])
