@@ -253,8 +253,11 @@ class PatchMatch:
     def _compiled_cost(self, ref: View, sources: list[View], depth, normal, src_depths) -> torch.Tensor:
         from . import patchmatch_kernel as PK
 
-        key = (id(ref), tuple(id(s) for s in sources), None if src_depths is None else tuple(id(x) for x in src_depths))
-        if key != self._sources_key:   # the stacked sources are built once per run, not per candidate
+        key = (ref, *sources, *(src_depths or ()), src_depths is None)
+        same = self._sources_key is not None and len(key) == len(self._sources_key) and all(
+            a is b for a, b in zip(key, self._sources_key))
+        if not same:   # the stacked sources are built once per run, not per candidate (the key holds the objects,
+            # so an id cannot be reused while they are cached)
             np_ = lambda a: a.numpy().astype(np.float64)  # noqa: E731
             self._sources = PK.Sources(np_(ref.K), np_(ref.R), np_(ref.t), [(s.gray.numpy(), np_(s.K), np_(s.R), np_(s.t))
                                                                           for s in sources],

@@ -22,7 +22,7 @@ import numpy as np
 from numba import njit
 
 
-@njit(cache=True, nogil=True, fastmath={"nsz", "arcp", "contract", "afn"})
+@njit(cache=True, nogil=True, error_model="numpy", fastmath={"nsz", "arcp", "contract", "afn"})
 def _cost_rows(r0, r1, depth, normal, rays, fxr, fyr, wts, wref, ref_mean, ref_var, ox, oy,
                A, b, images, sizes, exact, best, geom, src_depths, src_Kinv, R, t, Kr, geom_weight, geom_max, out):
     """out[r0:r1] = aggregated cost of the planes (depth, normal) of rows r0..r1 (see PatchMatch.cost)."""
@@ -45,6 +45,9 @@ def _cost_rows(r0, r1, depth, normal, rays, fxr, fyr, wts, wref, ref_mean, ref_v
             rvar = ref_var[yy, xx]
             rmean = ref_mean[yy, xx]
             seen = 0
+            if not (d > 0 and math.isfinite(m0) and math.isfinite(m1)):
+                out[yy, xx] = 2.0   # no plane at a positive depth that the pixel's ray meets: no view sees it
+                continue
             for s in range(S):
                 hs, ws = sizes[s, 0], sizes[s, 1]
                 y0 = d * (A[s, 0, 0] * pu + A[s, 0, 1] * pv + A[s, 0, 2] + b[s, 0] * inv_d)
@@ -93,9 +96,11 @@ def _cost_rows(r0, r1, depth, normal, rays, fxr, fyr, wts, wref, ref_mean, ref_v
                         s2 += wk * val * val
                         s3 += wref[yy, xx, k] * val
                 else:
-                    for k in range(K):   # border padding: the coordinate clipped to [0, size - 1]
-                        ix = min(max(px[k], 0.0), ws - 1.0)
-                        iy = min(max(py[k], 0.0), hs - 1.0)
+                    for k in range(K):   # border padding: the coordinate clipped to [0, size - 1] (NaN to 0)
+                        ix = px[k] if px[k] >= 0.0 else 0.0
+                        iy = py[k] if py[k] >= 0.0 else 0.0
+                        ix = min(ix, ws - 1.0)
+                        iy = min(iy, hs - 1.0)
                         x0, y0i = int(ix), int(iy)
                         fx, fy = ix - x0, iy - y0i
                         x1, y1i = min(x0 + 1, ws - 1), min(y0i + 1, hs - 1)

@@ -287,6 +287,33 @@ def test_the_compiled_cost_is_the_tensor_cost(warp):
         assert np.abs(a - b).max() < 2e-4 and a.std() > 0.05
 
 
+def test_the_compiled_cost_reads_the_sources_it_is_given_and_survives_degenerate_planes():
+    """The stacked sources are cached per call sequence, not by id(): a second call with other (temporary)
+    source views gets their cost, as the torch code does. A zero or NaN depth and a plane along the ray cost 2
+    (no view sees them) without an error or an out-of-bounds read."""
+    views, gt, normal = _plane_views()
+    cpu = torch.device("cpu")
+    d = torch.tensor(gt, dtype=torch.float32)
+    n = torch.tensor(np.broadcast_to(normal, (H, W, 3)).copy(), dtype=torch.float32)
+    out = {}
+    for kernel in ("torch", "numba"):
+        pm = P.PatchMatch(P.PatchMatchConf(kernel=kernel), cpu)
+        ref = P.make_view(*views[0], cpu)
+        pm._prepare(ref)
+        out[kernel] = [pm.cost(ref, [P.make_view(*views[i], cpu)], d, n).numpy() for i in (1, 2)]
+    assert np.abs(out["numba"][0] - out["numba"][1]).max() > 0.05      # another source, another cost
+    for a, b in zip(out["torch"], out["numba"]):
+        assert ((a == 2) == (b == 2)).all() and np.abs(a - b).max() < 2e-4
+    pm = P.PatchMatch(P.PatchMatchConf(), cpu)
+    ref = P.make_view(*views[0], cpu)
+    pm._prepare(ref)
+    bad_d, bad_n = d.clone(), n.clone()
+    bad_d[0, :3] = torch.tensor([0.0, float("nan"), -1.0])
+    bad_n[1, 0] = torch.linalg.cross(pm.rays[1, 0], torch.tensor([0.0, 1.0, 0.0]))   # a plane along the ray
+    c = pm.cost(ref, [P.make_view(*v, cpu) for v in views[1:]], bad_d, bad_n).numpy()
+    assert (c[0, :3] == 2).all() and c[1, 0] == 2 and np.isfinite(c).all()
+
+
 def test_the_compiled_kernel_is_refused_on_cuda_and_auto_picks_by_device():
     assert P.PatchMatch(P.PatchMatchConf(), torch.device("cpu")).compiled
     assert not P.PatchMatch(P.PatchMatchConf(kernel="torch"), torch.device("cpu")).compiled
