@@ -127,7 +127,9 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     return out
 
 
-def time_cost(world: str, repeats: int = 3) -> None:
+def _middle(world: str, conf) -> tuple:
+    """(name, ref, sources, depth range, true depth) of the middle database image, as run() and map=mvs set
+    them up: (grey, K, R, t) views, sources and range from the world's sparse points."""
     from semloc.core.dataset import Dataset
     from semloc.plugins.mapping import patchmatch as P
 
@@ -135,21 +137,29 @@ def time_cost(world: str, repeats: int = 3) -> None:
     db, model = ds.database, ds.model
     _, tracks, centers, axes = P.sparse_neighbourhood(model)
     k = len(db) // 2
-    cpu = torch.device("cpu")
     view = lambda j: P.undistorted(ds.image(db[j].name).pixels, db[j].camera) + (db[j].cam_from_world.R, db[j].cam_from_world.tvec)  # noqa: E731
-    src = P.select_sources(centers, axes, tracks, model.xyz, k, 5, 1.0)
-    gt = ds.depth(db[k].name)
+    src = [view(j) for j in P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)]
+    r = db[k]
+    z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2]
+    return r.name, view(k), src, P.depth_range(z, conf.depth_margin, (0.5, 200.0), conf.depth_near), ds.depth(r.name)
+
+
+def time_cost(world: str, repeats: int = 3) -> None:
+    from semloc.plugins.mapping import patchmatch as P
+
+    name, ref_view, src, _, gt = _middle(world, P.PatchMatchConf())
+    cpu = torch.device("cpu")
     depth = torch.tensor(np.where(gt > 0, gt, 50.0), dtype=torch.float32)
     normal = torch.zeros(*gt.shape, 3)
     normal[..., 2] = -1
-    print(f"one cost evaluation of {db[k].name} ({gt.shape[1]}x{gt.shape[0]}, {len(src)} sources), best of {repeats}:")
+    print(f"one cost evaluation of {name} ({gt.shape[1]}x{gt.shape[0]}, {len(src)} sources), best of {repeats}:")
     print("| kernel | warp | threads | seconds |\n|---|---|---:|---:|")
     threads = torch.get_num_threads()
     for kernel in ("numba", "torch"):
         for warp in ("exact", "first_order"):
             pm = P.PatchMatch(P.PatchMatchConf(kernel=kernel, warp=warp), cpu)
-            ref = P.make_view(*view(k), cpu, 1.0, pm.c.blur)
-            svs = [P.make_view(*view(j), cpu, 1.0, pm.c.blur) for j in src]
+            ref = P.make_view(*ref_view, cpu, 1.0, pm.c.blur)
+            svs = [P.make_view(*v, cpu, 1.0, pm.c.blur) for v in src]
             pm._prepare(ref)
             pm.cost(ref, svs, depth, normal)   # compile / warm
             for th in sorted({1, threads}):
@@ -167,27 +177,18 @@ def profile(world: str, overrides: dict) -> None:
     import cProfile
     import pstats
 
-    from semloc.core.dataset import Dataset
     from semloc.plugins.mapping import patchmatch as P
 
-    ds = Dataset.open(world)
-    db, model = ds.database, ds.model
-    _, tracks, centers, axes = P.sparse_neighbourhood(model)
-    k = len(db) // 2
     conf = P.PatchMatchConf(**overrides)
     pm = P.PatchMatch(conf, torch.device(conf.device))
-    view = lambda j: P.undistorted(ds.image(db[j].name).pixels, db[j].camera) + (db[j].cam_from_world.R, db[j].cam_from_world.tvec)  # noqa: E731
-    src = [view(j) for j in P.select_sources(centers, axes, tracks, model.xyz, k, conf.num_sources, conf.min_tri_angle_deg)]
-    r = db[k]
-    z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2]
-    rng = P.depth_range(z, conf.depth_margin, (0.5, 200.0), conf.depth_near)
-    P.estimate(pm, view(k), src, rng)
+    name, ref, src, rng, _ = _middle(world, conf)
+    P.estimate(pm, ref, src, rng)   # compile / warm
     prof = cProfile.Profile()
     t = time.perf_counter()
     prof.enable()
-    P.estimate(pm, view(k), src, rng)
+    P.estimate(pm, ref, src, rng)
     prof.disable()
-    print(f"{db[k].name}: {time.perf_counter() - t:.2f} s per photometric map ({overrides or 'defaults'})")
+    print(f"{name}: {time.perf_counter() - t:.2f} s per photometric map ({overrides or 'defaults'})")
     pstats.Stats(prof).sort_stats("tottime").print_stats(12)
 
 

@@ -11,6 +11,7 @@ from typing import Any, Sequence
 
 from omegaconf import DictConfig
 
+from .core.components import MAP_NODES
 from .core.interfaces import Component
 from .core.registry import Registry, load_registry
 
@@ -166,9 +167,6 @@ def segmentation_when_needed(cfg: DictConfig, overrides: Sequence[str] = ()) -> 
     cfg.segmentation = OmegaConf.create({"name": "none"})
     OmegaConf.update(cfg, "segmentation_auto", True, force_add=True)
     return cfg
-
-
-from .core.components import MAP_NODES, map_build_config  # noqa: E402,F401  (build-map records, localize reads)
 
 
 def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = "localize") -> DictConfig:

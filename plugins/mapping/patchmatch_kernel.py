@@ -2,8 +2,8 @@
 
 `PatchMatch.cost` in torch (patchmatch.py) builds every patch sample's source position for all pixels at
 once ((samples, H, W, 2) floats per source view), samples them with grid_sample and reduces them with three
-einsums: on a CPU that is memory traffic, not arithmetic (docs/mvs.md: 58 % of a depth map went to building
-the grid and sampling it). This module computes the same quantity pixel by pixel: the plane's homography
+einsums: on a CPU that is memory traffic, not arithmetic (docs/mvs.md, cProfile of one depth map: 46 % building
+the grids, 27 % the einsums, 8 % grid_sample). This module computes the same quantity pixel by pixel: the plane's homography
 (first-order or exact, as `PatchMatchConf.warp`), bilinear samples with border padding at grid_sample's
 `align_corners=False` pixel convention, the bilateral NCC, the geometric term, and the mean of the best views,
 all in registers. It is the same definition, not another method: tests/plugins/mapping/test_patchmatch.py
@@ -188,6 +188,8 @@ class Sources:
         self.geom = src_depths is not None
         self.depths = np.zeros((S, hmax, wmax) if self.geom else (S, 1, 1), np.float32)
         for i, sd in enumerate(src_depths or ()):
+            if sd.shape != sources[i][0].shape:   # the kernel reads it at the image's pixel (as estimate resizes it)
+                raise ValueError(f"source depth map {i} is {sd.shape}, its image {sources[i][0].shape}")
             self.depths[i, :sd.shape[0], :sd.shape[1]] = sd
 
 

@@ -312,6 +312,11 @@ def test_the_compiled_cost_reads_the_sources_it_is_given_and_survives_degenerate
     bad_n[1, 0] = torch.linalg.cross(pm.rays[1, 0], torch.tensor([0.0, 1.0, 0.0]))   # a plane along the ray
     c = pm.cost(ref, [P.make_view(*v, cpu) for v in views[1:]], bad_d, bad_n).numpy()
     assert (c[0, :3] == 2).all() and c[1, 0] == 2 and np.isfinite(c).all()
+    from semloc.plugins.mapping import patchmatch_kernel as PK
+
+    v = views[1]
+    with pytest.raises(ValueError, match="source depth map 0"):   # read at the image's pixel: sizes must agree
+        PK.Sources(K, np.eye(3), np.zeros(3), [(v[0].astype(np.float32), *v[1:])], [np.ones((H // 2, W), np.float32)])
 
 
 def test_the_compiled_kernel_is_refused_on_cuda_and_auto_picks_by_device():
