@@ -13,7 +13,8 @@ empty pixel takes the nearest depth the 8 nearest database cameras facing its wa
 depths projected, z-buffered, no consistency check): what filling keypoints' missing depth from the fused
 cloud for lifting only would give at most this simply; then the split by class and by true depth, the
 PatchMatch depth range of each image against its true nearest depth, and whether the filtered map's misses
-are missing depth or wrong depth.
+are missing depth or wrong depth. A map built with map.lift_fill=neighbours gets a "lift_fill" column: the
+depth its keypoints lift by (lift_depth.h5).
 """
 from __future__ import annotations
 
@@ -48,7 +49,8 @@ def main() -> None:
     model = colmap_model.read_text(Path(sys.argv[2]) / "sfm" / "triangulated")
     names, tracks, _, _ = P.sparse_neighbourhood(model)
     recs = {r.name: r for r in ds.database}
-    kinds = ("filtered", "raw", "filled")
+    lift_file = md.path / "lift_depth.h5"   # a map built with map.lift_fill=neighbours: what its keypoints lift by
+    kinds = ("filtered", "raw", "filled") + (("lift_fill",) if lift_file.exists() else ())
     ok = {k: [] for k in kinds}
     cls, zt_all, below, missing = [], [], 0, []
     db = list(ds.database)
@@ -85,7 +87,11 @@ def main() -> None:
             raw = np.where(r["cost"].astype(np.float32) <= conf.max_cost, r["depth"].astype(np.float32), 0)
             raw = P.depth_to_camera_grid(raw, P.scaled_K(rec.camera, conf.scale), rec.camera)   # as load_depth
             filt = MapDir.get_array(fd, "", n).astype(np.float32)
-            for kind, dmap in (("filtered", filt), ("raw", raw), ("filled", filled(rec, filt))):
+            maps = [("filtered", filt), ("raw", raw), ("filled", filled(rec, filt))]
+            if lift_file.exists():
+                with md.h5("lift_depth.h5") as fl:
+                    maps.append(("lift_fill", MapDir.get_array(fl, "", n).astype(np.float32)))
+            for kind, dmap in maps:
                 z = sample_depth(dmap, kp)[has]
                 ok[kind].append(np.abs(z - zt[has]) < 0.05 * zt[has])
             missing.append(sample_depth(filt, kp)[has] <= 0)

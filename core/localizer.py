@@ -203,9 +203,19 @@ class Localizer:
         with self._reading(), self._open_stores():
             yield self
 
+    def _lift_file(self) -> str:
+        """The depth file database keypoints lift by: depth.h5 (the paper's filtered map), or lift_depth.h5
+        for a map=mvs map built with map.lift_fill=neighbours (its holes filled from neighbour views)."""
+        if str(self.cfg.map.get("lift_fill", "none")) == "none":
+            return "depth.h5"
+        if not (self.md.path / "lift_depth.h5").exists():
+            raise SemlocError(f"{self.md.path} has no lift_depth.h5 although map.lift_fill={self.cfg.map.lift_fill}: "
+                              "rebuild the map with semloc build-map (the fill is part of the map)")
+        return "lift_depth.h5"
+
     @contextlib.contextmanager
     def _open_stores(self):
-        with self.md.h5("features.h5") as ff, self.md.h5("depth.h5") as fd, self.md.h5("visibility.h5") as fv, \
+        with self.md.h5("features.h5") as ff, self.md.h5(self._lift_file()) as fd, self.md.h5("visibility.h5") as fv, \
                 self.md.h5("semantics.h5") as fs:
             self._stores = (ff, fd, fv, fs)
             try:

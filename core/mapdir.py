@@ -5,6 +5,7 @@
     MAP/retrieval/<label>.npz     global descriptors of the database (+ the retriever's fitted state)
     MAP/semantics.h5              /<image name> uint8 label map of each database image (segmenter output)
     MAP/depth.h5                  /<image name> z-depth (float16 or float32, 0 = unknown)
+    MAP/lift_depth.h5             map=mvs lift_fill=neighbours only: /<image name> the depth keypoints lift by
     MAP/points.ply                fused semantic points: x y z label d_min d_max vx vy vz theta n_obs bx by bz spread
     MAP/visibility.h5             /<image name> int32 indices of the points each database image sees
     MAP/database.json             fingerprint of the database the map was built from (core.fingerprint)
@@ -233,7 +234,7 @@ class MapDir:
 
     #: the files each part owns (features/<label> owns a group of features.h5)
     PART_FILES = {"retrieval": ("retrieval.npz",), "semantics": ("semantics.h5",),
-                  "map": ("depth.h5", "points.ply", "visibility.h5", "mvs_raw")}
+                  "map": ("depth.h5", "points.ply", "visibility.h5", "lift_depth.h5", "mvs_raw")}
 
     def adopt_part(self, other: "MapDir", part: str) -> bool:
         """Copy a finished part from another map directory when it was built with the same config hash
@@ -262,6 +263,8 @@ class MapDir:
                     tmp = self.path / (name + ".adopt")
                     shutil.copyfile(other.path / name, tmp)
                     os.replace(tmp, self.path / name)
+                else:                       # a file the other map's part does not have (lift_depth.h5): none here
+                    (self.path / name).unlink(missing_ok=True)
             if part == "map" and (other.path / "sfm").is_dir():
                 shutil.copytree(other.path / "sfm", self.path / "sfm", dirs_exist_ok=True)
         self.meta["parts"][part] = dict(theirs)
@@ -340,7 +343,9 @@ class MapDir:
 
     #: the files of a map and the parts whose output they hold
     FILE_PARTS = {"features.h5": "features/", "semantics.h5": "semantics", "depth.h5": "map", "visibility.h5": "map",
-                  "points.ply": "map", "retrieval.npz": "retrieval"}
+                  "points.ply": "map", "retrieval.npz": "retrieval", "lift_depth.h5": "map"}
+    #: files only some builds of their part write: {file: the MapHandle part that says it was written}
+    OPTIONAL_FILES = {"lift_depth.h5": "lift_depth"}
 
     def drop_damaged(self) -> list[str]:
         """Damaged or missing part files (an HDF5 file that does not open, a PLY whose size disagrees with its
@@ -353,6 +358,8 @@ class MapDir:
             path = self.path / name
             owners = [p for p in self.meta["parts"] if p == owner or (owner.endswith("/") and p.startswith(owner))]
             done = [p for p in owners if self.meta["parts"][p].get("done")]
+            if name in self.OPTIONAL_FILES:
+                done = [p for p in done if self.OPTIONAL_FILES[name] in self.meta["parts"][p].get("parts", ())]
             if not path.exists():
                 for part in done:       # a finished part without its file (deleted by hand): rebuilt
                     found.append(f"{path} is missing: part {part!r} is rebuilt")

@@ -208,7 +208,7 @@ def _build_parts(cfg: DictConfig, ds: Dataset, md: MapDir, comps: Components, ha
     if not md.part_done("map", hashes["map"], data["map"]):
         if not md.begin_part("map", hashes["map"], data["map"]):
             md.staging("map").clear()
-            for name in ("depth.h5", "points.ply", "visibility.h5"):
+            for name in ("depth.h5", "points.ply", "visibility.h5", "lift_depth.h5"):
                 md.reset_file(name)
         comps.map.executor = ex           # map=mvs: PatchMatch's depth maps on the workers
         comps.map.unlabelled = str(cfg.segmentation.name) == "none"
@@ -217,4 +217,5 @@ def _build_parts(cfg: DictConfig, ds: Dataset, md: MapDir, comps: Components, ha
         handle = comps.map.build(ds, md.path)
         with comps.map.clock("other") as st:      # what the builder's own stages leave out (all of it: no stages)
             st.base += max(0.0, time.time() - t0 - (comps.map.clock.total() - before))
-        md.finish_part("map", {"builder": handle.builder, "seconds": StageClock(md, "map").total()})
+        md.finish_part("map", {"builder": handle.builder, "parts": list(handle.parts),
+                               "seconds": StageClock(md, "map").total()})

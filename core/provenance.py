@@ -37,7 +37,8 @@ def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
     if m.name == "mvs":
         uses_dataset_points = mvs_uses_dataset_points(m.get("sfm", "auto"), dataset)
         out = {"source": "mvs", "detail": "PatchMatch MVS depth maps from the database images",
-               "sfm_points": "dataset sparse/" if uses_dataset_points else "triangulated from the images"}
+               "sfm_points": "dataset sparse/" if uses_dataset_points else "triangulated from the images",
+               "lift_fill": str(m.get("lift_fill", "none"))}
         if synth and uses_dataset_points:
             gt.append("sfm_points")   # MVS source views and depth ranges come from them
     elif m.name in ("depth", "sparse") and m.get("depth_source", "dataset") == "dataset":
@@ -115,6 +116,8 @@ def flags(block: dict[str, Any]) -> list[str]:
         out.append(f"lift={block['depth']['lift']} (r={block['depth'].get('lift_radius', 1.0):g} px)")
         if "sfm_points" in gt:
             out.append("lifted on GT SfM points")
+    if block.get("depth", {}).get("lift_fill", "none") != "none":   # not the paper's filtered depth for lifting
+        out.append(f"lift fill={block['depth']['lift_fill']}")
     seg = block.get("segmentation", {})
     if seg.get("oracle"):
         out.append("oracle labels")

@@ -9,6 +9,9 @@ depth_dtype: float16
 stride: 4
 voxel_size: 0.25
 depth_tolerance: 0.02
+lift_fill: none           # none: database keypoints lift by the filtered depth (the paper); neighbours: a lift-only
+                          # fill of its holes from neighbour views (raw depth they agree with, else their depth)
+lift_fill_views: 16       # lift_fill=neighbours: the nearest database cameras facing within 60 degrees
 patchmatch:
   num_sources: 5
   levels: 3

@@ -8,6 +8,9 @@ Parts inside the map directory, each resumable:
                         each, written under a temporary name and renamed (a killed build loses at most the
                         image in flight; skipped when present); geometric/ the same for the geometric pass
     MAP/depth.h5        filtered depth maps at each camera's resolution (then fused like map=depth)
+    MAP/lift_depth.h5   map.lift_fill=neighbours only: the depth the localizer lifts database keypoints by
+                        (the filtered map with its holes filled from neighbour views); the fused points,
+                        their visibility and labels still come from depth.h5 alone
 """
 from __future__ import annotations
 
@@ -25,7 +28,7 @@ from semloc.core import colmap, colmap_model, executor
 from semloc.core.devices import resolve_device
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
-from semloc.core.mapdir import ImageStore, MapDir
+from semloc.core.mapdir import ImageStore, MapDir, pack_arrays
 from semloc.core.provenance import mvs_uses_dataset_points
 from semloc.core.types import MapHandle
 
@@ -45,11 +48,18 @@ class MVSMapConf(DepthMapConf):
                                       # with 2 the extraction order varies and so do the points (tiny world: 3 runs,
                                       # 3 different point sets), and with them every depth map
     filter_neighbours: int = 5        # neighbour depth maps the consistency filter compares with
+    lift_fill: str = "none"           # none: keypoints lift by the filtered depth (the paper); neighbours: a
+                                      # lift-only fill of its holes from neighbour views (lift_fill_depth)
+    lift_fill_views: int = 16         # lift_fill=neighbours: the nearest database cameras facing the same way
 
     def __post_init__(self) -> None:
         super().__post_init__()
         if self.sfm not in ("auto", "triangulate", "dataset"):
             raise ValueError(f"sfm must be auto, triangulate or dataset, got {self.sfm!r}")
+        if self.lift_fill not in ("none", "neighbours"):
+            raise ValueError(f"lift_fill must be none or neighbours, got {self.lift_fill!r}")
+        if self.lift_fill_views < 1:
+            raise ValueError(f"lift_fill_views must be >= 1, got {self.lift_fill_views}")
 
 
 FILTER_OPTIONS = ("max_cost", "min_views", "tau", "device", "kernel")
@@ -76,7 +86,12 @@ class MVSSemanticMap(DepthSemanticMap):
         self._compute_raw(dataset, md)
         self._md = md
         handle = super().build(dataset, out_dir)
-        return MapHandle(handle.path, "mvs", handle.parts)
+        parts = handle.parts
+        if self.conf.lift_fill != "none":
+            with self.stage("lift fill") as st:
+                self._lift_fill(dataset, md, st)
+            parts = parts + ("lift_depth",)
+        return MapHandle(handle.path, "mvs", parts)
 
     # -- SfM points ------------------------------------------------------------------------------------
     def _sparse(self, dataset, md: MapDir, st) -> colmap_model.ColmapModel:
@@ -204,11 +219,15 @@ class MVSSemanticMap(DepthSemanticMap):
                 st.tick()
 
     # -- filtered depth, read by DepthSemanticMap.build ------------------------------------------------------
+    def _raw_store(self) -> ImageStore:
+        """The PatchMatch maps the filter reads: the geometric round's when there is one."""
+        root = self._md.path / "mvs_raw"
+        return ImageStore(root / "geometric") if self.conf.patchmatch.geom_iterations > 0 else ImageStore(root)
+
     def load_depth(self, dataset, name: str, shape: tuple[int, int]) -> np.ndarray:
         c, pc = self.conf, self.conf.patchmatch
-        md = self._md
         rec = dataset.record(name)
-        store = ImageStore(md.path / "mvs_raw" / "geometric") if pc.geom_iterations > 0 else ImageStore(md.path / "mvs_raw")
+        store = self._raw_store()
         raw = store.get(name)
         depth, cost = raw["depth"].astype(np.float32), raw["cost"].astype(np.float32)
         neigh = []
@@ -221,6 +240,80 @@ class MVSSemanticMap(DepthSemanticMap):
         agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau)
         depth = np.where(agree >= pc.min_views, depth, 0).astype(np.float32)
         return P.depth_to_camera_grid(depth, K, rec.camera)
+
+    # -- lift-only fill (map.lift_fill=neighbours) -------------------------------------------------------------
+    def _lift_fill(self, dataset, md: MapDir, st) -> None:
+        """lift_depth.h5: every database image's depth for lifting, per image in the staging store (a killed
+        build redoes at most the images in flight), then packed."""
+        db = list(dataset.database)
+        centers = np.array([r.cam_from_world.center for r in db])
+        axes = np.array([r.cam_from_world.R[2] for r in db])
+        store = md.staging("map/lift")
+        todo = [k for k, r in enumerate(db) if not store.has(r.name)]
+        raw_store, pc = self._raw_store(), self.conf.patchmatch
+
+        def fill(_, k: int):
+            rec = db[k]
+            others = [db[j] for j in fill_neighbours(centers, axes, k, self.conf.lift_fill_views)]
+            with md.h5("depth.h5") as fd:
+                filtered = {r.name: md.get_array(fd, "", r.name).astype(np.float32) for r in [rec] + others}
+
+            def raw(r):
+                a = raw_store.get(r.name)
+                d = np.where(a["cost"].astype(np.float32) <= pc.max_cost, a["depth"].astype(np.float32), 0)
+                return d, P.scaled_K(r.camera, pc.scale), r.cam_from_world.R, r.cam_from_world.tvec
+
+            depth = lift_fill_depth(filtered[rec.name], raw(rec), [raw(r) for r in others], rec.camera,
+                                    rec.cam_from_world, [(filtered[r.name], r.camera, r.cam_from_world) for r in others],
+                                    pc.tau, pc.min_views)
+            return rec.name, depth
+
+        for name, depth in tqdm(self._on_workers(torch.device("cpu"), fill, todo), desc="lift fill", unit="img",
+                                total=len(db), initial=len(db) - len(todo)):
+            store.put(name, depth=depth.astype(self.conf.depth_dtype))
+            st.tick()
+        pack_arrays(md, "lift_depth.h5", [r.name for r in db], store, "depth")
+
+
+def fill_neighbours(centers: np.ndarray, axes: np.ndarray, k: int, n: int) -> list[int]:
+    """The n database cameras nearest camera k whose optical axes are within 60 degrees of its own."""
+    dist = np.linalg.norm(centers - centers[k], axis=1)
+    dist[k] = np.inf
+    return [int(j) for j in np.argsort(dist, kind="stable") if j != k and axes[j] @ axes[k] > 0.5][:n]
+
+
+def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: list[tuple], camera, cam_from_world,
+                    filtered_neighbours: list[tuple], tau: float, min_views: int) -> np.ndarray:
+    """The depth a database image's keypoints lift by under map.lift_fill=neighbours (camera grid, 0 = none).
+
+    The filtered map (the paper's: raw depth kept when min_views of its source views agree within tau) is
+    kept where it has a depth. Its holes are filled, in this order, by
+      1. the raw PatchMatch depth where at least min_views of the wider neighbour set agree within tau (the
+         paper's test against more views: a surface seen from the side views but not from the 5 sources);
+      2. the nearest depth the neighbours' filtered maps put there (their pixels lifted to 3D and projected
+         into this camera, z-buffered): a surface this image's own PatchMatch did not resolve.
+    raw and raw_neighbours are (depth on the PatchMatch grid with the cost threshold applied, K, R, t);
+    filtered_neighbours are (filtered depth, Camera, cam_from_world).
+    """
+    from semloc.core import lift
+
+    d, K, R, t = raw
+    agree = P.consistent_views(d, K, R, t, list(raw_neighbours), tau)
+    extra = P.depth_to_camera_grid(np.where(agree >= min_views, d, 0).astype(np.float32), K, camera)
+    out = np.where(filtered > 0, filtered, extra).astype(np.float32)
+    h, w = out.shape
+    zbuf = np.full(h * w, np.inf, np.float32)
+    for dn, cam_n, pose_n in filtered_neighbours:
+        v, u = np.nonzero(dn > 0)
+        X = lift.backproject(np.stack([u + 0.5, v + 0.5], 1), dn[v, u], cam_n, pose_n)
+        Y = cam_from_world.transform(X)
+        front = Y[:, 2] > 1e-3
+        uv = camera.project(Y[front])
+        col, row = np.floor(uv[:, 0]).astype(np.int64), np.floor(uv[:, 1]).astype(np.int64)
+        inside = (col >= 0) & (row >= 0) & (col < w) & (row < h)
+        np.minimum.at(zbuf, row[inside] * w + col[inside], Y[front, 2][inside].astype(np.float32))
+    zbuf = np.where(np.isfinite(zbuf), zbuf, 0).reshape(h, w)
+    return np.where(out > 0, out, zbuf).astype(np.float32)
 
 
 def _geometry_digest(md: MapDir) -> str | None:

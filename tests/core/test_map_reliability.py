@@ -20,7 +20,7 @@ from semloc.cli import main
 from semloc.core import fingerprint, pipeline
 from semloc.core.dataset import Dataset
 from semloc.core.errors import SemlocError
-from semloc.core.mapdir import MapDir
+from semloc.core.mapdir import MapDir, SemanticPoints, write_points_ply
 from tests.conftest import map_arrays
 
 
@@ -280,3 +280,23 @@ def test_label_files_read_elsewhere_are_fingerprinted_where_they_are_read(copied
     pipeline.build_map(cfg, comps)
     with MapDir.open_existing(map_dir).h5("semantics.h5") as f:
         assert not MapDir.get_array(f, "", name).any()          # the new (all-zero) labels, not the old
+
+
+def test_an_optional_map_file_is_missing_only_when_its_build_wrote_it(tmp_path):
+    """lift_depth.h5 exists only for map=mvs lift_fill=neighbours: a finished map part that did not write
+    it is intact without it; one that did (its parts say lift_depth) is rebuilt when the file is gone."""
+    md = MapDir(tmp_path / "map")
+    for name in ("depth.h5", "visibility.h5"):
+        with h5py.File(md.path / name, "w"):
+            pass
+    z = np.zeros(0)
+    write_points_ply(md.path / "points.ply", SemanticPoints(np.zeros((0, 3)), z.astype(np.uint8), z, z, np.zeros((0, 3)),
+                                                            z, z.astype(np.uint16), np.zeros((0, 3)), z))
+    md.begin_part("map", "h")
+    md.finish_part("map", {"builder": "mvs", "parts": ["depth", "points", "visibility"]})
+    found = md.drop_damaged()
+    assert not any("lift_depth" in f for f in found) and md.meta["parts"]["map"].get("done")
+    md.meta["parts"]["map"]["parts"].append("lift_depth")
+    md._save()
+    found = md.drop_damaged()
+    assert any("lift_depth.h5 is missing" in f for f in found) and "map" not in md.meta["parts"]

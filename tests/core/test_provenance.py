@@ -22,6 +22,8 @@ def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_worl
     assert flags("map=mvs", "segmentation=synth") == []
     assert flags("map=mvs", "map.sfm=dataset", "segmentation=synth") == ["MVS seeded by GT SfM points"]
     assert flags("map=mvs", "map.sfm=triangulate", "segmentation=synth") == []
+    # the lift-only fill is not the paper's depth for lifting: named
+    assert flags("map=mvs", "map.lift_fill=neighbours", "segmentation=synth") == ["lift fill=neighbours"]
 
 
 def test_a_dropped_feature_and_random_weights_are_flagged(tiny_world, monkeypatch):

@@ -169,6 +169,53 @@ def test_localizes_from_a_map_built_from_the_images_alone(tiny_world, tmp_path):
     assert any(f.startswith("lift=sfm_then_depth (r=1 px)") for f in flags(loc2.provenance(True)))
     assert not any(f.startswith("lift=") for f in flags(loc.provenance(True)))
 
+    # map.lift_fill=neighbours on the same map: the PatchMatch maps are reused, depth.h5 and the fused points
+    # (the paper's map) stay as they were, the keypoints lift by the filled depth, and the outputs say so
+    def arrays(name):
+        with md.h5(name) as f:
+            return {rec.name: md.get_array(f, "", rec.name).astype(np.float32) for rec in Dataset.open(world).database}
+
+    paper, points = arrays("depth.h5"), read_points_ply(tmp_path / "map" / "points.ply")
+    with loc.stores():
+        q = loc.ds.queries[0]
+        feats_q, _ = loc._query_features(q.name, loc.ds.image(q.name, q.camera))
+        n_paper = sum(len(loc.match_and_lift(feats_q, name)) for name in list(loc.db)[:6])
+    c3 = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={tmp_path / 'map'}", f"out={tmp_path / 'out3'}",
+                                     "map=mvs", "map.sfm=triangulate", "map.lift_fill=neighbours", "localize.max_queries=3"])
+    comps3 = semloc.api.components(c3)
+    real = P.estimate
+    try:
+        P.estimate = None   # calling PatchMatch again would fail here
+        pipeline.build_map(c3, comps3)
+    finally:
+        P.estimate = real
+    md.reload()
+    assert "lift_depth" in md.meta["parts"]["map"]["parts"]
+    after, filled = arrays("depth.h5"), arrays("lift_depth.h5")
+    assert all(np.array_equal(after[n], paper[n]) for n in paper)
+    assert np.array_equal(read_points_ply(tmp_path / "map" / "points.ply").xyz, points.xyz)
+    added, errs = 0, []
+    for n, d in paper.items():
+        assert np.array_equal(filled[n][d > 0], d[d > 0])
+        new = (d == 0) & (filled[n] > 0)
+        gt = np.load(tmp_path / "depth_moved_away" / Path(n).with_suffix(".npy"))
+        ok = new & (gt > 0)
+        added += int(new.sum())
+        errs.append(np.abs(filled[n][ok] - gt[ok]) / gt[ok])
+    share = added / sum(d.size for d in paper.values())
+    e_new = np.concatenate(errs)
+    print(f"lift fill: +{100 * share:.1f}% of the pixels, median relative error of those {100 * np.median(e_new):.2f}%")
+    # measured: +15.0 % of the pixels at 2.76 % median error (the kept ones: 0.96 %); asked: a real fill, near
+    # the truth that was out of reach during the build
+    assert share > 0.05 and np.median(e_new) < 0.05
+    loc3 = pipeline.Localizer(c3, comps3)
+    assert "lift fill=neighbours" in flags(loc3.provenance(True))
+    with loc3.stores():
+        n_fill = sum(len(loc3.match_and_lift(feats_q, name)) for name in list(loc.db)[:6])
+    assert n_fill > n_paper
+    res3 = loc3.run({"semantic": True})["semantic"]
+    assert len(res3) == 3 and not any(r.error for r in res3)
+
 
 def test_raw_maps_made_before_depth_near_stay_valid_with_depth_near_0():
     """The raw PatchMatch maps' key: depth_near=0 (COLMAP's range, what every map had before the option)
