@@ -44,7 +44,8 @@ def test_day_miou_and_the_night_fine_tuning_gain(held_out):
     before, after = _miou(day_model, held_out["night"]), _miou(night_model, held_out["night"])
     print(f"\nheld-out mIoU: day {day_before:.3f} (day model), {day:.3f} (after the night fine-tuning); "
           f"night {before:.3f} before the 30-image night fine-tuning, {after:.3f} after")
-    # measured: day 0.704 (day model), 0.688 (night model); night 0.20 -> 0.40
+    # measured on the models retrained on the supersampled renders: day 0.703 (day model), 0.696 (night
+    # model); night 0.198 -> 0.423 (the earlier, point-sampled models: 0.705, 0.691; 0.201 -> 0.398)
     assert day_before >= 0.7 and day >= 0.65
     assert after >= before + 0.15
 
