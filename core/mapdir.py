@@ -263,8 +263,8 @@ class MapDir:
                     tmp = self.path / (name + ".adopt")
                     shutil.copyfile(other.path / name, tmp)
                     os.replace(tmp, self.path / name)
-                else:                       # a file the other map's part does not have (lift_depth.h5): none here
-                    (self.path / name).unlink(missing_ok=True)
+                elif name in self.OPTIONAL_FILES:   # the other map's part did not write it: no stale copy here
+                    (self.path / name).unlink(missing_ok=True)   # (mvs_raw/ stays: PatchMatch maps are reusable)
             if part == "map" and (other.path / "sfm").is_dir():
                 shutil.copytree(other.path / "sfm", self.path / "sfm", dirs_exist_ok=True)
         self.meta["parts"][part] = dict(theirs)
@@ -381,8 +381,9 @@ class MapDir:
             except Exception as exc:  # any failure to read is damage; the part is rebuilt
                 found.append(f"{path}: {type(exc).__name__}: {str(exc).splitlines()[0] if str(exc) else ''}")
                 path.unlink()
-                for part in owners:
-                    self.reset_part(part)
+                for part in owners:     # (an optional file no finished part wrote is only removed)
+                    if name not in self.OPTIONAL_FILES or part in done or not self.meta["parts"][part].get("done"):
+                        self.reset_part(part)
         staging = self.path / "staging"
         for folder in sorted(p for p in staging.rglob("*") if p.is_dir()) if staging.is_dir() else []:
             rel = folder.relative_to(staging).as_posix()

@@ -19,6 +19,7 @@ import logging
 import shutil
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
+from typing import Iterable
 
 import numpy as np
 import torch
@@ -255,17 +256,17 @@ class MVSSemanticMap(DepthSemanticMap):
         def fill(_, k: int):
             rec = db[k]
             others = [db[j] for j in fill_neighbours(centers, axes, k, self.conf.lift_fill_views)]
-            with md.h5("depth.h5") as fd:
-                filtered = {r.name: md.get_array(fd, "", r.name).astype(np.float32) for r in [rec] + others}
 
             def raw(r):
                 a = raw_store.get(r.name)
                 d = np.where(a["cost"].astype(np.float32) <= pc.max_cost, a["depth"].astype(np.float32), 0)
                 return d, P.scaled_K(r.camera, pc.scale), r.cam_from_world.R, r.cam_from_world.tvec
 
-            depth = lift_fill_depth(filtered[rec.name], raw(rec), [raw(r) for r in others], rec.camera,
-                                    rec.cam_from_world, [(filtered[r.name], r.camera, r.cam_from_world) for r in others],
-                                    pc.tau, pc.min_views)
+            with md.h5("depth.h5") as fd:   # neighbours are read one at a time (generators): memory for one map
+                depth = lift_fill_depth(md.get_array(fd, "", rec.name).astype(np.float32), raw(rec),
+                                        (raw(r) for r in others), rec.camera, rec.cam_from_world,
+                                        ((md.get_array(fd, "", r.name).astype(np.float32), r.camera, r.cam_from_world)
+                                         for r in others), pc.tau, pc.min_views)
             return rec.name, depth
 
         for name, depth in tqdm(self._on_workers(torch.device("cpu"), fill, todo), desc="lift fill", unit="img",
@@ -282,8 +283,8 @@ def fill_neighbours(centers: np.ndarray, axes: np.ndarray, k: int, n: int) -> li
     return [int(j) for j in np.argsort(dist, kind="stable") if j != k and axes[j] @ axes[k] > 0.5][:n]
 
 
-def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: list[tuple], camera, cam_from_world,
-                    filtered_neighbours: list[tuple], tau: float, min_views: int) -> np.ndarray:
+def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: Iterable[tuple], camera, cam_from_world,
+                    filtered_neighbours: Iterable[tuple], tau: float, min_views: int) -> np.ndarray:
     """The depth a database image's keypoints lift by under map.lift_fill=neighbours (camera grid, 0 = none).
 
     The filtered map (the paper's: raw depth kept when min_views of its source views agree within tau) is
@@ -293,12 +294,15 @@ def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: list[tuple
       2. the nearest depth the neighbours' filtered maps put there (their pixels lifted to 3D and projected
          into this camera, z-buffered): a surface this image's own PatchMatch did not resolve.
     raw and raw_neighbours are (depth on the PatchMatch grid with the cost threshold applied, K, R, t);
-    filtered_neighbours are (filtered depth, Camera, cam_from_world).
+    filtered_neighbours are (filtered depth, Camera, cam_from_world). The neighbours may come from
+    generators: each is used once, so one neighbour map at a time needs to be in memory.
     """
     from semloc.core import lift
 
     d, K, R, t = raw
-    agree = P.consistent_views(d, K, R, t, list(raw_neighbours), tau)
+    agree = np.zeros(d.shape, np.int32)
+    for neighbour in raw_neighbours:
+        agree += P.consistent_views(d, K, R, t, [neighbour], tau)
     extra = P.depth_to_camera_grid(np.where(agree >= min_views, d, 0).astype(np.float32), K, camera)
     out = np.where(filtered > 0, filtered, extra).astype(np.float32)
     h, w = out.shape

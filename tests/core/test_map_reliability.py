@@ -300,3 +300,32 @@ def test_an_optional_map_file_is_missing_only_when_its_build_wrote_it(tmp_path):
     md._save()
     found = md.drop_damaged()
     assert any("lift_depth.h5 is missing" in f for f in found) and "map" not in md.meta["parts"]
+
+
+def test_adopting_a_map_part_drops_a_stale_lift_depth_and_keeps_patchmatch_maps(tmp_path):
+    """semloc compare adopts a finished map part from another pipeline's map: when that part wrote no
+    lift_depth.h5, a stale one here is removed (it would be lifted by otherwise), and mvs_raw/ (reusable
+    PatchMatch maps of an earlier map=mvs build here) stays. A damaged lift_depth.h5 that the finished
+    part did not write is removed without rebuilding the part."""
+    other, mine = MapDir(tmp_path / "other"), MapDir(tmp_path / "mine")
+    for name in ("depth.h5", "visibility.h5"):
+        with h5py.File(other.path / name, "w") as f:
+            f["x"] = np.arange(3)
+    (other.path / "points.ply").write_bytes(b"ply")
+    other.begin_part("map", "depth-hash")
+    other.finish_part("map", {"builder": "depth", "parts": ["depth", "points", "visibility"]})
+    (mine.path / "mvs_raw").mkdir()
+    (mine.path / "mvs_raw" / "db|0001.npz").write_bytes(b"raw")
+    (mine.path / "lift_depth.h5").write_bytes(b"stale")
+    assert mine.adopt_part(other, "map")
+    assert not (mine.path / "lift_depth.h5").exists()
+    assert (mine.path / "mvs_raw" / "db|0001.npz").read_bytes() == b"raw"
+    with h5py.File(mine.path / "depth.h5", "r") as f:
+        assert list(f["x"][()]) == [0, 1, 2]
+    z = np.zeros(0)
+    write_points_ply(mine.path / "points.ply", SemanticPoints(np.zeros((0, 3)), z.astype(np.uint8), z, z, np.zeros((0, 3)),
+                                                              z, z.astype(np.uint16), np.zeros((0, 3)), z))
+    (mine.path / "lift_depth.h5").write_bytes(b"damaged")
+    found = mine.drop_damaged()
+    assert any("lift_depth.h5" in f for f in found) and not (mine.path / "lift_depth.h5").exists()
+    assert mine.meta["parts"]["map"].get("done")
