@@ -30,10 +30,10 @@ def main() -> None:
     from semloc.core import colmap_model
     from semloc.core.dataset import Dataset
     from semloc.core.labels import NAMES
-    from semloc.core import lift
     from semloc.core.lift import sample_depth
     from semloc.core.mapdir import MapDir
     from semloc.plugins.mapping import patchmatch as P
+    from semloc.plugins.mapping.mvs_map import fill_neighbours, reprojected_depth
 
     ds, md = Dataset.open(sys.argv[1]), MapDir.open_existing(sys.argv[2])
     step = int(sys.argv[3]) if len(sys.argv) > 3 else 8
@@ -57,23 +57,11 @@ def main() -> None:
     centers = np.array([r.cam_from_world.center for r in db])
     axes = np.array([r.cam_from_world.R[2] for r in db])
     with md.h5("depth.h5") as fd, md.h5("features.h5") as ff:
-        def filled(rec, depth):
+        def filled(rec, depth):   # the 8 nearest cameras facing its way: map.lift_fill's step 2 alone
             k = next(i for i, r in enumerate(db) if r.name == rec.name)
-            dist = np.linalg.norm(centers - centers[k], axis=1)
-            dist[k] = np.inf
-            h, w = depth.shape
-            zbuf = np.full(h * w, np.inf, np.float32)
-            for j in [j for j in np.argsort(dist) if axes[j] @ axes[k] > 0.5][:8]:
-                dj = MapDir.get_array(fd, "", db[j].name).astype(np.float32)
-                v, u = np.nonzero(dj > 0)
-                X = lift.backproject(np.stack([u + 0.5, v + 0.5], 1), dj[v, u], db[j].camera, db[j].cam_from_world)
-                cam = rec.cam_from_world.transform(X)
-                front = cam[:, 2] > 0.05
-                uv = rec.camera.project(cam[front])
-                col, row = np.floor(uv[:, 0]).astype(np.int64), np.floor(uv[:, 1]).astype(np.int64)
-                inside = (col >= 0) & (row >= 0) & (col < w) & (row < h)
-                np.minimum.at(zbuf, row[inside] * w + col[inside], cam[front, 2][inside].astype(np.float32))
-            zb = np.where(np.isfinite(zbuf), zbuf, 0).reshape(h, w)
+            near = [db[j] for j in fill_neighbours(centers, axes, k, 8)]
+            zb = reprojected_depth(rec.camera, rec.cam_from_world,
+                                   ((MapDir.get_array(fd, "", r.name).astype(np.float32), r.camera, r.cam_from_world) for r in near))
             return np.where(depth > 0, depth, zb)
 
         for kidx in range(0, len(names), step):

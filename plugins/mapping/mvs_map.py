@@ -297,17 +297,23 @@ def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: Iterable[t
     filtered_neighbours are (filtered depth, Camera, cam_from_world). The neighbours may come from
     generators: each is used once, so one neighbour map at a time needs to be in memory.
     """
-    from semloc.core import lift
-
     d, K, R, t = raw
     agree = np.zeros(d.shape, np.int32)
     for neighbour in raw_neighbours:
         agree += P.consistent_views(d, K, R, t, [neighbour], tau)
     extra = P.depth_to_camera_grid(np.where(agree >= min_views, d, 0).astype(np.float32), K, camera)
     out = np.where(filtered > 0, filtered, extra).astype(np.float32)
-    h, w = out.shape
+    return np.where(out > 0, out, reprojected_depth(camera, cam_from_world, filtered_neighbours)).astype(np.float32)
+
+
+def reprojected_depth(camera, cam_from_world, neighbours: Iterable[tuple]) -> np.ndarray:
+    """(H, W) z-depth of this camera where the neighbours' depth maps put a surface (0 elsewhere): each
+    neighbour's pixels (depth, Camera, cam_from_world) lifted to 3D, projected here, the nearest kept."""
+    from semloc.core import lift
+
+    h, w = camera.height, camera.width
     zbuf = np.full(h * w, np.inf, np.float32)
-    for dn, cam_n, pose_n in filtered_neighbours:
+    for dn, cam_n, pose_n in neighbours:
         v, u = np.nonzero(dn > 0)
         X = lift.backproject(np.stack([u + 0.5, v + 0.5], 1), dn[v, u], cam_n, pose_n)
         Y = cam_from_world.transform(X)
@@ -316,8 +322,7 @@ def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: Iterable[t
         col, row = np.floor(uv[:, 0]).astype(np.int64), np.floor(uv[:, 1]).astype(np.int64)
         inside = (col >= 0) & (row >= 0) & (col < w) & (row < h)
         np.minimum.at(zbuf, row[inside] * w + col[inside], Y[front, 2][inside].astype(np.float32))
-    zbuf = np.where(np.isfinite(zbuf), zbuf, 0).reshape(h, w)
-    return np.where(out > 0, out, zbuf).astype(np.float32)
+    return np.where(np.isfinite(zbuf), zbuf, 0).reshape(h, w)
 
 
 def _geometry_digest(md: MapDir) -> str | None:
