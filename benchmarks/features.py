@@ -1,11 +1,14 @@
-"""Extraction time per image (median of N runs) at 640x480 and 1024x768 on this machine's CPU threads, for
-semloc's extractors and kornia's SIFT in the same run.
+"""Local features on this CPU: extraction time per 640x480 image (median of N runs) at one torch thread and at
+all of them, keypoints, and correct matches on the Oxford graf pairs of ../shared/data (1-2, 1-3, 1-4: 20 to 40
+degrees of viewpoint change of a planar wall, true homographies), each feature matched as its config matches it
+(`features.X.matcher`, else the `matcher` group: mutual NN), plus LightGlue for DISK and ALIKED.
 
-    python benchmarks/features.py [--runs 3] [--shared ../shared]
+    python benchmarks/features.py [--runs 3] [--shared ../shared] [--rows sift,disk,...]
 
-R2D2 uses the official weights in ../shared/reference/official_weights; SuperPoint uses the random
-reference weights (same network, so the same time); D2-Net uses randomly initialized weights of the
-official layout (time only: no accuracy claim is made for random weights).
+A match is correct when the homography maps its first keypoint within 3 px of the second. Official weights:
+../shared/reference/official_weights; LightGlue's from the weights cache (`semloc weights get=disk_lightglue`,
+`get=aliked_lightglue`). D2-Net has no official file here: its row uses random weights of the official layout
+and reports time only.
 """
 from __future__ import annotations
 
@@ -21,63 +24,84 @@ import torch
 import semloc
 from semloc.core.types import Image
 
+#: row -> (feature label, overrides, matcher overrides)
+ROWS = {
+    "sift (OpenCV, 4096)": ("sift", [], []),
+    "rootsift (4096)": ("rootsift", [], []),
+    "superpoint (official)": ("superpoint", [], []),
+    "r2d2 N16 multi-scale top 5k": ("r2d2", [], []),
+    "r2d2 N16 single scale": ("r2d2", ["features.r2d2.min_scale=1.0"], []),
+    "r2d2 N8_big multi-scale top 20k (paper)": ("r2d2_paper", [], []),
+    "disk (4096)": ("disk", [], []),
+    "aliked n16 (4096)": ("aliked", [], []),
+    "aliked n32 (4096)": ("aliked_n32", [], []),
+    "xfeat (4096)": ("xfeat", [], []),
+    "d2net single scale (random weights)": ("d2net", [], []),
+    "disk + lightglue": ("disk", [], ["matcher=lightglue"]),
+    "aliked n16 + lightglue": ("aliked", [], ["matcher=lightglue", "matcher.features=aliked",
+                                               "matcher.weights=official:aliked_lightglue"]),
+}
 
-def kornia_sift(num_features: int):
-    import kornia.feature as KF
 
-    sift = KF.SIFTFeature(num_features=num_features, upright=False)
-
-    def run(rgb: np.ndarray) -> int:
-        g = torch.from_numpy(cv2.cvtColor(rgb, cv2.COLOR_RGB2GRAY)).float()[None, None] / 255.0
-        with torch.no_grad():
-            lafs, resp, desc = sift(g)
-        return int(desc.shape[1])
-
-    return run
+def correct(f1, f2, m, H) -> int:
+    p = np.c_[f1.keypoints[m.indices[:, 0]] - 0.5, np.ones(len(m.indices))] @ H.T
+    return int((np.linalg.norm(p[:, :2] / p[:, 2:] - (f2.keypoints[m.indices[:, 1]] - 0.5), axis=1) < 3).sum())
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=3)
     ap.add_argument("--shared", type=Path, default=Path(__file__).resolve().parents[2] / "shared")
+    ap.add_argument("--rows", default=None, help="comma-separated row names or prefixes (default: all)")
     args = ap.parse_args()
-    ref = args.shared / "reference"
-    r2d2 = ref / "official_weights" / "naver_r2d2"
+    w = args.shared / "reference" / "official_weights"
     from semloc.plugins.features.d2net import D2NetModel
 
     d2 = Path(tempfile.mkdtemp()) / "d2_random.pth"
     torch.manual_seed(0)
     torch.save({"model": D2NetModel().state_dict()}, d2)
-    extractors = {
-        "sift (OpenCV, 4096)": semloc.create("features", "sift", max_keypoints=4096),
-        "r2d2 N16 multiscale (official)": semloc.create("features", "r2d2", weights=str(r2d2 / "r2d2_WASF_N16.pt")),
-        "r2d2 N8_big multiscale top 20k": semloc.create("features", "r2d2", weights=str(r2d2 / "r2d2_WASF_N8_big.pt"), top_k=20000),
-        "r2d2 N16 single scale": semloc.create("features", "r2d2", weights=str(r2d2 / "r2d2_WASF_N16.pt"), min_scale=1.0),
-        "superpoint (random weights)": semloc.create("features", "superpoint", weights=str(ref / "superpoint_random.pth")),
-        "d2net single (random weights)": semloc.create("features", "d2net", weights=str(d2)),
-        "d2net multiscale (random weights)": semloc.create("features", "d2net", weights=str(d2), multiscale=True),
-    }
-    import copy
-
-    from semloc.plugins.features.r2d2 import extract_multiscale, normalize_rgb
-
-    nchw = copy.deepcopy(extractors["r2d2 N16 multiscale (official)"].net).to(memory_format=torch.contiguous_format)
-    peers = {"r2d2 N16 multiscale, NCHW (before)": lambda rgb: len(extract_multiscale(nchw, normalize_rgb(rgb))[0]),
-             "kornia SIFTFeature (4096)": kornia_sift(4096)}
-    base = cv2.cvtColor(cv2.imread(str(args.shared / "data" / "opencv_doc_samples" / "graf1.png")), cv2.COLOR_BGR2RGB)
-    print(f"torch threads: {torch.get_num_threads()}")
-    print(f"{'extractor':<36} {'640x480 s':>10} {'kp':>6} {'1024x768 s':>11} {'kp':>6}")
-    for name, fn in [*((k, lambda rgb, e=e: len(e.extract(Image('b', rgb)))) for k, e in extractors.items()), *peers.items()]:
-        row = [name]
-        for size in ((640, 480), (1024, 768)):
-            rgb = cv2.resize(base, size)
-            times, n = [], 0
+    weights = {"superpoint": w / "magicleap_superpoint/superpoint_v1.pth", "r2d2": w / "naver_r2d2/r2d2_WASF_N16.pt",
+               "r2d2_paper": w / "naver_r2d2/r2d2_WASF_N8_big.pt", "disk": w / "cvlab_disk/depth-save.pth",
+               "aliked": w / "shiaoming_aliked/aliked-n16.pth", "aliked_n32": w / "shiaoming_aliked/aliked-n32.pth",
+               "xfeat": w / "verlab_xfeat/xfeat.pt", "d2net": d2}
+    graf = args.shared / "data" / "oxford_affine_graf"
+    images = {i: Image(f"img{i}", cv2.cvtColor(cv2.imread(str(graf / f"img{i}.ppm")), cv2.COLOR_BGR2RGB)) for i in (1, 2, 3, 4)}
+    homographies = {i: np.loadtxt(graf / f"H1to{i}p") for i in (2, 3, 4)}
+    bench = Image("b", cv2.resize(images[1].pixels, (640, 480), interpolation=cv2.INTER_AREA))
+    threads = torch.get_num_threads()
+    rows = [r for r in ROWS if not args.rows or any(r.startswith(p.strip()) for p in args.rows.split(","))]
+    print(f"CPU: {threads} torch threads at most; graf: correct matches (3 px) / matches")
+    print(f"{'extractor':<40} {'s 1 thr':>8} {f's {threads} thr':>8} {'kp':>6} {'graf 1-2':>11} {'graf 1-3':>11} "
+          f"{'graf 1-4':>11} {'match s/pair':>13}")
+    for row in rows:
+        label, over, mover = ROWS[row]
+        cfg = semloc.compose("localize", ["dataset.path=x", "map_dir=y", "out=z", f"features=[{label}]",
+                                          f"features.{label}.weights={weights[label]}" if label in weights else "seed=0",
+                                          *over, *mover])
+        ext = semloc.api.build_features(cfg.features)[label]
+        matcher = semloc.api.registry().build("matcher", semloc.api.matcher_options(cfg, label))
+        times = {}
+        for n in (1, threads):
+            torch.set_num_threads(n)
+            ts = []
             for _ in range(args.runs):
                 t = time.perf_counter()
-                n = fn(rgb)
-                times.append(time.perf_counter() - t)
-            row += [f"{np.median(times):>10.2f}", f"{n:>6d}"]
-        print(f"{row[0]:<36} {row[1]} {row[2]} {row[3]:>11} {row[4]}")
+                kp = len(ext.extract(bench))
+                ts.append(time.perf_counter() - t)
+            times[n] = float(np.median(ts))
+        torch.set_num_threads(threads)
+        if label == "d2net":
+            print(f"{row:<40} {times[1]:>8.2f} {times[threads]:>8.2f} {kp:>6d} {'-':>11} {'-':>11} {'-':>11} {'-':>13}")
+            continue
+        f = {i: ext.extract(im) for i, im in images.items()}
+        cells, mt = [], []
+        for i, H in homographies.items():
+            t = time.perf_counter()
+            m = matcher.match(f[1], f[i])
+            mt.append(time.perf_counter() - t)
+            cells.append(f"{correct(f[1], f[i], m, H)}/{len(m.indices)}")
+        print(f"{row:<40} {times[1]:>8.2f} {times[threads]:>8.2f} {kp:>6d} {cells[0]:>11} {cells[1]:>11} {cells[2]:>11} "
+              f"{np.mean(mt):>13.2f}")
 
 
 if __name__ == "__main__":

@@ -28,13 +28,20 @@ _WEIGHTS_SHA1: dict[tuple, str] = {}
 
 def weights_digest(spec) -> str | None:
     """SHA-1 of the weights file a component option names (`semloc:NAME` = a model shipped in
-    semloc/models/NAME.pt, else a path), cached by path, size and mtime; None when it names no file."""
+    semloc/models/NAME.pt, `official:NAME` = an official file in the weights cache, else a path), cached by path, size and mtime; None when it names no file."""
     import hashlib
     from pathlib import Path
 
     if not isinstance(spec, str) or not spec:
         return None
-    if spec.startswith("semloc:"):
+    if spec.startswith("official:"):
+        from . import official_weights
+
+        try:
+            path = official_weights.cached_path(spec[len("official:"):])
+        except Exception:
+            return None
+    elif spec.startswith("semloc:"):
         from semloc.plugins.segmentation.deeplab import shipped_model_path   # the loaders' own resolution
 
         path = shipped_model_path(spec[len("semloc:"):])

@@ -488,7 +488,8 @@ class Localizer:
                 try:
                     e = store.get(name)
                     if str(e["stamp"]) == stamp:
-                        out[label] = LocalFeatures(label, e["keypoints"], e["scores"], e["descriptors"])
+                        size = tuple(e["image_size"]) if "image_size" in e and e["image_size"].size == 2 else None
+                        out[label] = LocalFeatures(label, e["keypoints"], e["scores"], e["descriptors"], size)
                         cached += float(e["seconds"])
                         continue
                 except (SemlocError, KeyError) as exc:
@@ -496,6 +497,7 @@ class Localizer:
             t = time.perf_counter()
             f = out[label] = ext.extract(image)
             store.put(name, keypoints=f.keypoints, scores=f.scores, descriptors=f.descriptors, stamp=np.array(stamp),
+                      image_size=np.asarray(f.image_size or (), np.int64),
                       seconds=np.array(time.perf_counter() - t))           # a hit gives the same result
         return out, cached
 

@@ -453,10 +453,12 @@ class MapDir:
     def put_features(f: h5py.File, kind: str, name: str, feats: LocalFeatures, half: bool = True) -> None:
         """Features of an image under /<kind>/<name>; descriptors as float16 when `half` (half the size)."""
         MapDir.put_feature_arrays(f, kind, name, feats.keypoints, feats.scores,
-                                  feats.descriptors.astype(np.float16) if half else feats.descriptors)
+                                  feats.descriptors.astype(np.float16) if half else feats.descriptors,
+                                  feats.image_size)
 
     @staticmethod
-    def put_feature_arrays(f: h5py.File, kind: str, name: str, keypoints, scores, descriptors) -> None:
+    def put_feature_arrays(f: h5py.File, kind: str, name: str, keypoints, scores, descriptors,
+                           image_size: tuple[int, int] | None = None) -> None:
         key = f"{kind}/{h5_key(name)}"
         if key in f:
             del f[key]
@@ -465,6 +467,8 @@ class MapDir:
         g.create_dataset("keypoints", data=keypoints, fletcher32=check)
         g.create_dataset("scores", data=scores, fletcher32=check)
         g.create_dataset("descriptors", data=descriptors, fletcher32=check)
+        if image_size is not None:
+            g.attrs["image_size"] = np.asarray(image_size, np.int64)   # (width, height), for LightGlue
         g.attrs["complete"] = True  # written last: an interrupted write is redone on resume
 
     @staticmethod
@@ -479,7 +483,9 @@ class MapDir:
             raise SemlocError(f"{f.filename} has no {kind} features of {name!r}; rebuild the map")
         g = f[key]
         try:
-            return LocalFeatures(kind, g["keypoints"][()], g["scores"][()], g["descriptors"][()].astype(np.float32))
+            size = g.attrs.get("image_size")
+            return LocalFeatures(kind, g["keypoints"][()], g["scores"][()], g["descriptors"][()].astype(np.float32),
+                                 None if size is None else tuple(int(v) for v in size))
         except OSError as exc:
             raise _damaged(f, name, exc) from None
 
@@ -604,7 +610,8 @@ def pack_features(md: MapDir, kind: str, names, store: ImageStore) -> None:
             del f[kind]
         for name in names:
             a = store.get(name)
-            MapDir.put_feature_arrays(f, kind, name, a["keypoints"], a["scores"], a["descriptors"])
+            size = a["image_size"] if "image_size" in a else None
+            MapDir.put_feature_arrays(f, kind, name, a["keypoints"], a["scores"], a["descriptors"], size)
 
     _atomic_h5(path, fill, keep_from=path)
 

@@ -79,7 +79,10 @@ class _ImageWork:
         if self.part == "semantics":
             return {"labels": self.component.segment(image).labels}
         f = self.component.extract(image)
-        return {"keypoints": f.keypoints, "scores": f.scores, "descriptors": f.descriptors.astype(np.float16)}
+        out = {"keypoints": f.keypoints, "scores": f.scores, "descriptors": f.descriptors.astype(np.float16)}
+        if f.image_size is not None:
+            out["image_size"] = np.asarray(f.image_size, np.int64)
+        return out
 
     def remote_recipe(self):
         from omegaconf import OmegaConf

@@ -258,12 +258,15 @@ class LocalFeatures:
         keypoints: (N, 2) float32 pixel coordinates, COLMAP convention.
         scores: (N,) float32 detection scores (higher is better).
         descriptors: (N, D) float32.
+        image_size: (width, height) of the image they were extracted from, or None when not recorded.
+            Matchers that normalize keypoints by the image (LightGlue, SuperGlue) need it.
     """
 
     kind: str
     keypoints: np.ndarray
     scores: np.ndarray
     descriptors: np.ndarray
+    image_size: tuple[int, int] | None = None
 
     def __post_init__(self) -> None:
         kp = _frozen_array(self, "keypoints", self.keypoints, np.float32, (None, 2))
@@ -273,6 +276,11 @@ class LocalFeatures:
         if desc.ndim != 2 or desc.shape[0] != n:
             raise ValueError(f"LocalFeatures.descriptors must have shape ({n}, D), got {desc.shape}")
         _frozen_array(self, "descriptors", desc, np.float32, (n, desc.shape[1]))
+        if self.image_size is not None:
+            w, h = (int(v) for v in self.image_size)
+            if w <= 0 or h <= 0:
+                raise ValueError(f"LocalFeatures.image_size must be (width, height) > 0, got {self.image_size}")
+            object.__setattr__(self, "image_size", (w, h))
 
     def __len__(self) -> int:
         return int(self.keypoints.shape[0])

@@ -32,6 +32,7 @@ COMMAND_CONFIGS: dict[str, str] = {
     "import": "import",
     "report": "report",
     "export-map": "export_map",
+    "weights": "weights",
 }
 
 
@@ -277,6 +278,20 @@ def build_components(cfg: DictConfig) -> dict[str, Any]:
     return out
 
 
+def matcher_options(cfg: DictConfig, label: str) -> dict:
+    """The matcher of feature kind `label`: the `matcher` group's options under the kind's own `matcher:` keys;
+    a kind whose `matcher:` names another matcher (`{name: lightglue, ...}`) takes that one with its own
+    options alone, so `features=[sift,disk]` can match SIFT by mutual NN + ratio and DISK by LightGlue."""
+    from omegaconf import OmegaConf
+
+    options = OmegaConf.to_container(cfg.matcher, resolve=True)
+    own = OmegaConf.to_container(cfg.features[label], resolve=True).get("matcher") or {}
+    if own.get("name", options.get("name")) != options.get("name"):
+        return dict(own)
+    options.update(own)
+    return options
+
+
 def components(cfg: DictConfig):
     """The pipeline's components (core.pipeline.Components) for a composed build-map/localize config."""
     from omegaconf import OmegaConf
@@ -284,11 +299,7 @@ def components(cfg: DictConfig):
     from .core.pipeline import Components
 
     feats = build_features(cfg.features)
-    matchers = {}
-    for label, node in cfg.features.items():
-        options = OmegaConf.to_container(cfg.matcher, resolve=True)
-        options.update(OmegaConf.to_container(node, resolve=True).get("matcher") or {})
-        matchers[str(label)] = registry().build("matcher", options)
+    matchers = {str(label): registry().build("matcher", matcher_options(cfg, label)) for label in cfg.features}
     return Components(
         features=feats,
         matchers=matchers,

@@ -91,6 +91,11 @@ COMMANDS: dict[str, Command] = {
         _lazy("semloc.commands", "export_map"),
         "semloc export-map MAP out=FILE.ply",
     ),
+    "weights": Command(
+        "List the official weight files semloc loads (origin, licence, cached or not); get one into the cache.",
+        _lazy("semloc.commands", "weights"),
+        "semloc weights [get=NAME|all] [source=FILE] [wheels=DIR]   (cache: $SEMLOC_WEIGHTS_DIR or ~/.cache/semloc/weights)",
+    ),
 }
 
 #: commands whose first argument may be a bare value: `semloc report RESULTS` is `semloc report results=RESULTS`

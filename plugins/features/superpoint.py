@@ -118,6 +118,11 @@ def frontend(net: SuperPointNet, gray: np.ndarray, c: SuperPointConf, device: to
 
 
 def load_superpoint(path: str | Path) -> SuperPointNet:
+    """The network with the weights `path` names: a file, or `official:superpoint` (the weights cache)."""
+    from semloc.core import official_weights
+
+    if str(path).startswith(official_weights.PREFIX):
+        path = official_weights.resolve(path, "features.superpoint.weights")
     path = Path(path)
     if not path.is_file():
         raise MissingWeightsError(f"SuperPoint weight file {path} not found; official file: {OFFICIAL}")
@@ -134,7 +139,7 @@ class SuperPoint(FeatureExtractor):
         super().__init__(conf)
         if not self.conf.weights:
             raise MissingWeightsError(f"SuperPoint needs its weights: set features.superpoint.weights=/path/to/superpoint_v1.pth "
-                                      f"(published at {OFFICIAL})")
+                                      f"(published at {OFFICIAL}), or official:superpoint after `semloc weights get=superpoint`")
         self.device = resolve_device(self.conf.device)
         self.net = load_superpoint(self.conf.weights).to(self.device)
         self.kind = "superpoint"

@@ -40,7 +40,9 @@ def test_option_composes_and_builds(group, option):
     try:
         built = semloc.build_components(cfg)
     except MissingWeightsError as exc:  # learned components without weights must say what to set
-        assert ".weights=" in str(exc) and ("features." in str(exc) or "segmentation." in str(exc))
+        # ... naming the option of this group (a pipeline: of the component that lacks them)
+        keys = ("features.", "segmentation.", "matcher.", "retrieval.") if group == "pipeline" else (f"{group}.",)
+        assert ".weights=" in str(exc) and any(k in str(exc) for k in keys), str(exc)
         return
     if group == "features":
         assert option in built["features"]

@@ -24,6 +24,7 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
     from semloc.cli import main
 
     monkeypatch.delenv("SEMLOC_SUPERPOINT_WEIGHTS", raising=False)
+    monkeypatch.setenv("SEMLOC_WEIGHTS_DIR", str(tmp_path / "no_weights"))   # official:superpoint is not there
     rc = main(["compare", "pipeline=[default,sift,superpoint]", f"dataset.path={tiny_world}", f"out={tmp_path}",
                "localize.top_k=5", "localize.top_k_by_condition={}", "report=true"])   # compare's own option
     assert rc == 0

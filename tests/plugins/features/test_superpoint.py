@@ -39,6 +39,38 @@ def test_parity_with_the_official_frontend(shared, align):
     assert np.allclose(d[:, ours], ref[key][:, theirs], atol=1e-5)
 
 
+def test_parity_with_the_official_frontend_and_weights_on_real_photos(shared):
+    """The official demo frontend with the official superpoint_v1.pth on three real photos (the authors' code run
+    by tests/fixtures/official/make_superpoint_parity.py): the same keypoints, scores and descriptors; and on
+    graf 1-3 at least the correct matches of the demo's own two-way matching (nn_thresh 0.7)."""
+    import cv2
+    from pathlib import Path
+
+    ref = np.load(Path(__file__).parents[2] / "fixtures" / "official" / "superpoint_v1_parity.npz")
+    weights = shared / "reference" / "official_weights" / "magicleap_superpoint" / "superpoint_v1.pth"
+    net = load_superpoint(weights)
+    for i, rel in enumerate(ref["images"]):
+        gray = cv2.imread(str(shared / str(rel)), cv2.IMREAD_GRAYSCALE)   # read as the demo reads it
+        gray = cv2.resize(gray, (640, 480), interpolation=cv2.INTER_AREA).astype(np.float32) / 255.0
+        pts, desc, _ = frontend(net, gray, SuperPointConf(), torch.device("cpu"))
+        want = ref[f"pts{i}"]
+        assert pts.shape == want.shape and pts.shape[1] > 500, rel
+        ours, theirs = np.lexsort(pts[1::-1]), np.lexsort(want[1::-1])
+        assert np.array_equal(pts[:2, ours], want[:2, theirs]), rel
+        assert np.allclose(pts[2, ours], want[2, theirs], atol=1e-6), rel
+        first = {tuple(p): j for j, p in enumerate(want[:2, :64].T)}      # the stored descriptors: the demo's first 64
+        mine = {tuple(p): j for j, p in enumerate(pts[:2].T)}
+        cols = [mine[k] for k in first]
+        assert np.allclose(desc[:, cols], ref[f"desc{i}"][:, list(first.values())], atol=1e-5), rel
+    graf = shared / "data" / "oxford_affine_graf"
+    sp = semloc.create("features", "superpoint", weights=str(weights), max_keypoints=0)
+    f1, f3 = (sp.extract(Image(f"img{i}.ppm", cv2.cvtColor(cv2.imread(str(graf / f"img{i}.ppm")), cv2.COLOR_BGR2RGB))) for i in (1, 3))
+    m = semloc.create("matcher", "nearest_neighbor", max_distance=0.7).match(f1, f3)
+    p = np.c_[f1.keypoints[m.indices[:, 0]] - 0.5, np.ones(len(m.indices))] @ np.loadtxt(graf / "H1to3p").T
+    got = int((np.linalg.norm(p[:, :2] / p[:, 2:] - (f3.keypoints[m.indices[:, 1]] - 0.5), axis=1) < 3).sum())
+    assert got >= int(ref["graf13_correct"]) > 200, (got, int(ref["graf13_correct"]))   # 278 and 278 measured
+
+
 def test_nms_keeps_the_strongest_of_a_cluster():
     pts = np.array([[10, 12, 30, 11], [10, 11, 30, 16], [0.5, 0.9, 0.7, 0.8]], float)
     out = grid_nms(pts, 40, 40, 4)

@@ -1,0 +1,6 @@
+# ALIKED n32 (the larger model). Weights: `semloc weights get=aliked_n32` or features.aliked_n32.weights=PATH.
+aliked_n32:
+  name: aliked
+  model: aliked-n32
+  weights: ${oc.env:SEMLOC_ALIKED_N32_WEIGHTS,official:aliked_n32}
+  max_keypoints: 4096

@@ -1,0 +1,15 @@
+# @package _global_
+# The paper's method with aliked matched by LightGlue (its released aliked weights) instead of mutual NN.
+defaults:
+  - override /features: [aliked]
+  - override /retrieval: netvlad
+features:
+  aliked:
+    matcher:
+      name: lightglue
+      features: aliked
+      weights: ${oc.env:SEMLOC_ALIKED_LIGHTGLUE_WEIGHTS,official:aliked_lightglue}
+method:
+  name: aliked_lightglue
+  description: "NetVLAD + aliked matched by LightGlue, dense semantic map, semantic-score-weighted RANSAC"
+  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

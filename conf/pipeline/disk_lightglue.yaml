@@ -1,0 +1,15 @@
+# @package _global_
+# The paper's method with disk matched by LightGlue (its released disk weights) instead of mutual NN.
+defaults:
+  - override /features: [disk]
+  - override /retrieval: netvlad
+features:
+  disk:
+    matcher:
+      name: lightglue
+      features: disk
+      weights: ${oc.env:SEMLOC_DISK_LIGHTGLUE_WEIGHTS,official:disk_lightglue}
+method:
+  name: disk_lightglue
+  description: "NetVLAD + disk matched by LightGlue, dense semantic map, semantic-score-weighted RANSAC"
+  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

@@ -1,0 +1,15 @@
+# @package _global_
+# A hybrid of SIFT (mutual NN + ratio 0.8) and DISK matched by LightGlue: a matcher per feature kind.
+defaults:
+  - override /features: [sift, disk]
+  - override /retrieval: netvlad
+features:
+  disk:
+    matcher:
+      name: lightglue
+      features: disk
+      weights: ${oc.env:SEMLOC_DISK_LIGHTGLUE_WEIGHTS,official:disk_lightglue}
+method:
+  name: hybrid_disk_lightglue
+  description: "NetVLAD + SIFT + DISK (LightGlue), dense semantic map, semantic-score-weighted RANSAC"
+  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"
