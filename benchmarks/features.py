@@ -30,7 +30,7 @@ ROWS = {
     "rootsift (4096)": ("rootsift", [], []),
     "superpoint (official)": ("superpoint", [], []),
     "r2d2 N16 multi-scale top 5k": ("r2d2", [], []),
-    "r2d2 N16 single scale": ("r2d2", ["features.r2d2.min_scale=1.0"], []),
+    "r2d2 N16 single scale": ("r2d2", ["+features.r2d2.min_scale=1.0"], []),
     "r2d2 N8_big multi-scale top 20k (paper)": ("r2d2_paper", [], []),
     "disk (4096)": ("disk", [], []),
     "aliked n16 (4096)": ("aliked", [], []),

@@ -16,9 +16,10 @@ from semloc.core.types import Image
 def load_strict(net: nn.Module, spec: str | None, config_key: str, official: str,
                 unwrap: Callable[[dict], dict] = lambda sd: sd, ignore: Iterable[str] = ()) -> nn.Module:
     """`net` with the state dict of the file `spec` names (a path or `official:NAME`), loaded strictly: every
-    parameter and buffer of `net` present, nothing unknown, except the keys matched by `ignore` (each a
-    substring, for keys the authors' own loader ignores too: say which in the caller). Returns `net` in eval
+    parameter and buffer of `net` present, nothing unknown, except the keys named in `ignore` (keys the
+    authors' own loader leaves aside too: say which in the caller). Returns `net` in eval
     mode. `official` is the catalogue name (core.official_weights) the errors point to."""
+    ignore = set(ignore)
     f = official_weights.entry(official)
     if not spec:
         raise MissingWeightsError(
@@ -29,13 +30,13 @@ def load_strict(net: nn.Module, spec: str | None, config_key: str, official: str
         state = unwrap(torch.load(Path(path), map_location="cpu", weights_only=True))
     except Exception as exc:  # not a torch file, or the wrong one
         raise SemlocError(f"{config_key}: {path} is not a {f.model} checkpoint ({type(exc).__name__}: {exc})") from None
-    state = {k: v for k, v in state.items() if not any(s in k for s in ignore)}
+    state = {k: v for k, v in state.items() if k not in ignore}
     try:
         result = net.load_state_dict(state, strict=False)
     except RuntimeError as exc:      # a tensor of another shape: another model of the family
         raise SemlocError(f"{config_key}: {path} does not fit {f.model} ({str(exc).splitlines()[1].strip()}): "
                           f"is it {f.file}?") from None
-    missing = [k for k in result.missing_keys if not any(s in k for s in ignore)]
+    missing = [k for k in result.missing_keys if k not in ignore]
     if missing or result.unexpected_keys:
         raise SemlocError(f"{config_key}: {path} does not fit {f.model} (missing {missing[:5]}, unexpected "
                           f"{result.unexpected_keys[:5]}): is it {f.file}?")

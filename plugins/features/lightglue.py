@@ -66,7 +66,7 @@ class LightGlue(Matcher):
         # Not in the files, and ignored as the authors' loader ignores them: `confidence_thresholds`, a buffer the
         # network computes from its depth; `log_assignment.*.r` (the DISK file only), an unused leftover tensor.
         self.net = load_strict(net, c.weights, "matcher.weights", f"{c.features}_lightglue", unwrap=rename_layers,
-                               ignore=("confidence_thresholds", "log_assignment.0.r", *(f"log_assignment.{i}.r" for i in range(1, 9))))
+                               ignore=("confidence_thresholds", *(f"log_assignment.{i}.r" for i in range(9))))
         self.net = self.net.to(self.device)
 
     def _image(self, f: LocalFeatures, which: str) -> dict:
