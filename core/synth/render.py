@@ -53,6 +53,13 @@ class Condition:
     cast: tuple[float, float, float] = (1.0, 1.0, 1.0)
     jpeg_quality: int = 95
     trees: str = "leafy"
+    # night-calibration options (docs/synthetic.md); their defaults change nothing
+    lamp_tint: float = 0.0            # per-lamp colour spread: 0 = every lamp sodium-orange, 1 = sodium to cold LED white
+    bloom: float = 0.0                # veiling glare: this share of the light above `bloom_knee` spread by a wide blur
+    bloom_knee: float = 0.7
+    bloom_sigma: float = 12.0         # pixels
+    noise_grain: float = 0.0          # spatial correlation of the noise, pixels (demosaicing and denoising blotches)
+    vignette: float = 0.0             # brightness lost at the image corners (0.3 = 30 %)
 
 
 CONDITIONS: dict[str, Condition] = {
@@ -69,6 +76,13 @@ CONDITIONS: dict[str, Condition] = {
         sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
         auto_exposure=0.22, max_gain=10.0, noise=0.025, shot_noise=0.035, blur=1.1, motion_blur=5, gamma=2.8,
         cast=(1.0, 0.78, 0.5), jpeg_quality=80,
+    ),
+    # candidate calibrated nights (benchmarks/night_calibration.py; not used by any preset yet)
+    "night_v2": Condition(
+        "night_v2", sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009), sky_zenith=(0.004, 0.005, 0.012),
+        sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
+        auto_exposure=0.32, max_gain=24.0, noise=0.03, shot_noise=0.05, blur=1.1, motion_blur=5, gamma=2.8,
+        cast=(1.0, 0.85, 0.62), jpeg_quality=75, lamp_tint=1.0, bloom=0.35, noise_grain=0.8, vignette=0.3,
     ),
     "snow": Condition(
         "snow", sun=(0.0, 0.0, 0.0), ambient=(0.85, 0.87, 0.92), sky_zenith=(0.78, 0.8, 0.84),
@@ -252,15 +266,21 @@ class Renderer:
                 lam[np.nonzero(lit)[0][occluded]] = 0.0
             light += lam[:, None].astype(np.float32) * np.asarray(c.sun, np.float32)
         if c.lamps > 0 and len(sc.lamps):
-            light += self._lamps(p, n, c.lamps, g["center"])
+            light += self._lamps(p, n, c.lamps, g["center"], c.lamp_tint)
         return albedo * light + emission
 
-    def _lamps(self, p: np.ndarray, n: np.ndarray, power: float, center: np.ndarray) -> np.ndarray:
+    def _lamps(self, p: np.ndarray, n: np.ndarray, power: float, center: np.ndarray, tint: float = 0.0) -> np.ndarray:
         out = np.zeros((len(p), 3), np.float32)
-        color = np.array([1.0, 0.8, 0.5], np.float32)
+        sodium, led = np.array([1.0, 0.8, 0.5], np.float32), np.array([0.85, 0.92, 1.0], np.float32)
         p, n = p.astype(np.float32), n.astype(np.float32)
-        lamps = self.scene.lamps[np.linalg.norm(self.scene.lamps - center, axis=1) < 70.0]  # the rest is fog-dark
-        for lamp in lamps.astype(np.float32):
+        near_view = np.linalg.norm(self.scene.lamps - center, axis=1) < 70.0     # the rest is fog-dark
+        lamps = self.scene.lamps[near_view]
+        index = np.nonzero(near_view)[0]
+        for lamp, k in zip(lamps.astype(np.float32), index):
+            color = sodium
+            if tint > 0:   # a fixed colour per lamp (a city's mix of old sodium and new LED heads)
+                mix = tint * float(hash01(np.array([k]), np.array([0]), np.array([0]), 51)[0])
+                color = ((1 - mix) * sodium + mix * led).astype(np.float32)
             d = lamp - p
             dist2 = np.sum(d * d, 1)
             near = dist2 < 40.0**2
@@ -313,11 +333,23 @@ class Renderer:
         if c.auto_exposure > 0:
             gain = float(np.clip(c.auto_exposure / max(float(np.mean(img)), 1e-6), 1.0, c.max_gain))
         img = img * gain * np.asarray(c.cast, np.float32)
+        if c.bloom > 0:          # light scattered in the lens: bright sources veil their surroundings
+            excess = np.clip(img - c.bloom_knee, 0, None)
+            img = img + c.bloom * cv2.GaussianBlur(excess, (0, 0), c.bloom_sigma)
+        if c.vignette > 0:
+            h, w = img.shape[:2]
+            yy, xx = np.mgrid[0:h, 0:w].astype(np.float32)
+            r2 = ((xx - w / 2) / (w / 2)) ** 2 + ((yy - h / 2) / (h / 2)) ** 2
+            img = img * (1 - c.vignette * np.clip(r2 / 2, 0, 1))[..., None]
         if c.blur > 0:
             img = cv2.GaussianBlur(img, (0, 0), c.blur)
         if c.motion_blur > 1:
             img = cv2.filter2D(img, -1, np.full((1, c.motion_blur), 1.0 / c.motion_blur, np.float32))
         sigma = c.noise + c.shot_noise * np.sqrt(np.clip(img, 0, None))
-        img = img + rng.normal(size=img.shape).astype(np.float32) * sigma
+        field = rng.normal(size=img.shape).astype(np.float32)
+        if c.noise_grain > 0:     # blotchy noise: the same draw, low-passed and scaled back to unit deviation
+            field = cv2.GaussianBlur(field, (0, 0), c.noise_grain)
+            field /= max(float(field.std()), 1e-6)
+        img = img + field * sigma
         img = np.clip(img, 0, 1) ** (1.0 / c.gamma)
         return (img * 255 + 0.5).astype(np.uint8)
