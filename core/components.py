@@ -29,7 +29,6 @@ _WEIGHTS_SHA1: dict[tuple, str] = {}
 def weights_digest(spec) -> str | None:
     """SHA-1 of the weights file a component option names (`semloc:NAME` = a model shipped in
     semloc/models/NAME.pt, `official:NAME` = an official file in the weights cache, else a path), cached by path, size and mtime; None when it names no file."""
-    import hashlib
     from pathlib import Path
 
     if not isinstance(spec, str) or not spec:
@@ -55,11 +54,9 @@ def weights_digest(spec) -> str | None:
         return None
     key = (str(path.resolve()), st.st_size, st.st_mtime_ns)
     if key not in _WEIGHTS_SHA1:
-        h = hashlib.sha1()
-        with open(path, "rb") as fh:
-            for block in iter(lambda: fh.read(1 << 20), b""):
-                h.update(block)
-        _WEIGHTS_SHA1[key] = h.hexdigest()
+        from .fingerprint import file_digest
+
+        _WEIGHTS_SHA1[key] = file_digest(path)
     return _WEIGHTS_SHA1[key]
 
 

@@ -31,12 +31,17 @@ PART_INPUTS = {
 _FILES = {"image": ("images", None), "depth": ("depth", ".npy"), "semantics": ("semantics", ".png")}
 
 
-def _sha1(path: Path) -> str:
-    h = hashlib.sha1()
+def file_digest(path: Path, algorithm: str = "sha1") -> str:
+    """Hex digest of a file's bytes, read in 1 MiB blocks."""
+    h = hashlib.new(algorithm)
     with open(path, "rb") as fh:
         for block in iter(lambda: fh.read(1 << 20), b""):
             h.update(block)
     return h.hexdigest()
+
+
+def _sha1(path: Path) -> str:
+    return file_digest(path)
 
 
 def _file(path: Path, old: dict | None) -> dict | None:

@@ -8,7 +8,6 @@ member extracted, sha256 checked against the value recorded here); a file you al
 """
 from __future__ import annotations
 
-import hashlib
 import logging
 import os
 import shutil
@@ -20,6 +19,7 @@ from dataclasses import dataclass
 from pathlib import Path
 
 from .errors import MissingWeightsError, SemlocError
+from .fingerprint import file_digest
 
 logger = logging.getLogger(__name__)
 
@@ -77,11 +77,7 @@ def cache_dir() -> Path:
 
 
 def sha256(path: Path) -> str:
-    h = hashlib.sha256()
-    with open(path, "rb") as fh:
-        for block in iter(lambda: fh.read(1 << 20), b""):
-            h.update(block)
-    return h.hexdigest()
+    return file_digest(path, "sha256")
 
 
 def entry(name: str) -> OfficialFile:
