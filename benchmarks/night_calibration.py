@@ -122,7 +122,6 @@ def main() -> None:
     for condition in conditions:
         t = time.perf_counter()
         pairs = render_pairs(args.preset, args.seed, condition, baseline=args.baseline)
-        rng = np.random.default_rng(0)
         dist = np.median([np.linalg.norm(p[3].center - p[7].center) for p in pairs])
         angle = np.median([np.degrees(np.arccos(np.clip(p[3].R[2] @ p[7].R[2], -1, 1))) for p in pairs])
         print(f"\n{condition.name}: {len(pairs)} synthetic day-night pairs of {args.preset} seed {args.seed}, median "
@@ -149,6 +148,7 @@ def main() -> None:
                 kpq.append(len(fq))
                 kpd.append(len(fd))
                 ys, xs = np.nonzero(dd > 0)
+                rng = np.random.default_rng(list(map(ord, q.name)))     # the same samples of a pair in every row
                 pick = rng.choice(len(xs), min(len(xs), 4000), replace=False)
                 px = np.c_[xs[pick], ys[pick]] + 0.5
                 guv, gvis = project(px, dd, dcam, dpose, dq, qcam, qpose)

@@ -281,7 +281,9 @@ def build_components(cfg: DictConfig) -> dict[str, Any]:
 def matcher_options(cfg: DictConfig, label: str) -> dict:
     """The matcher of feature kind `label`: the `matcher` group's options under the kind's own `matcher:` keys;
     a kind whose `matcher:` names another matcher (`{name: lightglue, ...}`) takes that one with its own
-    options alone, so `features=[sift,disk]` can match SIFT by mutual NN + ratio and DISK by LightGlue."""
+    options alone, so `features=[sift,disk]` can match SIFT by mutual NN + ratio and DISK by LightGlue. A kind's
+    keys for another matcher than its own node names are an error of that matcher's Conf, never dropped
+    (`features=[sift,disk] matcher=lightglue` gives LightGlue SIFT's ratio_test: refused)."""
     from omegaconf import OmegaConf
 
     options = OmegaConf.to_container(cfg.matcher, resolve=True)
@@ -296,10 +298,19 @@ def components(cfg: DictConfig):
     """The pipeline's components (core.pipeline.Components) for a composed build-map/localize config."""
     from omegaconf import OmegaConf
 
+    from .core.errors import MissingWeightsError
     from .core.pipeline import Components
 
     feats = build_features(cfg.features)
-    matchers = {str(label): registry().build("matcher", matcher_options(cfg, label)) for label in cfg.features}
+    matchers = {}
+    for label in cfg.features:
+        try:
+            matchers[str(label)] = registry().build("matcher", matcher_options(cfg, label))
+        except MissingWeightsError as exc:   # name the key of this kind's own matcher, where it has one
+            own = (OmegaConf.to_container(cfg.features[label], resolve=True).get("matcher") or {}).get("weights")
+            if own is None:
+                raise
+            raise MissingWeightsError(str(exc).replace("matcher.weights", f"features.{label}.matcher.weights")) from None
     return Components(
         features=feats,
         matchers=matchers,

@@ -4,10 +4,10 @@ v0.1_arxiv, Apache-2.0; `semloc weights get=disk_lightglue`). A matcher of one f
 kind (`features.disk.matcher={name: lightglue, features: disk}`), so a hybrid can match SIFT by mutual
 nearest neighbours and DISK by LightGlue in the same query.
 
-Keypoints are normalized by their image's size (LocalFeatures.image_size), as the authors' code does.
-Adaptive depth (early stopping) and width (point pruning) are the authors' options; the authors switch
-pruning off on the CPU below any keypoint count (kornia keeps that rule), so `width_confidence` changes
-nothing there."""
+It checks the descriptor size (128-D) but cannot tell DISK's from ALIKED's or R2D2's descriptors: name
+`features:` for the kind you match. Keypoints are normalized by their image's size (LocalFeatures.image_size), as the authors' code does.
+Adaptive depth (early stopping) and width (point pruning) are the authors' options; on the CPU pruning
+runs at any keypoint count (the authors' threshold there is -1, kornia keeps it)."""
 from __future__ import annotations
 
 from dataclasses import dataclass
@@ -32,7 +32,7 @@ class LightGlueConf:
     features: str = "disk"            # whose weights: disk | aliked
     weights: str | None = None        # disk_lightglue.pth / aliked_lightglue.pth, or official:<features>_lightglue
     depth_confidence: float = 0.95    # early stopping (authors' default; -1 = off)
-    width_confidence: float = 0.99    # point pruning (authors' default; -1 = off; inactive on the CPU, see above)
+    width_confidence: float = 0.99    # point pruning (authors' default; -1 = off)
     filter_threshold: float = 0.1     # a match needs this matching score (authors' default)
     device: str = "cpu"
 

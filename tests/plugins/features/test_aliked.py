@@ -35,6 +35,8 @@ def test_correct_matches_on_graf_at_least_kornias_reference_call(shared, graf13,
     m = semloc.create("matcher", "nearest_neighbor").match(f1, f3)
     got = correct_under_homography(f1.keypoints[m.indices[:, 0]] - 0.5, f3.keypoints[m.indices[:, 1]] - 0.5, H)
     assert got >= want > 200, (got, want)      # n16: 443 and 443 measured (of 765 mutual NN)
+    # keypoints: kornia's (pixel centres at integers) + 0.5, COLMAP's convention
+    assert np.allclose(np.sort(f1.keypoints[:, 0]), np.sort(r[0].keypoints[:, 0].numpy() + 0.5), atol=1e-4)
     assert f1.dim == 128 and f1.image_size == (800, 640) and np.all(np.diff(f1.scores) <= 0)
     assert np.allclose(np.linalg.norm(f1.descriptors, axis=1), 1, atol=1e-5)
 

@@ -46,3 +46,14 @@ def test_hybrid_of_learned_features_localizes_the_tiny_world(shared, tiny_world,
     assert len(res) >= 4 and len(good) >= len(res) // 2, [(r.name, r.localized, r.reason) for r in res]
     for kind in ("sift", "aliked", "xfeat"):
         assert sum(r.inliers_by_kind.get(kind, 0) for r in good) > 0, kind
+
+
+def test_a_kinds_own_matcher_without_weights_names_its_own_key(shared, tmp_path, monkeypatch):
+    from semloc.core.errors import MissingWeightsError
+
+    monkeypatch.setenv("SEMLOC_WEIGHTS_DIR", str(tmp_path))
+    disk = shared / "reference" / "official_weights" / "cvlab_disk" / "depth-save.pth"
+    cfg = semloc.compose("localize", ["dataset.path=x", "map_dir=y", "out=z", "pipeline=hybrid_disk_lightglue",
+                                      f"features.disk.weights={disk}", "retrieval=densevlad"])
+    with pytest.raises(MissingWeightsError, match=r"features\.disk\.matcher\.weights=official:disk_lightglue"):
+        semloc.api.components(cfg)

@@ -32,6 +32,8 @@ def test_correct_matches_on_graf_at_least_kornias_reference_call(shared, graf13)
     m = semloc.create("matcher", "nearest_neighbor").match(f1, f3)
     got = correct_under_homography(f1.keypoints[m.indices[:, 0]] - 0.5, f3.keypoints[m.indices[:, 1]] - 0.5, H)
     assert got >= want > 300, (got, want)      # 713 and 713 measured (of 1569 mutual NN)
+    # keypoints: kornia's (pixel centres at integers) + 0.5, COLMAP's convention
+    assert np.allclose(np.sort(f1.keypoints[:, 0]), np.sort(r[0]["keypoints"][:, 0].numpy() + 0.5), atol=1e-4)
     assert len(f1) == 4096 and f1.dim == 64 and f1.image_size == (800, 640) and np.all(np.diff(f1.scores) <= 0)
 
 
