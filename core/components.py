@@ -5,6 +5,7 @@ from dataclasses import dataclass
 
 from omegaconf import DictConfig, OmegaConf
 
+from .errors import SemlocError
 from .interfaces import FeatureExtractor, MapBuilder, Matcher, PoseSolver, Retriever, Segmenter, SemanticScorer
 from .mapdir import POINTS_VERSION, config_hash
 
@@ -28,7 +29,8 @@ _WEIGHTS_SHA1: dict[tuple, str] = {}
 
 def weights_digest(spec) -> str | None:
     """SHA-1 of the weights file a component option names (`semloc:NAME` = a model shipped in
-    semloc/models/NAME.pt, `official:NAME` = an official file in the weights cache, else a path), cached by path, size and mtime; None when it names no file."""
+    semloc/models/NAME.pt, `official:NAME` = an official file in the weights cache, else a path), cached by
+    path, size and mtime; None when it names no file."""
     from pathlib import Path
 
     if not isinstance(spec, str) or not spec:
@@ -38,7 +40,7 @@ def weights_digest(spec) -> str | None:
 
         try:
             path = official_weights.cached_path(spec[len("official:"):])
-        except Exception:
+        except SemlocError:          # not in the catalogue: building the component says so
             return None
     elif spec.startswith("semloc:"):
         from semloc.plugins.segmentation.deeplab import shipped_model_path   # the loaders' own resolution

@@ -40,10 +40,6 @@ def file_digest(path: Path, algorithm: str = "sha1") -> str:
     return h.hexdigest()
 
 
-def _sha1(path: Path) -> str:
-    return file_digest(path)
-
-
 def _file(path: Path, old: dict | None) -> dict | None:
     """{size, mtime_ns, sha1} of a file (None when absent); the recorded entry when size and mtime match."""
     try:
@@ -52,7 +48,7 @@ def _file(path: Path, old: dict | None) -> dict | None:
         return None
     if old and old.get("size") == st.st_size and old.get("mtime_ns") == st.st_mtime_ns:
         return old
-    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha1": _sha1(path)}
+    return {"size": st.st_size, "mtime_ns": st.st_mtime_ns, "sha1": file_digest(path)}
 
 
 def of_dataset(ds: Dataset, previous: dict | None = None, label_path=None, depth_path=None) -> dict:

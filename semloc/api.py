@@ -287,17 +287,22 @@ def matcher_options(cfg: DictConfig, label: str) -> dict:
     from omegaconf import OmegaConf
 
     options = OmegaConf.to_container(cfg.matcher, resolve=True)
-    own = OmegaConf.to_container(cfg.features[label], resolve=True).get("matcher") or {}
+    own = _own_matcher(cfg, label)
     if own.get("name", options.get("name")) != options.get("name"):
         return dict(own)
     options.update(own)
     return options
 
 
-def components(cfg: DictConfig):
-    """The pipeline's components (core.pipeline.Components) for a composed build-map/localize config."""
+def _own_matcher(cfg: DictConfig, label: str) -> dict:
+    """The `matcher:` node of feature kind `label` ({} without one)."""
     from omegaconf import OmegaConf
 
+    return OmegaConf.to_container(cfg.features[label], resolve=True).get("matcher") or {}
+
+
+def components(cfg: DictConfig):
+    """The pipeline's components (core.pipeline.Components) for a composed build-map/localize config."""
     from .core.errors import MissingWeightsError
     from .core.pipeline import Components
 
@@ -306,9 +311,8 @@ def components(cfg: DictConfig):
     for label in cfg.features:
         try:
             matchers[str(label)] = registry().build("matcher", matcher_options(cfg, label))
-        except MissingWeightsError as exc:   # name the key of this kind's own matcher, where it has one
-            own = (OmegaConf.to_container(cfg.features[label], resolve=True).get("matcher") or {}).get("weights")
-            if own is None:
+        except MissingWeightsError as exc:   # a matcher the kind names itself: name the key of that node
+            if "name" not in _own_matcher(cfg, label):
                 raise
             raise MissingWeightsError(str(exc).replace("matcher.weights", f"features.{label}.matcher.weights")) from None
     return Components(
