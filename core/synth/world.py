@@ -25,6 +25,7 @@ logger = logging.getLogger(__name__)
 
 FORMAT_VERSION = 2   # 2: supersampled colour (Preset.supersample), db_yaw in synthetic.json
 QUERY_CONDITIONS = ("day", "dusk", "night", "snow", "fog")
+SESSIONS = ("db", *QUERY_CONDITIONS)   # their order seeds each session's dynamic objects: append, never reorder
 
 
 @dataclass(frozen=True)
@@ -176,7 +177,7 @@ class World:
         session's cameras and from `also_avoid` (N, 3) centres)."""
         cond = CONDITIONS[session]
         shots = self.db if session == "db" else [q for q in self.queries if q.condition == session]
-        rng = np.random.default_rng([self.seed, 7, list(CONDITIONS).index(session)])
+        rng = np.random.default_rng([self.seed, 7, SESSIONS.index(session)])
         centers = np.array([s.pose.center for s in shots]).reshape(-1, 3)
         if also_avoid is not None:
             centers = np.concatenate([centers, np.asarray(also_avoid, float).reshape(-1, 3)])

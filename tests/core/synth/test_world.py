@@ -248,3 +248,30 @@ def test_large_preset_has_thousands_of_database_images_on_a_street_grid():
     shots = database_shots(streets, p)
     assert len(shots) == 10 * 2 * 290 - 16     # s = 6 + 3.5 i in [70, 128]: i = 19..34, one direction only
     assert sum(p.queries.values()) == 60 and len({s.name for s in shots}) == len(shots)
+
+
+def test_a_new_condition_changes_no_session_of_existing_worlds(monkeypatch):
+    """A session's dynamic objects are seeded by its place in SESSIONS, not in the CONDITIONS table: a
+    condition added to the table (a candidate night, say) leaves every session's objects as they were."""
+    from semloc.core.synth import render
+    from semloc.core.synth import world as W
+    from semloc.core.synth.scene import Mesh
+
+    seeds = {}
+
+    def record(scene, rng, centers, density=1.0):
+        seeds[len(seeds)] = rng.bit_generator.state["state"]
+        return Mesh.empty()
+
+    monkeypatch.setattr(W, "dynamic_objects", record)
+    w = make_world("tiny", 0)
+    for s in W.SESSIONS:
+        w.renderer(s)
+    before = dict(seeds)
+    seeds.clear()
+    table = {"db": render.CONDITIONS["db"], "extra": render.CONDITIONS["night_v2"],
+             **{k: v for k, v in render.CONDITIONS.items() if k != "db"}}
+    monkeypatch.setattr(W, "CONDITIONS", table)
+    for s in W.SESSIONS:
+        w.renderer(s)
+    assert seeds == before and len(set(map(str, before.values()))) == len(W.SESSIONS)
