@@ -11,9 +11,10 @@ logger = logging.getLogger(__name__)
 def synth(cfg: DictConfig) -> int:
     from .core.synth import grid, world
 
-    out = world.write_world(cfg.preset, int(cfg.seed), cfg.out, overwrite=bool(cfg.overwrite))
+    night = cfg.get("night")
+    out = world.write_world(cfg.preset, int(cfg.seed), cfg.out, overwrite=bool(cfg.overwrite), night=night)
     if cfg.grid:
-        grid.write_grid(cfg.preset, int(cfg.seed), cfg.grid)
+        grid.write_grid(cfg.preset, int(cfg.seed), cfg.grid, night=night)
         logger.info("picture grid written to %s", cfg.grid)
     print(f"synthetic {cfg.preset} world (seed {cfg.seed}) written to {out}")
     return 0

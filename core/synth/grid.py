@@ -8,20 +8,19 @@ import numpy as np
 
 from .. import dataset
 from ..labels import colorize
-from .render import CONDITIONS
 from .world import QUERY_CONDITIONS, db_camera, make_world
 
 
-def render_grid(preset: str, seed: int, shot_index: int | None = None) -> np.ndarray:
+def render_grid(preset: str, seed: int, shot_index: int | None = None, night: str | None = None) -> np.ndarray:
     """(3 rows x 3 columns) RGB mosaic: db, day, dusk / night, snow, fog / labels, depth, blank, all from
     one database pose (each condition with its own session's dynamic objects and trees)."""
-    world = make_world(preset, seed)
+    world = make_world(preset, seed, night)
     shot = world.db[len(world.db) // 3 if shot_index is None else shot_index]
     cam = db_camera(world.preset)
     tiles, depth, labels = [], None, None
     for session in ("db", *QUERY_CONDITIONS):
         rgb, d, lab = world.renderer(session, shot.pose.center[None]).render(
-            cam, shot.pose, CONDITIONS[session], seed=0, supersample=world.preset.supersample)
+            cam, shot.pose, world.condition(session), seed=0, supersample=world.preset.supersample)
         tiles.append(_caption(rgb, session))
         if session == "db":
             depth, labels = d, lab
@@ -42,7 +41,7 @@ def _caption(img: np.ndarray, text: str) -> np.ndarray:
     return img
 
 
-def write_grid(preset: str, seed: int, path: str | Path) -> Path:
+def write_grid(preset: str, seed: int, path: str | Path, night: str | None = None) -> Path:
     path = Path(path)
-    dataset.write_image(path, render_grid(preset, seed), jpeg_quality=88)
+    dataset.write_image(path, render_grid(preset, seed, night=night), jpeg_quality=88)
     return path

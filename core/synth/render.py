@@ -60,6 +60,7 @@ class Condition:
     bloom_sigma: float = 12.0         # pixels
     noise_grain: float = 0.0          # spatial correlation of the noise, pixels (demosaicing and denoising blotches)
     vignette: float = 0.0             # brightness lost at the image corners (0.3 = 30 %)
+    lamp_shadows: bool = False        # street lamps cast shadows (poles, trees, people, cars)
 
 
 CONDITIONS: dict[str, Condition] = {
@@ -71,13 +72,22 @@ CONDITIONS: dict[str, Condition] = {
         window_power=0.5, auto_exposure=0.3, max_gain=2.5, noise=0.012, shot_noise=0.012, blur=0.6, gamma=2.4,
         jpeg_quality=90,
     ),
+    # the night every preset renders: calibrated against real day-night pairs (docs/synthetic.md,
+    # benchmarks/night_calibration.py): night_v2's sensor without its blotchy noise, and lamps that cast shadows
     "night": Condition(
         "night", sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009), sky_zenith=(0.004, 0.005, 0.012),
+        sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
+        auto_exposure=0.32, max_gain=24.0, noise=0.03, shot_noise=0.05, blur=1.1, motion_blur=5, gamma=2.8,
+        cast=(1.0, 0.85, 0.62), jpeg_quality=75, lamp_tint=1.0, bloom=0.35, vignette=0.3, lamp_shadows=True,
+    ),
+    # the night of worlds before the calibration (FORMAT_VERSION 2): `semloc synth night=night_v1` renders them
+    "night_v1": Condition(
+        "night_v1", sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009), sky_zenith=(0.004, 0.005, 0.012),
         sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
         auto_exposure=0.22, max_gain=10.0, noise=0.025, shot_noise=0.035, blur=1.1, motion_blur=5, gamma=2.8,
         cast=(1.0, 0.78, 0.5), jpeg_quality=80,
     ),
-    # candidate calibrated nights (benchmarks/night_calibration.py; not used by any preset yet)
+    # a candidate of the calibration, kept for its tables: blotchy noise breaks LightGlue more than real nights do
     "night_v2": Condition(
         "night_v2", sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009), sky_zenith=(0.004, 0.005, 0.012),
         sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
@@ -266,10 +276,11 @@ class Renderer:
                 lam[np.nonzero(lit)[0][occluded]] = 0.0
             light += lam[:, None].astype(np.float32) * np.asarray(c.sun, np.float32)
         if c.lamps > 0 and len(sc.lamps):
-            light += self._lamps(p, n, c.lamps, g["center"], c.lamp_tint)
+            light += self._lamps(p, n, c.lamps, g["center"], c.lamp_tint, c.lamp_shadows)
         return albedo * light + emission
 
-    def _lamps(self, p: np.ndarray, n: np.ndarray, power: float, center: np.ndarray, tint: float = 0.0) -> np.ndarray:
+    def _lamps(self, p: np.ndarray, n: np.ndarray, power: float, center: np.ndarray, tint: float = 0.0,
+               shadows: bool = False) -> np.ndarray:
         out = np.zeros((len(p), 3), np.float32)
         sodium, led = np.array([1.0, 0.8, 0.5], np.float32), np.array([0.85, 0.92, 1.0], np.float32)
         p, n = p.astype(np.float32), n.astype(np.float32)
@@ -288,7 +299,25 @@ class Renderer:
                 continue
             cosang = np.clip(np.sum(d[near] * n[near], 1) / np.sqrt(dist2[near]), 0, None)
             down = np.clip(d[near, 2] / np.sqrt(dist2[near]), 0, None) ** 0.5  # lamps shine downwards (p below lamp)
-            out[near] += (power * cosang * down / (dist2[near] + 1.0))[:, None].astype(np.float32) * color
+            gain = cosang * down
+            if shadows:
+                gain[self._occluded(p[near], n[near], d[near], gain > 0)] = 0.0
+            out[near] += (power * gain / (dist2[near] + 1.0))[:, None].astype(np.float32) * color
+        return out
+
+    def _occluded(self, p: np.ndarray, n: np.ndarray, d: np.ndarray, lit: np.ndarray) -> np.ndarray:
+        """Which points `p` (with normals n) have something between them and the light at p + d; only the
+        `lit` ones are tested. The segment stops 0.4 m short of the light (its own head is no shadow)."""
+        import open3d as o3d
+
+        out = np.zeros(len(p), bool)
+        idx = np.nonzero(lit)[0]
+        if not len(idx):
+            return out
+        dist = np.linalg.norm(d[idx], axis=1, keepdims=True)
+        seg = d[idx] * np.clip(dist - 0.4, 0, None) / dist    # t in [0, 1] covers the segment
+        rays = np.concatenate([p[idx] + n[idx] * 0.03, seg], 1).astype(np.float32)
+        out[idx] = self.rc.test_occlusions(o3d.core.Tensor(rays), tnear=0.0, tfar=1.0).numpy().astype(bool)
         return out
 
     @staticmethod

@@ -18,12 +18,12 @@ from .. import colmap_model, dataset
 from ..errors import SemlocError
 from ..geometry import look_at
 from ..types import Camera, ImageRecord, Pose
-from .render import CONDITIONS, Renderer
+from .render import CONDITIONS, Condition, Renderer
 from .scene import Scene, Street, build_scene, dynamic_objects
 
 logger = logging.getLogger(__name__)
 
-FORMAT_VERSION = 2   # 2: supersampled colour (Preset.supersample), db_yaw in synthetic.json
+FORMAT_VERSION = 3   # 2: supersampled colour (Preset.supersample), db_yaw; 3: the calibrated night (Preset.night)
 QUERY_CONDITIONS = ("day", "dusk", "night", "snow", "fog")
 SESSIONS = ("db", *QUERY_CONDITIONS)   # their order seeds each session's dynamic objects: append, never reorder
 
@@ -42,6 +42,7 @@ class Preset:
     lane: float = 1.8
     supersample: int = 1          # rays per pixel side: the colour integrates over the pixel (render.py)
     db_yaw: tuple = (0.0,)        # degrees towards the kerb, cycled along each street's database shots
+    night: str = "night"          # the condition the night session is rendered under (night_v1: worlds before 3)
 
 
 PRESETS: dict[str, Preset] = {
@@ -172,10 +173,14 @@ class World:
     db: list[Shot]
     queries: list[Shot]
 
+    def condition(self, session: str) -> Condition:
+        """The illumination, weather and sensor a session (`db` or a query condition) is rendered under."""
+        return CONDITIONS[self.preset.night if session == "night" else session]
+
     def renderer(self, session: str, also_avoid: np.ndarray | None = None) -> Renderer:
         """`db` or a query condition: that session's trees and dynamic objects (kept away from the
         session's cameras and from `also_avoid` (N, 3) centres)."""
-        cond = CONDITIONS[session]
+        cond = self.condition(session)
         shots = self.db if session == "db" else [q for q in self.queries if q.condition == session]
         rng = np.random.default_rng([self.seed, 7, SESSIONS.index(session)])
         centers = np.array([s.pose.center for s in shots]).reshape(-1, 3)
@@ -185,10 +190,17 @@ class World:
         return Renderer(self.scene, cond.trees, dynamic_objects(self.scene, rng, centers, density))
 
 
-def make_world(preset: str, seed: int) -> World:
+def make_world(preset: str, seed: int, night: str | None = None) -> World:
+    """The world of a preset and seed; `night` renders its night session under another condition (night_v1:
+    the night of worlds before FORMAT_VERSION 3)."""
     if preset not in PRESETS:
         raise SemlocError(f"unknown synthetic preset {preset!r}; presets are {sorted(PRESETS)}")
     p = PRESETS[preset]
+    if night is not None:
+        if not night.startswith("night") or night not in CONDITIONS:
+            raise SemlocError(f"unknown night condition {night!r}; nights are "
+                              f"{sorted(c for c in CONDITIONS if c.startswith('night'))}")
+        p = dataclasses.replace(p, night=night)
     rng = np.random.default_rng([seed, 1])
     streets = [Street(np.array(a, float), np.array(b, float), oneway=ow) for a, b, ow in p.streets]
     scene = build_scene(streets, rng)
@@ -197,14 +209,15 @@ def make_world(preset: str, seed: int) -> World:
     return World(p, seed, scene, db, queries)
 
 
-def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False, progress: bool = True) -> Path:
+def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False, progress: bool = True,
+                night: str | None = None) -> Path:
     """Generate a world and write it in the benchmark layout to `out` (written to a temporary folder
     first, then renamed, so an interrupted run leaves no half-written dataset)."""
     out = Path(out)
     if out.exists() and any(out.iterdir()) and not overwrite:
         raise SemlocError(f"{out} exists and is not empty; choose another out= or pass overwrite=true")
     t0 = time.time()
-    world = make_world(preset, seed)
+    world = make_world(preset, seed, night)
     p = world.preset
     tmp = out.with_name(f".{out.name}.tmp-{os.getpid()}")
     shutil.rmtree(tmp, ignore_errors=True)
@@ -217,7 +230,7 @@ def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False
         if not shots:
             continue
         renderer = world.renderer(session)
-        cond = CONDITIONS[session]
+        cond = world.condition(session)
         cam = dbcam if session == "db" else qcam
         for shot in shots:
             rgb, depth, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name),
@@ -238,7 +251,7 @@ def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False
     dataset.write_conditions(tmp / dataset.CONDITIONS, {q.name: q.condition for q in world.queries})
     meta = {
         "generator": "semloc.core.synth", "format_version": FORMAT_VERSION, "preset": preset, "seed": seed,
-        "supersample": p.supersample, "db_yaw": list(p.db_yaw),
+        "supersample": p.supersample, "db_yaw": list(p.db_yaw), "night_condition": p.night,
         "queries": {q.name: {"condition": q.condition, "reverse": q.reverse, "street": q.street, "s": q.s,
                              "nearest_db": nearest_db(q, world.db)} for q in world.queries},
     }
@@ -309,16 +322,16 @@ def _image_seed(seed: int, name: str) -> int:
 
 
 def render_session(preset: str, seed: int, session: str, count: int | None = None,
-                   names: list[str] | None = None) -> list[tuple[str, np.ndarray, np.ndarray]]:
+                   names: list[str] | None = None, night: str | None = None) -> list[tuple[str, np.ndarray, np.ndarray]]:
     """(name, RGB, train-id labels) of the first `count` images (or the images `names`) of one session
     (`db` or a query condition) of a world, exactly as write_world renders them, without writing the
     whole world."""
-    world = make_world(preset, seed)
+    world = make_world(preset, seed, night)
     if session != "db" and session not in QUERY_CONDITIONS:
         raise SemlocError(f"unknown session {session!r}; sessions are db and {list(QUERY_CONDITIONS)}")
     shots = world.db if session == "db" else [q for q in world.queries if q.condition == session]
     cam = db_camera(world.preset) if session == "db" else query_camera(world.preset)
-    renderer, cond = world.renderer(session), CONDITIONS[session]
+    renderer, cond = world.renderer(session), world.condition(session)
     out = []
     for shot in (shots[:count] if names is None else [s for s in shots if s.name in set(names)]):
         rgb, _, labels = renderer.render(cam, shot.pose, cond, seed=_image_seed(seed, shot.name),

@@ -144,7 +144,7 @@ def query_depth(root: Path, names: list[str], poses: dict[str, Pose]) -> dict[st
     from semloc.core.synth import world as W
 
     meta = json.loads((root / "synthetic.json").read_text())
-    wd = W.make_world(meta["preset"], int(meta["seed"]))
+    wd = W.make_world(meta["preset"], int(meta["seed"]), meta.get("night_condition"))
     cam = W.query_camera(wd.preset)
     out, renderers = {}, {}
     for name in names:

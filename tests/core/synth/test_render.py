@@ -16,11 +16,11 @@ def _quiet(**kw) -> Condition:
 
 def test_defaults_change_nothing():
     img = np.random.default_rng(0).uniform(0, 1, (40, 50, 3)).astype(np.float32)
-    for name in ("db", "day", "dusk", "night", "snow", "fog"):
+    for name in ("db", "day", "dusk", "night_v1", "snow", "fog"):    # the conditions of FORMAT_VERSION 2 worlds
         c = CONDITIONS[name]
-        assert (c.lamp_tint, c.bloom, c.noise_grain, c.vignette) == (0.0, 0.0, 0.0, 0.0), name
-    a = Renderer._sensor(img, CONDITIONS["night"], np.random.default_rng(1))
-    b = Renderer._sensor(img, dataclasses.replace(CONDITIONS["night"], bloom_knee=0.1, bloom_sigma=3.0), np.random.default_rng(1))
+        assert (c.lamp_tint, c.bloom, c.noise_grain, c.vignette, c.lamp_shadows) == (0.0, 0.0, 0.0, 0.0, False), name
+    a = Renderer._sensor(img, CONDITIONS["night_v1"], np.random.default_rng(1))
+    b = Renderer._sensor(img, dataclasses.replace(CONDITIONS["night_v1"], bloom_knee=0.1, bloom_sigma=3.0), np.random.default_rng(1))
     assert np.array_equal(a, b)     # bloom 0: its knee and width are never read
 
 
@@ -53,3 +53,32 @@ def test_noise_grain_correlates_neighbouring_pixels_at_the_same_deviation():
 
     assert abs(neighbour_corr(fine)) < 0.05 and neighbour_corr(grain) > 0.6   # white vs low-passed
     assert abs(fine.std() - 0.05) < 0.005 and abs(grain.std() - 0.05) < 0.005  # the same deviation (noise 0.05)
+
+
+def test_lamps_cast_shadows_as_the_inverse_square_law_says():
+    """One lamp 5 m above a ground plane, a 1 m square roof 2 m up beneath it. The lamp's light at a ground
+    point is power cos(incidence) sqrt(cos from the vertical) / (d^2 + 1) in sodium colour: under the roof
+    nothing with shadows on (power / 26 without), 3 m away (its line to the lamp passes the roof at 1.8 m)
+    the same with and without."""
+    from semloc.core.synth.scene import SOLID, Material, Mesh, MeshBuilder, Scene
+
+    ground, roof = MeshBuilder(), MeshBuilder()
+    ground.quad([-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0], "road", 0)
+    roof.quad([-0.5, -0.5, 2], [0.5, -0.5, 2], [0.5, 0.5, 2], [-0.5, 0.5, 2], "building", 0)
+    static = ground.build()
+    r = roof.build()
+    static = Mesh(np.concatenate([static.vertices, r.vertices]), np.concatenate([static.triangles, r.triangles + 4]),
+                  np.concatenate([static.labels, r.labels]), np.concatenate([static.materials, r.materials]))
+    scene = Scene(static, Mesh.empty(), Mesh.empty(), [Material(SOLID, np.ones(3))], [], np.array([[0.0, 0.0, 5.0]]),
+                  [], {}, 0)
+    rend = Renderer(scene)
+    p = np.array([[0.0, 0.0, 0.0], [3.0, 0.0, 0.0]])
+    n = np.array([[0.0, 0.0, 1.0]] * 2)
+    sodium = np.array([1.0, 0.8, 0.5])
+    lit = rend._lamps(p, n, 7.0, np.zeros(3))
+    shaded = rend._lamps(p, n, 7.0, np.zeros(3), shadows=True)
+    cos = 5 / np.sqrt(34)
+    np.testing.assert_allclose(lit[0], 7.0 / 26 * sodium, rtol=1e-5)
+    np.testing.assert_allclose(lit[1], 7.0 * cos * np.sqrt(cos) / 35 * sodium, rtol=1e-5)
+    np.testing.assert_allclose(shaded[0], 0.0)
+    np.testing.assert_allclose(shaded[1], lit[1])

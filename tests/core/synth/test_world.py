@@ -275,3 +275,13 @@ def test_a_new_condition_changes_no_session_of_existing_worlds(monkeypatch):
     for s in W.SESSIONS:
         w.renderer(s)
     assert seeds == before and len(set(map(str, before.values()))) == len(W.SESSIONS)
+
+
+def test_night_option_renders_the_night_session_under_another_condition():
+    from semloc.core.synth import render
+
+    assert make_world("tiny", 0).condition("night") is render.CONDITIONS["night"]
+    old = make_world("tiny", 0, night="night_v1")
+    assert old.condition("night") is render.CONDITIONS["night_v1"] and old.condition("dusk") is render.CONDITIONS["dusk"]
+    with pytest.raises(SemlocError, match="unknown night condition 'fog'"):
+        make_world("tiny", 0, night="fog")
