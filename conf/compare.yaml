@@ -6,4 +6,5 @@ defaults:
 pipelines: [default]
 threshold_sets: [official]       # official: each condition at its benchmark's set (Aachen night: aachen_night); or benchmark, aachen_night
 out: ???
+ablate_semantic: false   # also a NAME_no_semantic row per semantic pipeline: the same map and matches, uniform RANSAC
 report: true             # also write OUT/report/ (semloc report): recall and time charts, every query of every pipeline

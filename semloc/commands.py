@@ -264,11 +264,14 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
 
     _threads(cfg)
     # compare's own options (compare.yaml) are not options of the pipelines' localize configs
-    base = [o for o in (overrides or []) if not o.startswith(("out=", "map_dir=", "report=", "threshold_sets="))]
+    own = ("out=", "map_dir=", "report=", "threshold_sets=", "ablate_semantic=")
+    base = [o for o in (overrides or []) if not o.lstrip("+~").startswith(own)]
     configs = {}
     for name in cfg.pipelines:
-        configs[str(name)] = api.compose("localize", [f"pipeline={name}", *feature_overrides(base, name), f"out={cfg.out}",
-                                                      f"map_dir={cfg.out}/maps/{name}"])
+        args = [f"pipeline={name}", *feature_overrides(base, name), f"out={cfg.out}", f"map_dir={cfg.out}/maps/{name}"]
+        configs[str(name)] = api.compose("localize", args)
+        if cfg.get("ablate_semantic") and configs[str(name)].semantic:   # its twin: the same map, uniform RANSAC
+            configs[f"{name}_no_semantic"] = api.compose("localize", [*args, "semantic=false"])
     rows = study.run(configs, cfg.dataset.path, cfg.out, api.components)
     sets = tuple(cfg.get("threshold_sets") or ["official"])
     print(study.write_tables(rows, cfg.out, sets))

@@ -76,7 +76,7 @@ def test_seed_propagates_to_solver():
     assert semloc.build("solver", cfg.solver).conf.seed == 7
 
 
-PAPER_PIPELINES = ["hybrid", "sift", "r2d2", "superpoint", "d2net", "hybrid_no_semantic", "vocab_tree",
+PAPER_PIPELINES = ["hybrid", "sift", "rootsift", "r2d2", "superpoint", "d2net", "hybrid_no_semantic", "vocab_tree",
                    "hybrid_retrieval", "sparse_semantic", "netvlad_d2net", "densevlad_d2net", "semantic_match_consistency"]
 
 

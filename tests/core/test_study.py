@@ -63,3 +63,24 @@ def test_feature_options_apply_only_to_the_pipelines_with_that_feature():
     assert feature_overrides(ov, None) == ["localize.top_k=5"]       # the compare config itself: features [sift]
     cfg = semloc.compose("localize", ["pipeline=hybrid", *feature_overrides(ov, "hybrid")])
     assert cfg.features.r2d2_paper.top_k == 5000 and cfg.features.r2d2_paper.min_scale == 1.0
+
+
+def test_ablate_semantic_adds_a_uniform_ransac_twin_of_each_semantic_pipeline(monkeypatch, tmp_path):
+    from semloc.cli import main
+
+    seen = {}
+
+    def fake_run(configs, dataset_path, out, components):
+        seen.update(configs)
+        return []
+
+    monkeypatch.setattr(study, "run", fake_run)
+    monkeypatch.setattr(study, "write_tables", lambda rows, out, sets: "")
+    rc = main(["compare", "pipeline=[sift,hybrid_no_semantic]", "dataset.path=/d", f"out={tmp_path}",
+               "ablate_semantic=true", "report=false"])
+    assert rc == 0
+    assert list(seen) == ["sift", "sift_no_semantic", "hybrid_no_semantic"]   # no twin of a run without semantics
+    assert seen["sift"].semantic and not seen["sift_no_semantic"].semantic
+    strip = lambda c: {k: v for k, v in c.items() if k != "semantic"}     # noqa: E731
+    assert strip(seen["sift"]) == strip(seen["sift_no_semantic"])            # the same map, features and solver
+    assert study._share_key(seen["sift"]) == study._share_key(seen["sift_no_semantic"])
