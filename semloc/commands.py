@@ -270,8 +270,9 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
     for name in cfg.pipelines:
         args = [f"pipeline={name}", *feature_overrides(base, name), f"out={cfg.out}", f"map_dir={cfg.out}/maps/{name}"]
         configs[str(name)] = api.compose("localize", args)
-        if cfg.get("ablate_semantic") and configs[str(name)].semantic:   # its twin: the same map, uniform RANSAC
-            configs[f"{name}_no_semantic"] = api.compose("localize", [*args, "semantic=false"])
+        twin = f"{name}_no_semantic"     # the same map, uniform RANSAC; a pipeline of that name is kept as it is
+        if cfg.get("ablate_semantic") and configs[str(name)].semantic and twin not in cfg.pipelines:
+            configs[twin] = api.compose("localize", [*args, "semantic=false"])
     rows = study.run(configs, cfg.dataset.path, cfg.out, api.components)
     sets = tuple(cfg.get("threshold_sets") or ["official"])
     print(study.write_tables(rows, cfg.out, sets))
@@ -405,9 +406,12 @@ def demo(cfg: DictConfig) -> int:
     import json
 
     meta = data / "synthetic.json"
-    stale = meta.exists() and json.loads(meta.read_text()).get("format_version") != world.FORMAT_VERSION
+    old = json.loads(meta.read_text()) if meta.exists() else {}
+    stale = meta.exists() and (old.get("format_version") != world.FORMAT_VERSION
+                               or old.get("night_condition") != world.PRESETS[cfg.preset].night)
     if stale:
-        logger.info("demo: the world in %s was rendered by another semloc version: rendering it again", data)
+        logger.info("demo: the world in %s was rendered by another semloc version or under another night: "
+                    "rendering it again", data)
     if stale or not meta.exists():
         world.write_world(cfg.preset, int(cfg.seed), data, overwrite=True)
     else:

@@ -21,7 +21,7 @@ def render_grid(preset: str, seed: int, shot_index: int | None = None, night: st
     for session in ("db", *QUERY_CONDITIONS):
         rgb, d, lab = world.renderer(session, shot.pose.center[None]).render(
             cam, shot.pose, world.condition(session), seed=0, supersample=world.preset.supersample)
-        tiles.append(_caption(rgb, session))
+        tiles.append(_caption(rgb, world.condition(session).name))
         if session == "db":
             depth, labels = d, lab
     valid = depth > 0

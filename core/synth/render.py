@@ -301,7 +301,7 @@ class Renderer:
             down = np.clip(d[near, 2] / np.sqrt(dist2[near]), 0, None) ** 0.5  # lamps shine downwards (p below lamp)
             gain = cosang * down
             if shadows:
-                gain[self._occluded(p[near], n[near], d[near], gain > 0)] = 0.0
+                gain[self._occluded(p[near], n[near], d[near], (gain > 0) & (dist2[near] > 0.4**2))] = 0.0
             out[near] += (power * gain / (dist2[near] + 1.0))[:, None].astype(np.float32) * color
         return out
 

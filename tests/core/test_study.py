@@ -76,10 +76,12 @@ def test_ablate_semantic_adds_a_uniform_ransac_twin_of_each_semantic_pipeline(mo
 
     monkeypatch.setattr(study, "run", fake_run)
     monkeypatch.setattr(study, "write_tables", lambda rows, out, sets: "")
-    rc = main(["compare", "pipeline=[sift,hybrid_no_semantic]", "dataset.path=/d", f"out={tmp_path}",
+    rc = main(["compare", "pipeline=[sift,hybrid_no_semantic,hybrid]", "dataset.path=/d", f"out={tmp_path}",
                "ablate_semantic=true", "report=false"])
     assert rc == 0
-    assert list(seen) == ["sift", "sift_no_semantic", "hybrid_no_semantic"]   # no twin of a run without semantics
+    # no twin of a run without semantics, and a listed pipeline is never replaced by a twin of its name
+    assert list(seen) == ["sift", "sift_no_semantic", "hybrid_no_semantic", "hybrid"]
+    assert seen["hybrid_no_semantic"].method.name == "hybrid_no_semantic"
     assert seen["sift"].semantic and not seen["sift_no_semantic"].semantic
     strip = lambda c: {k: v for k, v in c.items() if k != "semantic"}     # noqa: E731
     assert strip(seen["sift"]) == strip(seen["sift_no_semantic"])            # the same map, features and solver

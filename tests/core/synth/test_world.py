@@ -275,6 +275,7 @@ def test_a_new_condition_changes_no_session_of_existing_worlds(monkeypatch):
     for s in W.SESSIONS:
         w.renderer(s)
     assert seeds == before and len(set(map(str, before.values()))) == len(W.SESSIONS)
+    assert W.SESSIONS == ("db", "day", "dusk", "night", "snow", "fog")    # the order worlds were seeded by
 
 
 def test_night_option_renders_the_night_session_under_another_condition():
@@ -285,3 +286,24 @@ def test_night_option_renders_the_night_session_under_another_condition():
     assert old.condition("night") is render.CONDITIONS["night_v1"] and old.condition("dusk") is render.CONDITIONS["dusk"]
     with pytest.raises(SemlocError, match="unknown night condition 'fog'"):
         make_world("tiny", 0, night="fog")
+
+
+def test_night_v1_is_the_night_of_format_2_worlds():
+    """`night=night_v1` reproduces worlds of FORMAT_VERSION 2 only while night_v1 is that night: its values
+    as 08bf657's `night` had them."""
+    import dataclasses
+
+    from semloc.core.synth import render
+
+    old = dataclasses.replace(render.Condition("night_v1"), sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009),
+                              sky_zenith=(0.004, 0.005, 0.012), sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0,
+                              windows=0.45, window_power=0.9, auto_exposure=0.22, max_gain=10.0, noise=0.025,
+                              shot_noise=0.035, blur=1.1, motion_blur=5, gamma=2.8, cast=(1.0, 0.78, 0.5), jpeg_quality=80)
+    assert render.CONDITIONS["night_v1"] == old
+
+
+def test_a_written_world_records_its_night(tiny_world):
+    from semloc.core.synth.world import FORMAT_VERSION
+
+    meta = json.loads((tiny_world / "synthetic.json").read_text())
+    assert meta["night_condition"] == "night" and meta["format_version"] == FORMAT_VERSION

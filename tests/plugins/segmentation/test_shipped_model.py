@@ -53,6 +53,7 @@ def test_day_miou_and_the_night_fine_tuning_gain(held_out):
     assert day_before >= 0.7 and day >= 0.65
     assert after >= before + 0.15
     assert calibrated[1] >= calibrated[0] + 0.05     # the fine-tuning still helps on the night it never saw
+    assert calibrated[1] >= 0.39      # README: 0.404 against 0.423 on night_v1 (not retrained); 3 points lost fail
 
 
 def test_demo_segments_queries_with_the_shipped_model():
