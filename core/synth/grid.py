@@ -19,9 +19,10 @@ def render_grid(preset: str, seed: int, shot_index: int | None = None, night: st
     cam = db_camera(world.preset)
     tiles, depth, labels = [], None, None
     for session in ("db", *QUERY_CONDITIONS):
+        cond = world.condition(session)
         rgb, d, lab = world.renderer(session, shot.pose.center[None]).render(
-            cam, shot.pose, world.condition(session), seed=0, supersample=world.preset.supersample)
-        tiles.append(_caption(rgb, world.condition(session).name))
+            cam, shot.pose, cond, seed=0, supersample=world.preset.supersample)
+        tiles.append(_caption(rgb, cond.name))
         if session == "db":
             depth, labels = d, lab
     valid = depth > 0

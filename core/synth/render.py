@@ -11,6 +11,7 @@ centre, where `lift` reads it.
 """
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 
 import cv2
@@ -72,28 +73,6 @@ CONDITIONS: dict[str, Condition] = {
         window_power=0.5, auto_exposure=0.3, max_gain=2.5, noise=0.012, shot_noise=0.012, blur=0.6, gamma=2.4,
         jpeg_quality=90,
     ),
-    # the night every preset renders: calibrated against real day-night pairs (docs/synthetic.md,
-    # benchmarks/night_calibration.py): night_v2's sensor without its blotchy noise, and lamps that cast shadows
-    "night": Condition(
-        "night", sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009), sky_zenith=(0.004, 0.005, 0.012),
-        sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
-        auto_exposure=0.32, max_gain=24.0, noise=0.03, shot_noise=0.05, blur=1.1, motion_blur=5, gamma=2.8,
-        cast=(1.0, 0.85, 0.62), jpeg_quality=75, lamp_tint=1.0, bloom=0.35, vignette=0.3, lamp_shadows=True,
-    ),
-    # the night of worlds before the calibration (FORMAT_VERSION 2): `semloc synth night=night_v1` renders them
-    "night_v1": Condition(
-        "night_v1", sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009), sky_zenith=(0.004, 0.005, 0.012),
-        sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
-        auto_exposure=0.22, max_gain=10.0, noise=0.025, shot_noise=0.035, blur=1.1, motion_blur=5, gamma=2.8,
-        cast=(1.0, 0.78, 0.5), jpeg_quality=80,
-    ),
-    # a candidate of the calibration, kept for its tables: blotchy noise breaks LightGlue more than real nights do
-    "night_v2": Condition(
-        "night_v2", sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009), sky_zenith=(0.004, 0.005, 0.012),
-        sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
-        auto_exposure=0.32, max_gain=24.0, noise=0.03, shot_noise=0.05, blur=1.1, motion_blur=5, gamma=2.8,
-        cast=(1.0, 0.85, 0.62), jpeg_quality=75, lamp_tint=1.0, bloom=0.35, noise_grain=0.8, vignette=0.3,
-    ),
     "snow": Condition(
         "snow", sun=(0.0, 0.0, 0.0), ambient=(0.85, 0.87, 0.92), sky_zenith=(0.78, 0.8, 0.84),
         sky_horizon=(0.86, 0.87, 0.9), clouds=0.1, snow=True, trees="bare", noise=0.006, gamma=2.2,
@@ -102,7 +81,22 @@ CONDITIONS: dict[str, Condition] = {
         "fog", sun=(0.15, 0.15, 0.14), ambient=(0.6, 0.62, 0.66), sky_zenith=(0.75, 0.77, 0.8),
         sky_horizon=(0.75, 0.77, 0.8), clouds=0.0, fog_distance=28.0, noise=0.006, blur=0.5,
     ),
+    # the night of worlds before the calibration (FORMAT_VERSION 2): `semloc synth night=night_v1` renders them
+    "night_v1": Condition(
+        "night_v1", sun=(0.0, 0.0, 0.0), ambient=(0.004, 0.005, 0.009), sky_zenith=(0.004, 0.005, 0.012),
+        sky_horizon=(0.025, 0.02, 0.018), clouds=0.0, lamps=7.0, windows=0.45, window_power=0.9,
+        auto_exposure=0.22, max_gain=10.0, noise=0.025, shot_noise=0.035, blur=1.1, motion_blur=5, gamma=2.8,
+        cast=(1.0, 0.78, 0.5), jpeg_quality=80,
+    ),
 }
+# a candidate of the calibration, kept for its tables: brighter exposure and more noise, glare, vignetting, mixed
+# lamp colours, heavier JPEG, and blotchy noise (which breaks LightGlue more than real nights do)
+CONDITIONS["night_v2"] = dataclasses.replace(
+    CONDITIONS["night_v1"], name="night_v2", auto_exposure=0.32, max_gain=24.0, noise=0.03, shot_noise=0.05,
+    cast=(1.0, 0.85, 0.62), jpeg_quality=75, lamp_tint=1.0, bloom=0.35, noise_grain=0.8, vignette=0.3)
+# the night every preset renders, calibrated against real day-night pairs (docs/synthetic.md,
+# benchmarks/night_calibration.py): night_v2 without its blotchy noise, and lamps that cast shadows
+CONDITIONS["night"] = dataclasses.replace(CONDITIONS["night_v2"], name="night", noise_grain=0.0, lamp_shadows=True)
 
 
 def sample(image: np.ndarray, col: np.ndarray, row: np.ndarray, interp: int) -> np.ndarray:

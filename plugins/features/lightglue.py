@@ -5,7 +5,8 @@ kind (`features.disk.matcher={name: lightglue, features: disk}`), so a hybrid ca
 nearest neighbours and DISK by LightGlue in the same query.
 
 It checks the descriptor size (128-D) but cannot tell DISK's from ALIKED's or R2D2's descriptors: name
-`features:` for the kind you match. Keypoints are normalized by their image's size (LocalFeatures.image_size), as the authors' code does.
+`features:` for the kind you match. Keypoints are normalized by their image's size
+(LocalFeatures.image_size), as the authors' code does.
 Adaptive depth (early stopping) and width (point pruning) are the authors' options; on the CPU pruning
 runs at any keypoint count (the authors' threshold there is -1, kornia keeps it)."""
 from __future__ import annotations

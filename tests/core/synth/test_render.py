@@ -62,13 +62,10 @@ def test_lamps_cast_shadows_as_the_inverse_square_law_says():
     the same with and without."""
     from semloc.core.synth.scene import SOLID, Material, Mesh, MeshBuilder, Scene
 
-    ground, roof = MeshBuilder(), MeshBuilder()
-    ground.quad([-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0], "road", 0)
-    roof.quad([-0.5, -0.5, 2], [0.5, -0.5, 2], [0.5, 0.5, 2], [-0.5, 0.5, 2], "building", 0)
-    static = ground.build()
-    r = roof.build()
-    static = Mesh(np.concatenate([static.vertices, r.vertices]), np.concatenate([static.triangles, r.triangles + 4]),
-                  np.concatenate([static.labels, r.labels]), np.concatenate([static.materials, r.materials]))
+    mb = MeshBuilder()
+    mb.quad([-10, -10, 0], [10, -10, 0], [10, 10, 0], [-10, 10, 0], "road", 0)
+    mb.quad([-0.5, -0.5, 2], [0.5, -0.5, 2], [0.5, 0.5, 2], [-0.5, 0.5, 2], "building", 0)   # the roof
+    static = mb.build()
     scene = Scene(static, Mesh.empty(), Mesh.empty(), [Material(SOLID, np.ones(3))], [], np.array([[0.0, 0.0, 5.0]]),
                   [], {}, 0)
     rend = Renderer(scene)
