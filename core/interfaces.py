@@ -201,6 +201,9 @@ class PoseSolver(Component):
             points3d: (N, 3) world points.
             camera: the query's intrinsics.
             weights: (N,) non-negative sampling weights; None = uniform.
+
+        A solver may also take `depth_range=` ((N, 2): the depths in the query camera at which each match
+        can be an inlier); localize.max_scale_change needs one that does (weighted_ransac).
         """
 
 

@@ -269,9 +269,10 @@ def p3p(y, x, Rs, ts):
 
 
 @njit(cache=True)
-def score(Rs, ts, k, X, xy, f, thr2, idx, counts, costs):
+def score(Rs, ts, k, X, xy, f, thr2, zlo, zhi, idx, counts, costs):
     """Inlier counts and MSAC costs of the first k candidates on the matches `idx` (pixel errors), as
-    the numpy scoring: a point with depth <= 1e-9 is an outlier at the full cost."""
+    the numpy scoring: a point whose depth is not inside its bounds (zlo, zhi) is an outlier at the
+    full cost (the solver's default bounds: 1e-9 and infinity, in front of the camera)."""
     fx, fy = f[0], f[1]
     for c in range(k):
         R, t = Rs[c], ts[c]
@@ -279,7 +280,7 @@ def score(Rs, ts, k, X, xy, f, thr2, idx, counts, costs):
         for ii in range(idx.shape[0]):
             i = idx[ii]
             z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
-            if z > 1e-9:
+            if zlo[i] < z < zhi[i]:
                 u = (R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + t[0]) / z - xy[i, 0]
                 v = (R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + t[1]) / z - xy[i, 1]
                 e2 = (u * fx) ** 2 + (v * fy) ** 2
@@ -294,13 +295,13 @@ def score(Rs, ts, k, X, xy, f, thr2, idx, counts, costs):
 
 
 @njit(cache=True)
-def inliers(R, t, X, xy, f, thr2, support_w, mask):
-    """Inlier mask of one pose into `mask`; returns (support, MSAC cost)."""
+def inliers(R, t, X, xy, f, thr2, zlo, zhi, support_w, mask):
+    """Inlier mask of one pose into `mask` (depth bounds as `score`); returns (support, MSAC cost)."""
     sup, cost = 0.0, 0.0
     for i in range(X.shape[0]):
         z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
         e2 = np.inf
-        if z > 1e-9:
+        if zlo[i] < z < zhi[i]:
             u = (R[0, 0] * X[i, 0] + R[0, 1] * X[i, 1] + R[0, 2] * X[i, 2] + t[0]) / z - xy[i, 0]
             v = (R[1, 0] * X[i, 0] + R[1, 1] * X[i, 1] + R[1, 2] * X[i, 2] + t[1]) / z - xy[i, 1]
             e2 = (u * f[0]) ** 2 + (v * f[1]) ** 2
@@ -314,11 +315,12 @@ def inliers(R, t, X, xy, f, thr2, support_w, mask):
 
 
 @njit(cache=True)
-def batch_best(u, cdf, bearings, X, xy, f, thr2, sub, use_sub, support_w, R_out, t_out):
+def batch_best(u, cdf, bearings, X, xy, f, thr2, zlo, zhi, sub, use_sub, support_w, R_out, t_out):
     """One batch of the weighted RANSAC: samples drawn by inverting the matches' cumulative probabilities
     `cdf` at the uniforms u (B, 3), P3P on each sample of three distinct matches, with `use_sub` the
     candidates first ranked on the matches `sub` (most inliers, then least cost; the best four kept),
-    then the best candidate on all matches (most support, then least MSAC cost) into R_out, t_out.
+    then the best candidate on all matches (most support, then least MSAC cost) into R_out, t_out; a
+    match counts only where its depth lies inside its bounds (zlo, zhi), as in `score`.
     Returns (candidates, its support, its MSAC cost); candidates = 0 when no sample gave a pose."""
     n = X.shape[0]
     B = u.shape[0]
@@ -349,7 +351,7 @@ def batch_best(u, cdf, bearings, X, xy, f, thr2, sub, use_sub, support_w, R_out,
     if use_sub and k > 4:            # preemptive: the best four on the subset go on to the full scoring
         counts = np.empty(k, np.int64)
         costs = np.empty(k)
-        score(Rs, ts, k, X, xy, f, thr2, sub, counts, costs)
+        score(Rs, ts, k, X, xy, f, thr2, zlo, zhi, sub, counts, costs)
         keep = np.empty(4, np.int64)
         taken = np.zeros(k, np.bool_)
         for slot in range(4):
@@ -369,7 +371,7 @@ def batch_best(u, cdf, bearings, X, xy, f, thr2, sub, use_sub, support_w, R_out,
     mask = np.empty(n, np.bool_)
     best, best_sup, best_cost = -1, 0.0, 0.0
     for c in range(k):
-        sup, cost = inliers(Rs[c], ts[c], X, xy, f, thr2, support_w, mask)
+        sup, cost = inliers(Rs[c], ts[c], X, xy, f, thr2, zlo, zhi, support_w, mask)
         if best < 0 or sup > best_sup or (sup == best_sup and cost < best_cost):
             best, best_sup, best_cost = c, sup, cost
     R_out[:] = Rs[best]
@@ -386,7 +388,8 @@ def warm() -> None:
     bearings /= np.linalg.norm(bearings, axis=1, keepdims=True)
     cdf = np.cumsum(np.full(20, 1 / 20))
     R, t = np.empty((3, 3)), np.empty(3)
+    zlo, zhi = np.full(20, 1e-9), np.full(20, np.inf)
     for use_sub in (False, True):
-        batch_best(rng.random((8, 3)), cdf, bearings, X, xy, np.array([500.0, 500.0]), 144.0, np.arange(5),
+        batch_best(rng.random((8, 3)), cdf, bearings, X, xy, np.array([500.0, 500.0]), 144.0, zlo, zhi, np.arange(5),
                    use_sub, np.ones(20), R, t)
-    inliers(np.eye(3), np.zeros(3), X, xy, np.array([500.0, 500.0]), 144.0, np.ones(20), np.empty(20, np.bool_))
+    inliers(np.eye(3), np.zeros(3), X, xy, np.array([500.0, 500.0]), 144.0, zlo, zhi, np.ones(20), np.empty(20, np.bool_))

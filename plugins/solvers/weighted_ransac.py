@@ -7,8 +7,9 @@ inlier count (MSAC cost breaks ties), or `weighted`, the summed sampling probabi
 semloc option: a hypothesis supported by semantically consistent images wins over one with more inliers
 from inconsistent ones). Adaptive termination from the probability mass of the inliers, and a final
 robust refinement on the winner's inliers; `local_optimization` (off: not in the paper) also refines each
-new best (LO-RANSAC).
-Deterministic under `seed`.
+new best (LO-RANSAC). `depth_range` (per match, from localize.max_scale_change; not in the paper) makes a
+match an inlier only at a plausible depth, which rejects the far-away camera that explains matches
+crowded in a few pixels. Deterministic under `seed`.
 
 The inner loop (P3P on a batch of samples, preemptive and full scoring) is compiled with numba
 (`kernel: compiled`, plugins/solvers/kernels.py, Lambda Twist P3P); `kernel: python` is the same loop in
@@ -58,13 +59,15 @@ def _to_poselib(pose: Pose):
     return p
 
 
-def _score(Rs: np.ndarray, ts: np.ndarray, X: np.ndarray, xy: np.ndarray, f: np.ndarray, thr2: float):
-    """Inlier masks (P, N) and MSAC costs (P,) of candidate poses, errors in pixels."""
+def _score(Rs: np.ndarray, ts: np.ndarray, X: np.ndarray, xy: np.ndarray, f: np.ndarray, thr2: float,
+           zlo: np.ndarray | float = 1e-9, zhi: np.ndarray | float = np.inf):
+    """Inlier masks (P, N) and MSAC costs (P,) of candidate poses, errors in pixels; a match whose depth
+    in the candidate's camera is not inside (zlo, zhi) is an outlier (default: behind the camera)."""
     cam = np.matmul(X[None], np.transpose(Rs, (0, 2, 1))) + ts[:, None, :]
     z = cam[..., 2]
     with np.errstate(divide="ignore", invalid="ignore"):
         e2 = np.sum(((cam[..., :2] / z[..., None] - xy[None]) * f) ** 2, -1)
-    e2 = np.where(z > 1e-9, e2, np.inf)
+    e2 = np.where((z > zlo) & (z < zhi), e2, np.inf)
     return e2 < thr2, np.minimum(e2, thr2).sum(1)
 
 
@@ -79,7 +82,9 @@ def _degenerate(X: np.ndarray) -> bool:
 class WeightedRansac(PoseSolver):
     Conf = WeightedRansacConf
 
-    def solve(self, points2d, points3d, camera: Camera, weights=None) -> PoseEstimate | None:
+    def solve(self, points2d, points3d, camera: Camera, weights=None, depth_range=None) -> PoseEstimate | None:
+        """As PoseSolver.solve; `depth_range` (N, 2): each match is an inlier only where its point's depth
+        in the candidate camera lies inside (low, high) (localize.max_scale_change); None: in front."""
         import poselib
 
         c = self.conf
@@ -87,6 +92,13 @@ class WeightedRansac(PoseSolver):
         n = len(p2)
         if n < 4:
             return None
+        if depth_range is None:
+            zlo, zhi = np.full(n, 1e-9), np.full(n, np.inf)
+        else:
+            dr = np.asarray(depth_range, np.float64)
+            if dr.shape != (n, 2) or np.isnan(dr).any():
+                raise ValueError(f"depth_range must be ({n}, 2) (low, high) depths without NaN, got {dr.shape}")
+            zlo, zhi = np.ascontiguousarray(np.maximum(dr[:, 0], 1e-9)), np.ascontiguousarray(dr[:, 1])
         w = np.ones(n) if weights is None else np.asarray(weights, np.float64)
         if not np.all(np.isfinite(w)) or w.min() < 0:
             raise ValueError("weights must be finite and >= 0")
@@ -119,15 +131,16 @@ class WeightedRansac(PoseSolver):
             u = rng.random((c.batch, 3))
             it += c.batch
             if compiled:
-                k, sup_j, cost_j = kernels.batch_best(u, cdf, bearings, X_c, xy_c, f_c, thr2, sub_c, use_sub, sw_c, R_b, t_b)
+                k, sup_j, cost_j = kernels.batch_best(u, cdf, bearings, X_c, xy_c, f_c, thr2, zlo, zhi, sub_c, use_sub,
+                                                      sw_c, R_b, t_b)
                 if k == 0 or (sup_j, -cost_j) <= (best_support, -best_cost):
                     continue
-                kernels.inliers(R_b, t_b, X_c, xy_c, f_c, thr2, sw_c, mask_b)
+                kernels.inliers(R_b, t_b, X_c, xy_c, f_c, thr2, zlo, zhi, sw_c, mask_b)
                 if mask_b.sum() < 3:
                     continue
                 pose, mask, cost = Pose.from_Rt(R_b.copy(), t_b.copy()), mask_b.copy(), cost_j
             else:
-                found = self._python_batch(u, cdf, bearings, X, xy, f, thr2, sub, support_w)
+                found = self._python_batch(u, cdf, bearings, X, xy, f, thr2, sub, support_w, zlo, zhi)
                 if found is None or found[1].sum() < 3 or (found[3], -found[2]) <= (best_support, -best_cost):
                     continue
                 pose, mask, cost = found[0], found[1], found[2]
@@ -136,20 +149,22 @@ class WeightedRansac(PoseSolver):
                                                           {"max_iterations": 25, "loss_type": "TRUNCATED",
                                                            "loss_scale": c.max_reproj_error})
                 lo_pose = Pose.from_Rt(np.asarray(refined.R), np.asarray(refined.t))
-                lo_mask, lo_cost = _score(lo_pose.R[None], lo_pose.tvec[None], X, xy, f, thr2)
+                lo_mask, lo_cost = _score(lo_pose.R[None], lo_pose.tvec[None], X, xy, f, thr2, zlo, zhi)
                 if (lo_mask[0] @ support_w, -lo_cost[0]) > (mask @ support_w, -cost):
                     pose, mask, cost = lo_pose, lo_mask[0], lo_cost[0]
             best_pose, best_mask, best_count, best_cost = pose, mask, int(mask.sum()), float(cost)
             best_support = float(mask @ support_w)
             mass = float(prob[best_mask].sum())
-            needed = int(np.ceil(log_fail / np.log(max(1e-12, 1.0 - mass**3)))) if mass < 1 else 0
+            # log1p: 1 - mass**3 rounds to 1 (a zero denominator) when the winner's inliers hold <~ 4e-6 of the mass
+            needed = 0 if mass >= 1 else c.max_iterations if mass**3 <= 0 else \
+                int(min(c.max_iterations, np.ceil(log_fail / np.log1p(-mass**3))))
         if best_pose is None or best_count < c.min_inliers or _degenerate(X[best_mask]):
             return None
         if c.final_refinement:
             refined, _ = poselib.refine_absolute_pose(p2[best_mask], X[best_mask], _to_poselib(best_pose), cam_d,
                                                       {"loss_type": "CAUCHY", "loss_scale": 0.5 * c.max_reproj_error})
             pose = Pose.from_Rt(np.asarray(refined.R), np.asarray(refined.t))
-            mask, cost = _score(pose.R[None], pose.tvec[None], X, xy, f, thr2)
+            mask, cost = _score(pose.R[None], pose.tvec[None], X, xy, f, thr2, zlo, zhi)
             if c.refinement_accept == "msac":
                 keep = cost[0] <= best_cost and mask[0].sum() >= c.min_inliers
             else:
@@ -158,7 +173,7 @@ class WeightedRansac(PoseSolver):
                 best_pose, best_mask = pose, mask[0]
         return PoseEstimate(best_pose, best_mask, it, "weighted_ransac")
 
-    def _python_batch(self, u, cdf, bearings, X, xy, f, thr2, sub, support_w):
+    def _python_batch(self, u, cdf, bearings, X, xy, f, thr2, sub, support_w, zlo, zhi):
         """One batch in numpy with PoseLib's P3P per sample (kernel: python): (pose, mask, cost, support)
         of the batch's best candidate, None when no sample gave a pose."""
         import poselib
@@ -175,10 +190,10 @@ class WeightedRansac(PoseSolver):
             return None
         Rs, ts = np.array(Rs), np.array(ts)
         if c.preemptive and len(Rs) > 4 and n > 2 * c.preemptive:
-            sub_mask, sub_cost = _score(Rs, ts, X[sub], xy[sub], f, thr2)
+            sub_mask, sub_cost = _score(Rs, ts, X[sub], xy[sub], f, thr2, zlo[sub], zhi[sub])
             top = np.lexsort((sub_cost, -sub_mask.sum(1)))[:4]
             Rs, ts = Rs[top], ts[top]
-        masks, costs = _score(Rs, ts, X, xy, f, thr2)
+        masks, costs = _score(Rs, ts, X, xy, f, thr2, zlo, zhi)
         support = masks @ support_w
         j = int(np.lexsort((costs, -support))[0])
         return Pose.from_Rt(Rs[j], ts[j]), masks[j], float(costs[j]), float(support[j])

@@ -65,17 +65,30 @@ def test_p3p_refuses_collinear_and_coincident_points():
     assert len(_solve(y, np.array([[0, 0, 5.0], [0, 0, 5], [2, 0, 5]]))[0]) == 0        # two at one place
 
 
-@pytest.mark.parametrize("outliers,options", [(0.5, {}), (0.9, {}), (0.7, {"score": "weighted", "preemptive": 0})],
-                         ids=["50%", "90%", "70%-weighted-full"])
+@pytest.mark.parametrize("outliers,options", [(0.5, {}), (0.9, {}), (0.7, {"score": "weighted", "preemptive": 0}),
+                                              (0.7, {"bounds": True})],
+                         ids=["50%", "90%", "70%-weighted-full", "70%-depth-bounds"])
 @pytest.mark.slow
 def test_the_compiled_solver_is_the_numpy_solver(scene, outliers, options):
     """Same seed, same samples: the compiled loop and the numpy loop calling PoseLib's P3P pick the same
-    hypothesis on each of 10 scenes (inlier masks equal, poses within 1e-6), with weights on the inliers."""
+    hypothesis on each of 10 scenes (inlier masks equal, poses within 1e-6), with weights on the inliers,
+    and with depth bounds (each point's true depth / 2 .. x 2, a third of them shifted to exclude it: both
+    loops, preemptive subset included, must reject the same matches)."""
+    options = dict(options)
+    bounded = options.pop("bounds", False)
     for seed in range(10):
         px, world, pose, good = scene(CAM, 1000, outliers, seed, pose_jitter=0.05)
         w = np.where(good, 3.0, 1.0) if options.get("score") == "weighted" else None
-        est = {k: semloc.create("solver", "weighted_ransac", seed=seed, kernel=k, **options).solve(px, world, CAM, w)
+        extra = {}
+        if bounded:
+            z = world @ pose.R[2] + pose.tvec[2]
+            lo, hi = z / 2, z * 2
+            lo[::3], hi[::3] = z[::3] * 1.5, z[::3] * 3
+            extra["depth_range"] = np.c_[lo, hi]
+        est = {k: semloc.create("solver", "weighted_ransac", seed=seed, kernel=k, **options).solve(px, world, CAM, w, **extra)
                for k in ("compiled", "python")}
+        if bounded:
+            assert not est["compiled"].inlier_mask[::3].any()
         a, b = est["compiled"], est["python"]
         assert a is not None and b is not None
         assert a.num_iterations == b.num_iterations and np.array_equal(a.inlier_mask, b.inlier_mask), seed

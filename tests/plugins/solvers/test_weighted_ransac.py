@@ -79,3 +79,56 @@ def test_refinement_accept_rules_on_a_refinement_that_reaches_the_true_pose(scen
     assert est["msac"].cam_from_world.errors_to(pose)[0] < 1e-9
     assert est["support"].cam_from_world.errors_to(pose)[0] > 1e-3          # the winner, kept
     assert est["support"].num_inliers > est["msac"].num_inliers              # ... for its support
+
+
+def _far_camera_trap(seed=0):
+    """30 right matches of the identity pose (points 8-15 m ahead) and 80 wrong ones whose query pixels
+    crowd around one pixel: a camera about 2 km back sees the whole scene in those few pixels, so it
+    explains the 80 better than the true pose explains the 30 (the wrong night poses of docs/features.md)."""
+    rng = np.random.default_rng(seed)
+    X = np.c_[rng.uniform(-6, 6, 110), rng.uniform(-4, 4, 110), rng.uniform(8, 15, 110)]
+    px = np.r_[X[:30, :2] / X[:30, 2:] * 500 + [320, 240] + rng.normal(0, 0.5, (30, 2)),
+               np.array([200.0, 150.0]) + rng.normal(0, 2.0, (80, 2))]
+    return px, X
+
+
+@pytest.mark.parametrize("kernel", ["compiled", "python"])
+def test_depth_bounds_reject_the_far_camera_that_explains_crowded_matches(kernel):
+    px, X = _far_camera_trap()
+    solver = semloc.create("solver", "weighted_ransac", seed=0, kernel=kernel)
+    far = solver.solve(px, X, CAM)
+    assert np.linalg.norm(far.cam_from_world.center) > 500 and far.inlier_mask[30:].sum() > 60   # the trap works
+    z = X[:, 2]                    # the depth each point was seen at (here: by the true camera itself)
+    est = solver.solve(px, X, CAM, depth_range=np.c_[z / 4, z * 4])
+    assert np.linalg.norm(est.cam_from_world.center) < 0.1
+    assert est.inlier_mask[:30].all() and not est.inlier_mask[30:].any()
+
+
+def test_depth_bounds_exclude_exactly_the_matches_outside_them(scene):
+    px, world, pose, good = scene(CAM, 300, 0.0, seed=4, pose_jitter=0.05)
+    z = world @ pose.R[2] + pose.tvec[2]
+    lo, hi = z / 2, z * 2
+    out = np.arange(len(z)) % 3 == 0
+    lo[out], hi[out] = z[out] * 1.5, z[out] * 3      # these points' true depth is below their bounds
+    est = semloc.create("solver", "weighted_ransac", seed=0).solve(px, world, CAM, depth_range=np.c_[lo, hi])
+    assert est.cam_from_world.errors_to(pose)[0] < 0.01
+    assert np.array_equal(est.inlier_mask, ~out)
+    with pytest.raises(ValueError, match="depth_range"):
+        semloc.create("solver", "weighted_ransac").solve(px, world, CAM, depth_range=np.c_[lo, hi][:10])
+
+
+def test_a_winner_whose_inliers_hold_no_sampling_weight_is_returned(scene):
+    """Only three matches can be drawn and their bounds exclude their own depth, so the pose they give
+    (the true one: no outliers here) has 297 inliers of zero sampling weight. The adaptive stop divided
+    by log(1 - 0) = 0 and raised an OverflowError (a snow query with localize.max_scale_change and LO,
+    docs/features.md); now it samples on to max_iterations and returns the pose."""
+    px, world, pose, _ = scene(CAM, 300, 0.0, seed=2, pose_jitter=0.05)
+    z = world @ pose.R[2] + pose.tvec[2]
+    lo, hi = z / 2, z * 2
+    lo[:3], hi[:3] = z[:3] * 2, z[:3] * 3
+    w = np.zeros(len(z))
+    w[:3] = 1.0
+    est = semloc.create("solver", "weighted_ransac", seed=0, max_iterations=200).solve(
+        px, world, CAM, w, depth_range=np.c_[lo, hi])
+    assert est.cam_from_world.errors_to(pose)[0] < 0.01 and est.num_iterations >= 200
+    assert not est.inlier_mask[:3].any() and est.inlier_mask[3:].all()
