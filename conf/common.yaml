@@ -36,6 +36,9 @@ localize:
   visibility: paper               # eq. (2)'s cone: paper (bisector of the extreme lines of sight, half-angle = their
                                   # angle) | mean_cone (mean direction, largest deviation, map.min_cone_deg floor)
   projected_points: all           # semantic score projects: all visible map points (paper) | retrieved_image (its points)
+  max_scale_change: null          # s: the final RANSAC counts a match only where the pose puts its point within s times
+                                  # (1/s) the depth its database image saw it at (null: the paper, any depth in front;
+                                  # pipeline hybrid_superpoint_robust; measured in docs/features.md)
   drop_dynamic_matches: true      # no 2D-3D match on a dynamic class of the database segmentation (paper: none in the map)
   max_queries: null               # localize only the first N queries (quick looks)
   conditions: null                # localize only the queries of these conditions (conditions.txt; night also takes night-rain), e.g. [night]

@@ -17,6 +17,7 @@ from __future__ import annotations
 import collections
 import contextlib
 import functools
+import inspect
 import json
 import logging
 import time
@@ -128,6 +129,13 @@ class Localizer:
             raise SemlocError(f"localize.projected_points must be one of {PROJECTED_POINTS}, got {self.lc.projected_points!r}")
         if self.lc.get("lift", "depth") not in LIFT:
             raise SemlocError(f"localize.lift must be one of {LIFT}, got {self.lc.lift!r}")
+        if self.lc.get("max_scale_change") is not None:
+            if not float(self.lc.max_scale_change) > 1:
+                raise ConfigError(f"localize.max_scale_change must be > 1 (a ratio of depths) or null, got {self.lc.max_scale_change}")
+            if "depth_range" not in inspect.signature(comps.solver.solve).parameters:
+                raise ConfigError(f"localize.max_scale_change needs a solver that takes depth_range (weighted_ransac); "
+                                  f"solver {cfg.solver.name!r} does not: set solver=weighted_ransac or "
+                                  "localize.max_scale_change=null")
         if float(self.lc.get("lift_radius", 1.0)) < 0:
             raise SemlocError(f"localize.lift_radius must be >= 0 pixels, got {self.lc.lift_radius}")
         #: {database image: (2D observations with a triangulated point, their 3D points)} for lift=sfm_then_depth
@@ -402,21 +410,39 @@ class Localizer:
         the matches it was computed on, and whether the winner's weights were given but all zero (then its
         sampling was uniform: the fallback every output reports)."""
         est, used, uniform = None, corr, False
+        bounds = self.depth_bounds(corr)
         for members in clusters or [None]:
             sub = corr if members is None else corr.subset(np.isin(corr.db_ids, members))
             if len(sub) < 4:
                 continue
+            extra = {} if bounds is None else {"depth_range": bounds if members is None else bounds[np.isin(corr.db_ids, members)]}
             w = None
             if weights is not None:
                 w = weights if members is None else weights[np.isin(corr.db_ids, members)]
                 w = w / w.sum() if w.sum() > 0 else None
             fell_back = weights is not None and w is None
-            e = self.c.solver.solve(sub.points2d, sub.points3d, camera, w)
+            e = self.c.solver.solve(sub.points2d, sub.points3d, camera, w, **extra)
             if e is not None and (est is None or e.num_inliers > est.num_inliers):
                 est, used, uniform = e, sub, fell_back
             elif est is None and members is None:
                 uniform = fell_back          # one run without a pose: its sampling was still uniform
         return est, used, uniform
+
+    def depth_bounds(self, corr: Correspondences2D3D) -> np.ndarray | None:
+        """(N, 2) depths each match may have in the query camera (localize.max_scale_change = s): its
+        point's depth in the database camera it was lifted from, / s and x s. A local feature matches
+        across a limited change of scale, and depth is scale: a pose that puts the query s times nearer
+        or farther than the database image saw the point is not one that match supports. None: off
+        (the paper: any depth in front of the camera)."""
+        s = self.lc.get("max_scale_change")
+        if s is None:
+            return None
+        z = np.empty(len(corr))
+        for j, name in enumerate(corr.db_names):
+            sel = corr.db_ids == j
+            pose = self.db[name].cam_from_world
+            z[sel] = corr.points3d[sel] @ pose.R[2] + pose.tvec[2]
+        return np.stack([z / float(s), z * float(s)], 1)
 
     def provenance(self, semantic: bool) -> dict:
         """The static provenance block of this run (core.provenance)."""

@@ -80,6 +80,11 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
         "features": list(comps.features),
         "dropped_features": [str(f) for f in (cfg.get("dropped_features") or [])],
         "semantic": semantic,
+        # not the paper's: the final RANSAC counts a match only at a plausible depth (core.localizer.depth_bounds)
+        "max_scale_change": None if cfg.localize.get("max_scale_change") is None else float(cfg.localize.max_scale_change),
+        # the final solver's options that are not the paper's (plugins/solvers/weighted_ransac.py)
+        "solver": {"name": str(cfg.solver.name), "local_optimization": bool(cfg.solver.get("local_optimization", False)),
+                   "score": str(cfg.solver.get("score", "count"))},
     }
 
 
@@ -116,6 +121,12 @@ def flags(block: dict[str, Any]) -> list[str]:
         out.append(f"lift={block['depth']['lift']} (r={block['depth'].get('lift_radius', 1.0):g} px)")
         if "sfm_points" in gt:
             out.append("lifted on GT SfM points")
+    if block.get("max_scale_change") is not None:
+        out.append(f"max scale change {block['max_scale_change']:g} (not the paper's)")
+    if block.get("solver", {}).get("local_optimization"):
+        out.append("LO-RANSAC (not the paper's)")
+    if block.get("solver", {}).get("score", "count") != "count":
+        out.append(f"RANSAC score {block['solver']['score']} (not the paper's)")
     if block.get("depth", {}).get("lift_fill", "none") != "none":   # not the paper's filtered depth for lifting
         out.append(f"lift fill={block['depth']['lift_fill']}")
     seg = block.get("segmentation", {})

@@ -132,3 +132,56 @@ def test_lift_option_is_checked_and_needs_a_map_with_sfm_points(tiny_map):
     sub.localize.lift_radius = -1
     with pytest.raises(SemlocError, match="lift_radius must be >= 0"):
         pipeline.Localizer(sub, comps)
+
+
+def test_max_scale_change_bounds_each_match_by_the_depth_its_database_image_saw(tiny_map):
+    """localize.max_scale_change = s: each match may lie between 1/s and s times the depth at which its
+    database image saw it, i.e. that image's depth map at the keypoint it was lifted from (matches of two
+    retrieved images, each checked against its own depth map); the bounds reach the final solver whole,
+    or per covisibility cluster; the option needs a solver that takes them and a ratio above 1."""
+    import dataclasses
+
+    import semloc
+    from semloc.core.errors import ConfigError
+    from semloc.core.types import Correspondences2D3D
+
+    cfg, comps = tiny_map
+    sub = cfg.copy()
+    sub.localize.max_scale_change = 4
+    loc = pipeline.Localizer(sub, comps)
+    q = loc.ds.queries[0]
+    with loc.stores():
+        image = loc.ds.image(q.name, q.camera)
+        feats, _ = loc._query_features(q.name, image)
+        names = [n for n, _ in loc.retrieve(image, q.condition)[:2]]
+        corr = Correspondences2D3D.concatenate([loc.match_and_lift(feats, n) for n in names])
+        depths = [loc._db_data(n)[0] for n in names]
+    bounds = loc.depth_bounds(corr)
+    for j, (name, depth) in enumerate(zip(names, depths)):
+        rec, sel = loc.db[name], corr.db_ids == j
+        assert sel.sum() > 10
+        cam = corr.points3d[sel] @ rec.cam_from_world.R.T + rec.cam_from_world.tvec
+        px = cam[:, :2] / cam[:, 2:] * rec.camera.focal_lengths + rec.camera.principal_point   # the keypoints
+        seen = depth[np.floor(px[:, 1]).astype(int), np.floor(px[:, 0]).astype(int)]
+        # (the lift interpolates neighbours within localize.depth_tolerance = 0.1 of each other)
+        assert np.allclose(bounds[sel, 0] * 4, seen, rtol=0.1) and np.allclose(bounds[sel, 1] / 4, seen, rtol=0.1)
+    assert pipeline.Localizer(cfg, comps).depth_bounds(corr) is None          # off: the paper's
+
+    calls = []
+
+    class Spy(type(comps.solver)):
+        def solve(self, points2d, points3d, camera, weights=None, depth_range=None):
+            calls.append((len(points2d), depth_range))
+
+    spied = pipeline.Localizer(sub, dataclasses.replace(comps, solver=Spy(comps.solver.conf)))
+    spied.final_pose(corr, q.camera, None, None)
+    spied.final_pose(corr, q.camera, None, [[0], [1]])
+    assert np.array_equal(calls[0][1], bounds)
+    assert [c[0] for c in calls[1:]] == [int((corr.db_ids == j).sum()) for j in (0, 1)]
+    assert all(np.array_equal(calls[1 + j][1], bounds[corr.db_ids == j]) for j in (0, 1))
+
+    with pytest.raises(ConfigError, match="needs a solver that takes depth_range"):
+        pipeline.Localizer(sub, dataclasses.replace(comps, solver=semloc.create("solver", "poselib")))
+    sub.localize.max_scale_change = 1
+    with pytest.raises(ConfigError, match="max_scale_change must be > 1"):
+        pipeline.Localizer(sub, comps)

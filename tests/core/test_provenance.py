@@ -40,6 +40,16 @@ def test_a_dropped_feature_and_random_weights_are_flagged(tiny_world, monkeypatc
     assert provenance.title("hybrid", block).startswith("hybrid [") and "r2d2_paper left out" in provenance.title("hybrid", block)
 
 
+def test_options_that_are_not_the_papers_are_flagged(tiny_world):
+    ds = Dataset.open(tiny_world)
+    block = lambda *ov: provenance.of_components(  # noqa: E731
+        cfg := semloc.compose("localize", [f"dataset.path={tiny_world}", *ov]), semloc.api.components(cfg), ds, True)
+    assert not any("scale" in f for f in provenance.flags(block()))
+    robust = provenance.flags(block("pipeline=hybrid_superpoint_robust", "features=[sift]"))
+    assert "max scale change 2 (not the paper's)" in robust and "LO-RANSAC (not the paper's)" in robust
+    assert "RANSAC score weighted (not the paper's)" in provenance.flags(block("solver.score=weighted"))
+
+
 def test_localize_and_evaluate_print_and_write_the_flags(tiny_map, tmp_path, capsys):
     cfg, _ = tiny_map
     args = [f"dataset.path={cfg.dataset.path}", f"map_dir={cfg.map_dir}", f"out={tmp_path}"]
