@@ -77,7 +77,8 @@ def test_seed_propagates_to_solver():
 
 
 PAPER_PIPELINES = ["hybrid", "sift", "rootsift", "r2d2", "superpoint", "d2net", "hybrid_no_semantic", "vocab_tree",
-                   "hybrid_retrieval", "sparse_semantic", "netvlad_d2net", "densevlad_d2net", "semantic_match_consistency"]
+                   "hybrid_retrieval", "sparse_semantic", "netvlad_d2net", "densevlad_d2net", "semantic_match_consistency",
+                   "hybrid_superpoint", "hybrid_aliked"]
 
 
 @pytest.mark.parametrize("name", PAPER_PIPELINES)
