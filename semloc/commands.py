@@ -387,6 +387,32 @@ def _without_missing_weights(cfg: DictConfig) -> DictConfig:
     return cfg
 
 
+#: the pipeline the demo names as the next thing to try: the most recall per second on this 2-core CPU
+#: that beats SIFT at night and matches it by day, within 3 s per query, on the calibrated default world
+#: (docs/features.md, "The best pipeline this CPU can afford"); then the one with more recall at about
+#: twice the time. Their overrides: SuperPoint's weights are never a default (non-commercial licence).
+NEXT_PIPELINES = ("superpoint", "hybrid_superpoint")
+NEXT_OVERRIDES = ("features.superpoint.weights=official:superpoint", "weights=synth")
+
+
+def next_to_try(cfg: DictConfig) -> str | None:
+    """The demo's last lines: the pipeline to try next and the commands that run it (None when this run
+    was the last of NEXT_PIPELINES)."""
+    import shlex
+
+    name = str(cfg.method.name)
+    if name == NEXT_PIPELINES[-1]:
+        return None
+    nxt = NEXT_PIPELINES[NEXT_PIPELINES.index(name) + 1] if name in NEXT_PIPELINES else NEXT_PIPELINES[0]
+    why = {"superpoint": "NetVLAD + SuperPoint: the most recall per second on this CPU, above SIFT at night",
+           "hybrid_superpoint": "SIFT + SuperPoint pooled: more recall at night, about twice the time per query"}[nxt]
+    return (f"next to try: pipeline={nxt} ({why}; docs/features.md; SuperPoint's weights are for non-commercial "
+            "research only):\n"
+            f"  semloc weights get=superpoint && semloc demo pipeline={nxt} {' '.join(NEXT_OVERRIDES)}"
+            + (f" preset={cfg.preset}" if cfg.get("preset", "default") != "default" else "")
+            + f" out={shlex.quote(str(cfg.out) + '_' + nxt)}")      # its own folder: this run's results stay
+
+
 def demo(cfg: DictConfig) -> int:
     """Synthetic world -> map -> localize (with and without semantics) -> evaluate -> tables."""
     import time
@@ -439,4 +465,6 @@ def demo(cfg: DictConfig) -> int:
     print("\ntime: " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + f"; results in {root}")
     if cfg.get("report", True):
         _report(root)
+    if (line := next_to_try(cfg)) is not None:
+        print("\n" + line)
     return 0

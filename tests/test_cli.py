@@ -51,3 +51,31 @@ def test_console_script_runs():
     exe = Path(sys.executable).with_name("semloc")
     out = subprocess.run([str(exe), "--help"], capture_output=True, text=True)
     assert out.returncode == 0 and "plugins" in out.stdout
+
+
+def test_demo_names_a_next_pipeline_whose_command_runs_it():
+    """The demo's last line names a pipeline and a command; the command composes to that pipeline
+    (SuperPoint with the official weights, NetVLAD with the shipped model, the demo's segmenter) and
+    fetches weights that exist; that run names the hybrid next, and the hybrid's run names nothing."""
+    import semloc
+    from semloc.commands import next_to_try
+    from semloc.core.official_weights import CATALOGUE
+
+    demo = semloc.compose("demo", ["out=here"])
+    want = [["superpoint"], ["sift", "superpoint"]]
+    for i, kinds in enumerate(want):
+        line = next_to_try(demo)
+        get, run = line.splitlines()[1].split("&&")
+        assert get.split() == ["semloc", "weights", "get=superpoint"] and "superpoint" in CATALOGUE
+        words = run.split()
+        assert words[:2] == ["semloc", "demo"] and f"out={demo.out}_{demo_name(words)}" in words   # not over the last results
+        cfg = semloc.compose("demo", words[2:])
+        assert list(cfg.features) == kinds and cfg.features.superpoint.weights == "official:superpoint"
+        assert cfg.retrieval.name == "netvlad" and cfg.retrieval.weights == "semloc:netvlad_synth"   # the shipped model
+        assert cfg.segmentation == demo.segmentation       # the demo's shipped segmenter, not label files
+        demo = cfg
+    assert next_to_try(demo) is None
+
+
+def demo_name(words: list[str]) -> str:
+    return next(w.split("=", 1)[1] for w in words if w.startswith("pipeline="))
