@@ -412,13 +412,14 @@ class Localizer:
         est, used, uniform = None, corr, False
         bounds = self.depth_bounds(corr)
         for members in clusters or [None]:
-            sub = corr if members is None else corr.subset(np.isin(corr.db_ids, members))
+            sel = slice(None) if members is None else np.isin(corr.db_ids, members)
+            sub = corr if members is None else corr.subset(sel)
             if len(sub) < 4:
                 continue
-            extra = {} if bounds is None else {"depth_range": bounds if members is None else bounds[np.isin(corr.db_ids, members)]}
+            extra = {} if bounds is None else {"depth_range": bounds[sel]}
             w = None
             if weights is not None:
-                w = weights if members is None else weights[np.isin(corr.db_ids, members)]
+                w = weights[sel]
                 w = w / w.sum() if w.sum() > 0 else None
             fell_back = weights is not None and w is None
             e = self.c.solver.solve(sub.points2d, sub.points3d, camera, w, **extra)

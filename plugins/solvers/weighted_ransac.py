@@ -71,6 +71,17 @@ def _score(Rs: np.ndarray, ts: np.ndarray, X: np.ndarray, xy: np.ndarray, f: np.
     return e2 < thr2, np.minimum(e2, thr2).sum(1)
 
 
+def iterations_needed(mass: float, success_prob: float, max_iterations: int) -> int:
+    """Samples for `success_prob` of drawing three inliers at least once, when the inliers hold `mass` of
+    the sampling probability: log(1 - p) / log(1 - mass^3), at most max_iterations. log1p, because
+    1 - mass^3 rounds to 1 (a zero denominator) once mass is below about 4e-6."""
+    if mass >= 1:
+        return 0
+    if mass**3 <= 0:
+        return max_iterations
+    return int(min(max_iterations, np.ceil(np.log(1.0 - success_prob) / np.log1p(-mass**3))))
+
+
 def _degenerate(X: np.ndarray) -> bool:
     """All inlier 3D points (nearly) on a line: the pose is not determined."""
     if len(X) < 4:
@@ -118,7 +129,6 @@ class WeightedRansac(PoseSolver):
         best_support = -1.0
         support_w = prob if c.score == "weighted" else np.ones(n)  # what a hypothesis' inliers are worth
         needed, it = c.max_iterations, 0
-        log_fail = np.log(1.0 - c.success_prob)
         compiled = c.kernel == "compiled"
         if compiled:
             from . import kernels
@@ -154,10 +164,7 @@ class WeightedRansac(PoseSolver):
                     pose, mask, cost = lo_pose, lo_mask[0], lo_cost[0]
             best_pose, best_mask, best_count, best_cost = pose, mask, int(mask.sum()), float(cost)
             best_support = float(mask @ support_w)
-            mass = float(prob[best_mask].sum())
-            # log1p: 1 - mass**3 rounds to 1 (a zero denominator) when the winner's inliers hold <~ 4e-6 of the mass
-            needed = 0 if mass >= 1 else c.max_iterations if mass**3 <= 0 else \
-                int(min(c.max_iterations, np.ceil(log_fail / np.log1p(-mass**3))))
+            needed = iterations_needed(float(prob[best_mask].sum()), c.success_prob, c.max_iterations)
         if best_pose is None or best_count < c.min_inliers or _degenerate(X[best_mask]):
             return None
         if c.final_refinement:

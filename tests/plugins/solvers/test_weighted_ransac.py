@@ -132,3 +132,16 @@ def test_a_winner_whose_inliers_hold_no_sampling_weight_is_returned(scene):
         px, world, CAM, w, depth_range=np.c_[lo, hi])
     assert est.cam_from_world.errors_to(pose)[0] < 0.01 and est.num_iterations >= 200
     assert not est.inlier_mask[:3].any() and est.inlier_mask[3:].all()
+
+
+def test_iterations_needed_by_hand():
+    """log(1 - p) / log(1 - m^3): m = 0.5, p = 0.99 gives ln 0.01 / ln 0.875 = 34.5 -> 35 samples; all the
+    mass -> 0; masses whose cube rounds 1 - m^3 to 1 (below about 4e-6, which crashed) or is 0 -> the cap."""
+    from semloc.plugins.solvers.weighted_ransac import iterations_needed
+
+    assert iterations_needed(0.5, 0.99, 10_000) == 35
+    assert iterations_needed(0.9, 0.99, 10_000) == 4          # ln 0.01 / ln 0.271 = 3.5
+    assert iterations_needed(1.0, 0.99, 10_000) == 0
+    assert iterations_needed(0.05, 0.99, 10_000) == 10_000    # 36,839 by the formula: capped
+    for tiny in (0.0, 1e-300, 1e-7, 3e-6):
+        assert iterations_needed(tiny, 0.99, 10_000) == 10_000
