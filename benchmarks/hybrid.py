@@ -36,9 +36,10 @@ from semloc.commands import _meta
 from semloc.core import pipeline
 from semloc.core.dataset import Dataset
 from semloc.core.evaluation import evaluate, threshold_sets
+from semloc.core.types import Correspondences2D3D
 
 logger = logging.getLogger("benchmarks.hybrid")
-_MATCHES: dict[tuple, tuple] = {}     # (query, database image, kinds, matcher configs) -> (corr, entry updates)
+_MATCHES: dict[tuple, tuple] = {}     # (query, database image, kind, its matcher, lift options) -> (corr, entry updates)
 _SHARED: dict[tuple, object] = {}     # (stage, query) -> retrieval / segmentation output
 _HITS: set[str] = set()               # the stages a run took from the memo
 
@@ -46,9 +47,8 @@ _HITS: set[str] = set()               # the stages a run took from the memo
 def _memoize(loc: pipeline.Localizer) -> None:
     """Share retrieval, segmentation and matching between Localizers of one dataset (module doc)."""
     current = {}
-    lift = {k: loc.lc.get(k) for k in ("depth_tolerance", "drop_dynamic_matches", "lift", "lift_radius")}
-    matchers = json.dumps({"matchers": {k: repr(m.conf) for k, m in loc.c.matchers.items()}, "lift": lift},
-                          sort_keys=True, default=str)
+    lift = json.dumps({k: loc.lc.get(k) for k in ("depth_tolerance", "drop_dynamic_matches", "lift", "lift_radius")},
+                      sort_keys=True, default=str)
     localize, retrieve, match = loc._localize, loc.retrieve, loc.match_and_lift
     segment = loc.c.segmentation.segment
 
@@ -73,17 +73,20 @@ def _memoize(loc: pipeline.Localizer) -> None:
         return _SHARED[key]
 
     def _match(feats_q, db_name, entry=None):
-        key = (current["q"], db_name, tuple(feats_q), matchers)
-        if key not in _MATCHES:
-            scratch = {"dynamic_dropped": 0}
-            _MATCHES[key] = (match(feats_q, db_name, scratch), scratch)
-        else:
-            _HITS.add("matching")
-        corr, scratch = _MATCHES[key]
-        if entry is not None:
-            for k, v in scratch.items():
-                entry[k] = entry.get(k, 0) + v
-        return corr
+        parts = []
+        for kind, fq in feats_q.items():       # per kind: a hybrid's pooled matches are its members' matches
+            key = (current["q"], db_name, kind, repr(loc.c.matchers[kind].conf), lift)
+            if key not in _MATCHES:
+                scratch = {"dynamic_dropped": 0}
+                _MATCHES[key] = (match({kind: fq}, db_name, scratch), scratch)
+            else:
+                _HITS.add("matching")
+            corr, scratch = _MATCHES[key]
+            parts.append(corr)
+            if entry is not None:
+                for k, v in scratch.items():
+                    entry[k] = entry.get(k, 0) + v
+        return Correspondences2D3D.concatenate(parts)       # the kinds in order, as match_and_lift pools them
 
     loc._localize, loc.retrieve, loc.match_and_lift = _localize, _retrieve, _match
     loc.c.segmentation.segment = _segment
