@@ -390,7 +390,7 @@ def _without_missing_weights(cfg: DictConfig) -> DictConfig:
 #: the pipeline the demo names as the next thing to try: the most recall per second on this 2-core CPU
 #: that beats SIFT at night and matches it by day, within 3 s per query, on the calibrated default world
 #: (docs/features.md, "The best pipeline this CPU can afford"); then the one with more recall at about
-#: twice the time. Their overrides: SuperPoint's weights are never a default (non-commercial licence).
+#: 1.7x the time (compare: 3.03 against 1.82 s per query). Their overrides: SuperPoint's weights are never a default (non-commercial licence).
 NEXT_PIPELINES = ("superpoint", "hybrid_superpoint")
 NEXT_OVERRIDES = ("features.superpoint.weights=official:superpoint", "weights=synth")
 
@@ -405,7 +405,7 @@ def next_to_try(cfg: DictConfig) -> str | None:
         return None
     nxt = NEXT_PIPELINES[NEXT_PIPELINES.index(name) + 1] if name in NEXT_PIPELINES else NEXT_PIPELINES[0]
     why = {"superpoint": "NetVLAD + SuperPoint: the most recall per second on this CPU, above SIFT at night",
-           "hybrid_superpoint": "SIFT + SuperPoint pooled: more recall at night, about twice the time per query"}[nxt]
+           "hybrid_superpoint": "SIFT + SuperPoint pooled: more recall at night, about 1.7x the time per query"}[nxt]
     return (f"next to try: pipeline={nxt} ({why}; docs/features.md; SuperPoint's weights are for non-commercial "
             "research only):\n"
             f"  semloc weights get=superpoint && semloc demo pipeline={nxt} {' '.join(NEXT_OVERRIDES)}"

@@ -3,7 +3,8 @@
 # RANSAC counts a match only at a plausible depth (localize.max_scale_change: 2), scores every candidate
 # on every match and keeps the refined pose by PoseLib's rule (solver=weighted_ransac_full), and refines
 # each new best on its inliers (LO-RANSAC). docs/features.md ("A hybrid against its best member, over
-# four RANSAC seeds") measures them against the plain pooling. SuperPoint's weights: features.superpoint.weights=official:superpoint (non-commercial).
+# four RANSAC seeds") measures them against the plain pooling. SuperPoint's weights (non-commercial):
+# features.superpoint.weights=official:superpoint.
 defaults:
   - override /features: [sift, superpoint]
   - override /retrieval: netvlad
