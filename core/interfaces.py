@@ -203,7 +203,8 @@ class PoseSolver(Component):
             weights: (N,) non-negative sampling weights; None = uniform.
 
         A solver may also take `depth_range=` ((N, 2): the depths in the query camera at which each match
-        can be an inlier); localize.max_scale_change needs one that does (weighted_ransac).
+        can be an inlier); localize.max_scale_change needs one that does (weighted_ransac); and `kinds=`
+        ((N,) ints: each match's feature kind), which the localizer passes to a solver that declares it.
         """
 
 

@@ -136,6 +136,8 @@ class Localizer:
                 raise ConfigError(f"localize.max_scale_change needs a solver that takes depth_range (weighted_ransac); "
                                   f"solver {cfg.solver.name!r} does not: set solver=weighted_ransac or "
                                   "localize.max_scale_change=null")
+        #: the solver takes each match's feature kind (weighted_ransac's kind_score; PoseSolver.solve)
+        self._solver_takes_kinds = "kinds" in inspect.signature(comps.solver.solve).parameters
         if float(self.lc.get("lift_radius", 1.0)) < 0:
             raise SemlocError(f"localize.lift_radius must be >= 0 pixels, got {self.lc.lift_radius}")
         #: {database image: (2D observations with a triangulated point, their 3D points)} for lift=sfm_then_depth
@@ -417,6 +419,8 @@ class Localizer:
             if len(sub) < 4:
                 continue
             extra = {} if bounds is None else {"depth_range": bounds[sel]}
+            if self._solver_takes_kinds:
+                extra["kinds"] = sub.kind_ids
             w = None
             if weights is not None:
                 w = weights[sel]

@@ -84,7 +84,8 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
         "max_scale_change": None if cfg.localize.get("max_scale_change") is None else float(cfg.localize.max_scale_change),
         # the final solver's options that are not the paper's (plugins/solvers/weighted_ransac.py)
         "solver": {"name": str(cfg.solver.name), "local_optimization": bool(cfg.solver.get("local_optimization", False)),
-                   "score": str(cfg.solver.get("score", "count"))},
+                   "score": str(cfg.solver.get("score", "count")), "kind_score": str(cfg.solver.get("kind_score", "sum")),
+                   "kind_sampling": str(cfg.solver.get("kind_sampling", "pooled"))},
     }
 
 
@@ -127,6 +128,10 @@ def flags(block: dict[str, Any]) -> list[str]:
         out.append("LO-RANSAC (not the paper's)")
     if block.get("solver", {}).get("score", "count") != "count":
         out.append(f"RANSAC score {block['solver']['score']} (not the paper's)")
+    if block.get("solver", {}).get("kind_score", "sum") != "sum":
+        out.append(f"RANSAC kind score {block['solver']['kind_score']} (not the paper's)")
+    if block.get("solver", {}).get("kind_sampling", "pooled") != "pooled":
+        out.append(f"RANSAC kind sampling {block['solver']['kind_sampling']} (not the paper's)")
     if block.get("depth", {}).get("lift_fill", "none") != "none":   # not the paper's filtered depth for lifting
         out.append(f"lift fill={block['depth']['lift_fill']}")
     seg = block.get("segmentation", {})

@@ -295,9 +295,13 @@ def score(Rs, ts, k, X, xy, f, thr2, zlo, zhi, idx, counts, costs):
 
 
 @njit(cache=True)
-def inliers(R, t, X, xy, f, thr2, zlo, zhi, support_w, mask):
-    """Inlier mask of one pose into `mask` (depth bounds as `score`); returns (support, MSAC cost)."""
+def inliers(R, t, X, xy, f, thr2, zlo, zhi, support_w, group, acc, mask):
+    """Inlier mask of one pose into `mask` (depth bounds as `score`); returns (support, MSAC cost). The
+    support is the inliers' summed support_w, or with more than one group (len(acc) > 1; `acc` is
+    scratch space, one slot per group) the sum over groups of log(1 + the group's summed support_w)."""
     sup, cost = 0.0, 0.0
+    ng = acc.shape[0]
+    acc[:] = 0.0
     for i in range(X.shape[0]):
         z = R[2, 0] * X[i, 0] + R[2, 1] * X[i, 1] + R[2, 2] * X[i, 2] + t[2]
         e2 = np.inf
@@ -307,20 +311,30 @@ def inliers(R, t, X, xy, f, thr2, zlo, zhi, support_w, mask):
             e2 = (u * f[0]) ** 2 + (v * f[1]) ** 2
         mask[i] = e2 < thr2
         if mask[i]:
-            sup += support_w[i]
+            if ng > 1:
+                acc[group[i]] += support_w[i]
+            else:
+                sup += support_w[i]
             cost += e2
         else:
             cost += thr2
+    if ng > 1:
+        for g in range(ng):
+            sup += np.log1p(acc[g])
     return sup, cost
 
 
 @njit(cache=True)
-def batch_best(u, cdf, bearings, X, xy, f, thr2, zlo, zhi, sub, use_sub, support_w, R_out, t_out):
-    """One batch of the weighted RANSAC: samples drawn by inverting the matches' cumulative probabilities
-    `cdf` at the uniforms u (B, 3), P3P on each sample of three distinct matches, with `use_sub` the
-    candidates first ranked on the matches `sub` (most inliers, then least cost; the best four kept),
-    then the best candidate on all matches (most support, then least MSAC cost) into R_out, t_out; a
-    match counts only where its depth lies inside its bounds (zlo, zhi), as in `score`.
+def batch_best(u, cdf, perm, c0, c1, i_lo, i_hi, bearings, X, xy, f, thr2, zlo, zhi, sub, use_sub, support_w, group,
+               ngroups, R_out, t_out):
+    """One batch of the weighted RANSAC: samples drawn by inverting the cumulative probabilities `cdf` of
+    the matches in the order `perm` at the uniforms u (B, 3), within the segment [i_lo, i_hi) whose cdf
+    runs from c0 to c1 (one feature kind with kind_sampling: stratified; otherwise all matches, perm the
+    identity); P3P on each sample of three distinct matches; with `use_sub` the candidates first ranked
+    on the matches `sub` (most inliers, then least cost; the best four kept); then the best candidate on
+    all matches (most support as `inliers` sums it over the `ngroups` groups `group`, then least MSAC
+    cost) into R_out, t_out; a match counts only where its depth lies inside its bounds (zlo, zhi), as in
+    `score`.
     Returns (candidates, its support, its MSAC cost); candidates = 0 when no sample gave a pose."""
     n = X.shape[0]
     B = u.shape[0]
@@ -331,11 +345,11 @@ def batch_best(u, cdf, bearings, X, xy, f, thr2, zlo, zhi, sub, use_sub, support
     yb = np.empty((3, 3))
     xb = np.empty((3, 3))
     k = 0
-    total = cdf[n - 1]
+    span = c1 - c0
     for b in range(B):
-        s0 = min(np.searchsorted(cdf, u[b, 0] * total), n - 1)
-        s1 = min(np.searchsorted(cdf, u[b, 1] * total), n - 1)
-        s2 = min(np.searchsorted(cdf, u[b, 2] * total), n - 1)
+        s0 = perm[min(max(np.searchsorted(cdf, c0 + u[b, 0] * span), i_lo), i_hi - 1)]
+        s1 = perm[min(max(np.searchsorted(cdf, c0 + u[b, 1] * span), i_lo), i_hi - 1)]
+        s2 = perm[min(max(np.searchsorted(cdf, c0 + u[b, 2] * span), i_lo), i_hi - 1)]
         if s0 == s1 or s0 == s2 or s1 == s2:
             continue
         for r, s in enumerate((s0, s1, s2)):
@@ -369,9 +383,10 @@ def batch_best(u, cdf, bearings, X, xy, f, thr2, zlo, zhi, sub, use_sub, support
         Rs[:4] = Rk
         ts[:4] = tk
     mask = np.empty(n, np.bool_)
+    acc = np.empty(max(ngroups, 1))
     best, best_sup, best_cost = -1, 0.0, 0.0
     for c in range(k):
-        sup, cost = inliers(Rs[c], ts[c], X, xy, f, thr2, zlo, zhi, support_w, mask)
+        sup, cost = inliers(Rs[c], ts[c], X, xy, f, thr2, zlo, zhi, support_w, group, acc, mask)
         if best < 0 or sup > best_sup or (sup == best_sup and cost < best_cost):
             best, best_sup, best_cost = c, sup, cost
     R_out[:] = Rs[best]
@@ -389,7 +404,9 @@ def warm() -> None:
     cdf = np.cumsum(np.full(20, 1 / 20))
     R, t = np.empty((3, 3)), np.empty(3)
     zlo, zhi = np.full(20, 1e-9), np.full(20, np.inf)
+    group = np.zeros(20, np.int64)
     for use_sub in (False, True):
-        batch_best(rng.random((8, 3)), cdf, bearings, X, xy, np.array([500.0, 500.0]), 144.0, zlo, zhi, np.arange(5),
-                   use_sub, np.ones(20), R, t)
-    inliers(np.eye(3), np.zeros(3), X, xy, np.array([500.0, 500.0]), 144.0, zlo, zhi, np.ones(20), np.empty(20, np.bool_))
+        batch_best(rng.random((8, 3)), cdf, np.arange(20), 0.0, cdf[-1], 0, 20, bearings, X, xy, np.array([500.0, 500.0]),
+                   144.0, zlo, zhi, np.arange(5), use_sub, np.ones(20), group, 1, R, t)
+    inliers(np.eye(3), np.zeros(3), X, xy, np.array([500.0, 500.0]), 144.0, zlo, zhi, np.ones(20), group, np.empty(1),
+            np.empty(20, np.bool_))

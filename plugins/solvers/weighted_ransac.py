@@ -5,9 +5,11 @@ probabilities, so matches from semantically consistent images are drawn more oft
 3.5). P3P on each sample; candidates scored in batches by `score`: `count`, the paper's usual
 inlier count (MSAC cost breaks ties), or `weighted`, the summed sampling probability of the inliers (a
 semloc option: a hypothesis supported by semantically consistent images wins over one with more inliers
-from inconsistent ones). Adaptive termination from the probability mass of the inliers, and a final
-robust refinement on the winner's inliers; `local_optimization` (off: not in the paper) also refines each
-new best (LO-RANSAC). `depth_range` (per match, from localize.max_scale_change; not in the paper) makes a
+from inconsistent ones). With several feature kinds, `kind_score: log` (a semloc option) scores a hypothesis
+by the sum over kinds of log(1 + the kind's count or weight), so two kinds agreeing on a place outvote one
+kind's larger crowd at a place only it aliases. Adaptive termination from the probability mass of the
+inliers, and a final robust refinement on the winner's inliers; `local_optimization` (off: not in the
+paper) also refines each new best (LO-RANSAC). `depth_range` (per match, from localize.max_scale_change; not in the paper) makes a
 match an inlier only at a plausible depth, which rejects the far-away camera that explains matches
 crowded in a few pixels. Deterministic under `seed`.
 
@@ -37,6 +39,12 @@ class WeightedRansacConf(RansacConf):
     local_optimization: bool = False # refine each new best on its inliers (LO-RANSAC; not in the paper)
     final_refinement: bool = True    # robust non-linear refinement of the winner on all its inliers
     score: str = "count"             # hypothesis score: count = inlier count (the paper); weighted = sum of inlier weights
+    kind_score: str = "sum"          # with several feature kinds: sum = one score over all matches (the paper) | log =
+                                     # the sum over kinds of log(1 + the kind's score): two kinds agreeing outvote one
+                                     # kind's larger crowd (not in the paper; docs/features.md measures it)
+    kind_sampling: str = "pooled"    # pooled = each minimal sample drawn from all matches (the paper) | stratified =
+                                     # the batches take turns over the kinds, each sample from one kind's matches (by
+                                     # their weights): every member's own hypotheses are tried (not in the paper)
     kernel: str = "compiled"         # compiled: numba inner loop | python: numpy + PoseLib's P3P per sample (reference)
     refinement_accept: str = "support"  # the refined winner replaces it when: support = its inlier support does not
                                      # drop | msac = its MSAC cost does not rise (PoseLib's rule; docs/paper.md measures both)
@@ -45,6 +53,10 @@ class WeightedRansacConf(RansacConf):
         super().__post_init__()
         if self.score not in ("weighted", "count"):
             raise ValueError("score must be 'weighted' or 'count'")
+        if self.kind_score not in ("sum", "log"):
+            raise ValueError("kind_score must be 'sum' or 'log'")
+        if self.kind_sampling not in ("pooled", "stratified"):
+            raise ValueError("kind_sampling must be 'pooled' or 'stratified'")
         if self.refinement_accept not in ("support", "msac"):
             raise ValueError("refinement_accept must be 'support' or 'msac'")
         if self.kernel not in ("compiled", "python"):
@@ -71,6 +83,45 @@ def _score(Rs: np.ndarray, ts: np.ndarray, X: np.ndarray, xy: np.ndarray, f: np.
     return e2 < thr2, np.minimum(e2, thr2).sum(1)
 
 
+def _support(masks: np.ndarray, support_w: np.ndarray, group: np.ndarray, ngroups: int) -> np.ndarray:
+    """Support of inlier masks (P, N): the summed support_w of the inliers, or with ngroups > 1 the sum
+    over groups of log(1 + the group's summed support_w) (kind_score: log), as kernels.inliers."""
+    if ngroups <= 1:
+        return masks @ support_w
+    per = np.stack([masks[:, group == g] @ support_w[group == g] for g in range(ngroups)], 1)
+    return np.log1p(per).sum(1)
+
+
+def _sampling_segments(prob: np.ndarray, group: np.ndarray, ngroups: int) -> tuple[np.ndarray, list[tuple]]:
+    """The order the matches are sampled in and its segments (c0, c1, i_lo, i_hi): the batches take turns
+    over the segments, each sample drawn within one (the cdf of the ordered probabilities from c0 to c1).
+    One segment of all matches (kind_sampling: pooled), or one per kind with at least three matches and
+    some weight (stratified; none qualifying: all matches)."""
+    n = len(prob)
+    perm = np.arange(n, dtype=np.int64) if ngroups <= 1 else np.argsort(group, kind="stable").astype(np.int64)
+    cdf = np.cumsum(prob[perm])
+    if ngroups <= 1:
+        return perm, [(0.0, float(cdf[-1]), 0, n)]
+    ends = np.searchsorted(group[perm], np.arange(ngroups + 1))
+    segments = []
+    for lo, hi in zip(ends[:-1], ends[1:]):
+        c0 = float(cdf[lo - 1]) if lo else 0.0
+        if hi - lo >= 3 and cdf[hi - 1] > c0:
+            segments.append((c0, float(cdf[hi - 1]), int(lo), int(hi)))
+    return (perm, segments) if segments else (perm, [(0.0, float(cdf[-1]), 0, n)])
+
+
+def _inlier_mass(prob: np.ndarray, mask: np.ndarray, perm: np.ndarray, segments: list[tuple]) -> float:
+    """The sampling mass m of a hypothesis' inliers such that m^3 is the chance that a sample is three
+    inliers: its inliers' probability (one segment), or the cube root of the mean over the segments, which
+    the batches take in turn, of (the inliers' share of the segment's mass)^3."""
+    if len(segments) == 1 and segments[0][2] == 0 and segments[0][3] == len(prob):
+        return float(prob[mask].sum())
+    p, m = prob[perm], mask[perm]
+    cubes = [(p[lo:hi][m[lo:hi]].sum() / (c1 - c0)) ** 3 for c0, c1, lo, hi in segments]
+    return float(np.mean(cubes)) ** (1 / 3)
+
+
 def iterations_needed(mass: float, success_prob: float, max_iterations: int) -> int:
     """Samples for `success_prob` of drawing three inliers at least once, when the inliers hold `mass` of
     the sampling probability: log(1 - p) / log(1 - mass^3), at most max_iterations. log1p, because
@@ -93,9 +144,12 @@ def _degenerate(X: np.ndarray) -> bool:
 class WeightedRansac(PoseSolver):
     Conf = WeightedRansacConf
 
-    def solve(self, points2d, points3d, camera: Camera, weights=None, depth_range=None) -> PoseEstimate | None:
+    def solve(self, points2d, points3d, camera: Camera, weights=None, depth_range=None,
+              kinds=None) -> PoseEstimate | None:
         """As PoseSolver.solve; `depth_range` (N, 2): each match is an inlier only where its point's depth
-        in the candidate camera lies inside (low, high) (localize.max_scale_change); None: in front."""
+        in the candidate camera lies inside (low, high) (localize.max_scale_change); None: in front.
+        `kinds` (N,) ints: each match's feature kind, for kind_score: log and kind_sampling: stratified
+        (None: one kind)."""
         import poselib
 
         c = self.conf
@@ -116,7 +170,6 @@ class WeightedRansac(PoseSolver):
         if w.sum() <= 0:
             w = np.ones(n)
         prob = w / w.sum()
-        cdf = np.cumsum(prob)
         xy = camera.pixel_rays(p2)
         bearings = np.concatenate([xy, np.ones((n, 1))], 1)
         bearings /= np.linalg.norm(bearings, axis=1, keepdims=True)
@@ -128,29 +181,43 @@ class WeightedRansac(PoseSolver):
         best_mask, best_count, best_cost, best_pose = None, 0, np.inf, None
         best_support = -1.0
         support_w = prob if c.score == "weighted" else np.ones(n)  # what a hypothesis' inliers are worth
+        group, nkinds = np.zeros(n, np.int64), 1
+        if kinds is not None:
+            kid = np.asarray(kinds)
+            if kid.shape != (n,):
+                raise ValueError(f"kinds must be ({n},) ints, got {kid.shape}")
+            _, group = np.unique(kid, return_inverse=True)
+            group, nkinds = group.astype(np.int64), int(group.max()) + 1
+        ngroups = nkinds if c.kind_score == "log" else 1        # the groups the score sums over
+        if c.kind_score == "log":
+            support_w = support_w * (n / support_w.sum())    # in inlier units (the weighted score's mean is 1)
+        perm, segments = _sampling_segments(prob, group, nkinds if c.kind_sampling == "stratified" else 1)
+        cdf = np.cumsum(prob[perm])
         needed, it = c.max_iterations, 0
         compiled = c.kernel == "compiled"
         if compiled:
             from . import kernels
 
             use_sub = bool(c.preemptive) and n > 2 * c.preemptive
-            R_b, t_b, mask_b = np.empty((3, 3)), np.empty(3), np.empty(n, bool)
+            R_b, t_b, mask_b, acc_b = np.empty((3, 3)), np.empty(3), np.empty(n, bool), np.empty(ngroups)
             f_c, sub_c, sw_c = np.ascontiguousarray(f, np.float64), sub.astype(np.int64), np.ascontiguousarray(support_w)
             xy_c, X_c = np.ascontiguousarray(xy), np.ascontiguousarray(X)
         while it < c.min_iterations or it < min(needed, c.max_iterations):
             u = rng.random((c.batch, 3))
+            seg = segments[(it // c.batch) % len(segments)]      # (c0, c1, i_lo, i_hi): whose turn it is
             it += c.batch
             if compiled:
-                k, sup_j, cost_j = kernels.batch_best(u, cdf, bearings, X_c, xy_c, f_c, thr2, zlo, zhi, sub_c, use_sub,
-                                                      sw_c, R_b, t_b)
+                k, sup_j, cost_j = kernels.batch_best(u, cdf, perm, *seg, bearings, X_c, xy_c, f_c, thr2, zlo, zhi, sub_c,
+                                                      use_sub, sw_c, group, ngroups, R_b, t_b)
                 if k == 0 or (sup_j, -cost_j) <= (best_support, -best_cost):
                     continue
-                kernels.inliers(R_b, t_b, X_c, xy_c, f_c, thr2, zlo, zhi, sw_c, mask_b)
+                kernels.inliers(R_b, t_b, X_c, xy_c, f_c, thr2, zlo, zhi, sw_c, group, acc_b, mask_b)
                 if mask_b.sum() < 3:
                     continue
                 pose, mask, cost = Pose.from_Rt(R_b.copy(), t_b.copy()), mask_b.copy(), cost_j
             else:
-                found = self._python_batch(u, cdf, bearings, X, xy, f, thr2, sub, support_w, zlo, zhi)
+                found = self._python_batch(u, cdf, perm, seg, bearings, X, xy, f, thr2, sub, support_w, zlo, zhi, group,
+                                           ngroups)
                 if found is None or found[1].sum() < 3 or (found[3], -found[2]) <= (best_support, -best_cost):
                     continue
                 pose, mask, cost = found[0], found[1], found[2]
@@ -160,11 +227,12 @@ class WeightedRansac(PoseSolver):
                                                            "loss_scale": c.max_reproj_error})
                 lo_pose = Pose.from_Rt(np.asarray(refined.R), np.asarray(refined.t))
                 lo_mask, lo_cost = _score(lo_pose.R[None], lo_pose.tvec[None], X, xy, f, thr2, zlo, zhi)
-                if (lo_mask[0] @ support_w, -lo_cost[0]) > (mask @ support_w, -cost):
+                if (_support(lo_mask, support_w, group, ngroups)[0], -lo_cost[0]) > \
+                        (_support(mask[None], support_w, group, ngroups)[0], -cost):
                     pose, mask, cost = lo_pose, lo_mask[0], lo_cost[0]
             best_pose, best_mask, best_count, best_cost = pose, mask, int(mask.sum()), float(cost)
-            best_support = float(mask @ support_w)
-            needed = iterations_needed(float(prob[best_mask].sum()), c.success_prob, c.max_iterations)
+            best_support = float(_support(mask[None], support_w, group, ngroups)[0])
+            needed = iterations_needed(_inlier_mass(prob, best_mask, perm, segments), c.success_prob, c.max_iterations)
         if best_pose is None or best_count < c.min_inliers or _degenerate(X[best_mask]):
             return None
         if c.final_refinement:
@@ -175,18 +243,19 @@ class WeightedRansac(PoseSolver):
             if c.refinement_accept == "msac":
                 keep = cost[0] <= best_cost and mask[0].sum() >= c.min_inliers
             else:
-                keep = mask[0] @ support_w >= best_support
+                keep = _support(mask, support_w, group, ngroups)[0] >= best_support
             if keep:
                 best_pose, best_mask = pose, mask[0]
         return PoseEstimate(best_pose, best_mask, it, "weighted_ransac")
 
-    def _python_batch(self, u, cdf, bearings, X, xy, f, thr2, sub, support_w, zlo, zhi):
+    def _python_batch(self, u, cdf, perm, seg, bearings, X, xy, f, thr2, sub, support_w, zlo, zhi, group, ngroups):
         """One batch in numpy with PoseLib's P3P per sample (kernel: python): (pose, mask, cost, support)
         of the batch's best candidate, None when no sample gave a pose."""
         import poselib
 
         c, n = self.conf, len(X)
-        idx = np.searchsorted(cdf, u * cdf[-1]).clip(0, n - 1)
+        c0, c1, i_lo, i_hi = seg
+        idx = perm[np.searchsorted(cdf, c0 + u * (c1 - c0)).clip(i_lo, i_hi - 1)]
         distinct = (idx[:, 0] != idx[:, 1]) & (idx[:, 0] != idx[:, 2]) & (idx[:, 1] != idx[:, 2])
         Rs, ts = [], []
         for s in idx[distinct]:
@@ -201,7 +270,7 @@ class WeightedRansac(PoseSolver):
             top = np.lexsort((sub_cost, -sub_mask.sum(1)))[:4]
             Rs, ts = Rs[top], ts[top]
         masks, costs = _score(Rs, ts, X, xy, f, thr2, zlo, zhi)
-        support = masks @ support_w
+        support = _support(masks, support_w, group, ngroups)
         j = int(np.lexsort((costs, -support))[0])
         return Pose.from_Rt(Rs[j], ts[j]), masks[j], float(costs[j]), float(support[j])
 

@@ -185,3 +185,37 @@ def test_max_scale_change_bounds_each_match_by_the_depth_its_database_image_saw(
     sub.localize.max_scale_change = 1
     with pytest.raises(ConfigError, match="max_scale_change must be > 1"):
         pipeline.Localizer(sub, comps)
+
+
+def test_final_pose_passes_each_matchs_kind_to_a_solver_that_declares_kinds(tiny_map):
+    """PoseSolver.solve's optional `kinds=`: the localizer passes the matches' kind ids (per covisibility
+    cluster, the cluster's own) to a solver that declares it, and nothing to one that does not."""
+    import dataclasses
+
+    from semloc.core.types import Correspondences2D3D
+
+    cfg, comps = tiny_map
+    rng = np.random.default_rng(0)
+    n = 40
+    kind_ids, db_ids = np.arange(n) % 2, (np.arange(n) // 10) % 2          # kinds 0 1 0 1 ..., images 0 0 .. 1 1 ..
+    corr = Correspondences2D3D(rng.uniform(0, 100, (n, 2)), rng.normal(size=(n, 3)), np.ones(n), kind_ids, db_ids,
+                               ("sift", "superpoint"), ("a", "b"))
+    calls = []
+
+    class WithKinds(type(comps.solver)):
+        def solve(self, points2d, points3d, camera, weights=None, depth_range=None, kinds=None):
+            calls.append(kinds)
+
+    class WithoutKinds(type(comps.solver)):
+        def solve(self, points2d, points3d, camera, weights=None, depth_range=None, **kw):
+            calls.append(kw)
+
+    camera = pipeline.Localizer(cfg, comps).ds.queries[0].camera
+    loc = pipeline.Localizer(cfg, dataclasses.replace(comps, solver=WithKinds(comps.solver.conf)))
+    loc.final_pose(corr, camera, None, None)
+    loc.final_pose(corr, camera, None, [[1]])
+    assert np.array_equal(calls[0], kind_ids) and np.array_equal(calls[1], kind_ids[db_ids == 1])
+    calls.clear()
+    pipeline.Localizer(cfg, dataclasses.replace(comps, solver=WithoutKinds(comps.solver.conf))).final_pose(
+        corr, camera, None, None)
+    assert calls == [{}]

@@ -48,6 +48,9 @@ def test_options_that_are_not_the_papers_are_flagged(tiny_world):
     robust = provenance.flags(block("pipeline=hybrid_superpoint_robust", "features=[sift]"))
     assert "max scale change 2 (not the paper's)" in robust and "LO-RANSAC (not the paper's)" in robust
     assert "RANSAC score weighted (not the paper's)" in provenance.flags(block("solver.score=weighted"))
+    kinds = provenance.flags(block("solver.kind_score=log", "solver.kind_sampling=stratified"))
+    assert "RANSAC kind score log (not the paper's)" in kinds and "RANSAC kind sampling stratified (not the paper's)" in kinds
+    assert not any("kind" in f for f in provenance.flags(block()))
 
 
 def test_localize_and_evaluate_print_and_write_the_flags(tiny_map, tmp_path, capsys):

@@ -145,3 +145,87 @@ def test_iterations_needed_by_hand():
     assert iterations_needed(0.05, 0.99, 10_000) == 10_000    # 36,839 by the formula: capped
     for tiny in (0.0, 1e-300, 1e-7, 3e-6):
         assert iterations_needed(tiny, 0.99, 10_000) == 10_000
+
+
+def _two_kinds_two_places(seed=0):
+    """snow/0006 of docs/features.md by hand: under the true pose (identity) 21 matches of kind 0 and 22 of
+    kind 1 are right; under a wrong place 11 m to the side, turned 20 degrees, 9 of kind 0 and 37 of kind 1
+    fit; 30 more are random. 46 inliers against 43: a count prefers the wrong place; the sum over kinds of
+    log(1 + inliers) prefers the true one, ln 22 + ln 23 = 6.23 against ln 10 + ln 38 = 5.94."""
+    from semloc.core.types import Pose
+
+    rng = np.random.default_rng(seed)
+    wrong = Pose.from_Rt(_rot_y(20.0), np.array([11.0, 0.0, 2.0]))
+    sizes = {("true", 0): 21, ("true", 1): 22, ("wrong", 0): 9, ("wrong", 1): 37, ("random", 0): 15, ("random", 1): 15}
+    px, X, kinds, place = [], [], [], []
+    for (where, kind), m in sizes.items():
+        cam = np.c_[rng.uniform(-5, 5, m), rng.uniform(-3, 3, m), rng.uniform(8, 20, m)]   # in the camera
+        pts = cam if where != "wrong" else wrong.inverse().transform(cam)
+        p = cam[:, :2] / cam[:, 2:] * 500 + [320, 240] + rng.normal(0, 0.5, (m, 2))
+        if where == "random":
+            p = rng.uniform([0, 0], [640, 480], (m, 2))
+        px.append(p), X.append(pts), kinds.append(np.full(m, kind)), place.append(np.full(m, where))
+    return np.concatenate(px), np.concatenate(X), np.concatenate(kinds), np.concatenate(place), wrong
+
+
+def _rot_y(deg):
+    a = np.deg2rad(deg)
+    return np.array([[np.cos(a), 0, np.sin(a)], [0, 1, 0], [-np.sin(a), 0, np.cos(a)]])
+
+
+@pytest.mark.parametrize("kernel", ["compiled", "python"])
+def test_kind_score_log_prefers_two_kinds_agreeing_to_one_kinds_crowd(kernel):
+    px, X, kinds, place, wrong = _two_kinds_two_places()
+    make = lambda **kw: semloc.create("solver", "weighted_ransac", seed=0, kernel=kernel, min_iterations=2000,
+                                      preemptive=0, final_refinement=False, **kw)
+    count = make().solve(px, X, CAM)
+    assert np.linalg.norm(count.cam_from_world.center - wrong.center) < 0.1          # the trap works
+    assert count.num_inliers == 46
+    log = make(kind_score="log").solve(px, X, CAM, kinds=kinds * 7 + 3)             # any integer labels
+    assert np.linalg.norm(log.cam_from_world.center) < 0.1
+    assert np.array_equal(log.inlier_mask, place == "true")
+    one_kind = make(kind_score="log").solve(px, X, CAM)                              # log of one sum: the count's order
+    assert np.linalg.norm(one_kind.cam_from_world.center - wrong.center) < 0.1
+    with pytest.raises(ValueError, match="kinds"):
+        make(kind_score="log").solve(px, X, CAM, kinds=kinds[:5])
+    with pytest.raises(ValueError, match="kind_score"):
+        semloc.create("solver", "weighted_ransac", kind_score="max")
+
+
+def test_stratified_sampling_tries_the_small_kinds_hypotheses():
+    """The two places above, with 800 more random matches of kind 1 (uniform weights): a pooled sample is
+    three true-place matches with chance (43 / 904)^3 = 1.1e-4, so 2,000 samples find that place with
+    chance 1 - (1 - 1.1e-4)^2000 = 19 %; stratified, every other batch samples kind 0's 45 matches, 21 of
+    them the true place's: (21 / 45)^3 = 0.10 per sample. With the log score, stratified sampling finds the
+    true place in every seed."""
+    rng = np.random.default_rng(1)
+    px, X, kinds, place, wrong = _two_kinds_two_places()
+    extra = 800
+    px = np.r_[px, rng.uniform([0, 0], [640, 480], (extra, 2))]
+    X = np.r_[X, np.c_[rng.uniform(-5, 5, extra), rng.uniform(-3, 3, extra), rng.uniform(8, 20, extra)]]
+    kinds, place = np.r_[kinds, np.ones(extra, int)], np.r_[place, np.full(extra, "random")]
+    found = {"pooled": 0, "stratified": 0}
+    for seed in range(5):
+        for sampling in found:
+            est = semloc.create("solver", "weighted_ransac", seed=seed, min_iterations=2000, max_iterations=2000,
+                                preemptive=0, final_refinement=False, kind_score="log",
+                                kind_sampling=sampling).solve(px, X, CAM, kinds=kinds)
+            found[sampling] += bool(est is not None and est.inlier_mask[place == "true"].sum() >= 40
+                                    and not est.inlier_mask[place == "wrong"].any())
+    assert found["stratified"] == 5 and found["pooled"] <= 3, found
+
+
+def test_sampling_segments_and_inlier_mass_by_hand():
+    from semloc.plugins.solvers.weighted_ransac import _inlier_mass, _sampling_segments
+
+    prob = np.array([0.1, 0.2, 0.1, 0.1, 0.2, 0.1, 0.1, 0.1]) / 1.0
+    group = np.array([1, 0, 1, 0, 1, 0, 2, 2])          # kind 2 has two matches: never sampled alone
+    perm, seg = _sampling_segments(prob, group, 3)
+    assert perm.tolist() == [1, 3, 5, 0, 2, 4, 6, 7]
+    assert np.allclose([s[:2] for s in seg], [(0.0, 0.4), (0.4, 0.8)]) and [s[2:] for s in seg] == [(0, 3), (3, 6)]
+    mask = np.array([1, 1, 0, 0, 0, 1, 0, 0], bool)        # kind 0: 0.2 + 0.1 of 0.4; kind 1: 0.1 of 0.4
+    assert np.isclose(_inlier_mass(prob, mask, perm, seg), ((0.75**3 + 0.25**3) / 2) ** (1 / 3))
+    perm1, seg1 = _sampling_segments(prob, group, 1)          # pooled: all matches, the plain inlier mass
+    assert perm1.tolist() == list(range(8)) and np.isclose(_inlier_mass(prob, mask, perm1, seg1), 0.4)
+    with pytest.raises(ValueError, match="kind_sampling"):
+        semloc.create("solver", "weighted_ransac", kind_sampling="each")
