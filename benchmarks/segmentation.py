@@ -3,6 +3,7 @@
     python benchmarks/segmentation.py speed                      # s per 640x480 image, each backbone
     python benchmarks/segmentation.py miou WORLD                 # shipped models on a written world
     python benchmarks/segmentation.py localization WORLD OUT     # recall: oracle labels vs shipped model vs none
+    python benchmarks/segmentation.py real [own]                 # segmentation=espnetv2's classes on real photos
 
 WORLD is a synthetic world the shipped models were not trained on, e.g. the demo's
 (`semloc synth preset=default seed=0 out=WORLD`; the models were trained on seed 1).
@@ -37,6 +38,29 @@ def speed(repeats: int = 5) -> None:
                 net(x)
                 times.append(time.perf_counter() - t)
         print(f"{name:<36} {sum(p.numel() for p in net.parameters()) / 1e6:>9.2f} {np.median(times):>8.3f}")
+    espnetv2_speed(repeats)
+
+
+def espnetv2_speed(repeats: int = 5) -> None:
+    """ESPNetv2 (s = 2, the authors' Cityscapes architecture, random weights: the time does not depend on
+    them) at its authors' 1024 x 512 and at a 640 x 480 image's own size, on 1 and 2 threads."""
+    from semloc.plugins.segmentation import espnetv2 as E
+
+    net = E.ESPNetv2Seg().eval().to(memory_format=torch.channels_last)     # as segmentation=espnetv2 runs it
+    print(f"\nESPNetv2 s=2.0 ({sum(p.numel() for p in net.parameters()) / 1e6:.2f} M params), median of {repeats}")
+    print(f"{'input (W x H)':<16} {'threads':>7} {'s/image':>8}")
+    for w, h in ((1024, 512), (640, 480)):
+        x = torch.randn(1, 3, h, w).to(memory_format=torch.channels_last)
+        for threads in (1, 2):
+            torch.set_num_threads(threads)
+            with torch.no_grad():
+                net(x)
+                times = []
+                for _ in range(repeats):
+                    t = time.perf_counter()
+                    net(x)
+                    times.append(time.perf_counter() - t)
+            print(f"{f'{w} x {h}':<16} {threads:>7} {np.median(times):>8.3f}")
 
 
 def miou(world: str) -> None:
@@ -89,7 +113,43 @@ def localization(world: str, out: str) -> None:
         print(f"{key:<16} " + " ".join(f"{x:>18}" for x in cells))
 
 
+REAL_PHOTOS = {   # ../shared/data folders and file patterns
+    "Sceaux castle": "sceaux_castle/images/*.JPG",
+    "Sacre Coeur (day)": "hloc_sacre_coeur/mapping/*.jpg",
+    "Sacre Coeur (night)": "hloc_sacre_coeur/fork_extra_query/night.jpg",
+    "Aachen (3 database, 4 day queries)": "kapture_samples/Aachen-Day-Night/images_upright/*/*.jpg,"
+                                          "kapture_samples/Aachen-Day-Night/images_upright/query/day/*/*.jpg",
+}
+
+
+def real(weights: str = "official:espnetv2_city", own_size: bool = False) -> None:
+    """Class shares (% of pixels) of segmentation=espnetv2 on the real photos of ../shared/data."""
+    import glob
+
+    import cv2
+
+    import semloc
+    from semloc.core import labels as L
+    from semloc.core.types import Camera, Image
+
+    shared = Path(__file__).resolve().parents[2] / "shared" / "data"
+    seg = semloc.create("segmentation", "espnetv2", weights=weights, **({"input_size": None} if own_size else {}))
+    print(f"segmentation=espnetv2 ({'own size / 32' if own_size else '1024 x 512'}), % of pixels")
+    print("| photos | images | largest classes | sky | vehicles | person + rider |\n|---|---|---|---|---|---|")
+    for name, patterns in REAL_PHOTOS.items():
+        files = sorted(f for p in patterns.split(",") for f in glob.glob(str(shared / p)))
+        counts = np.zeros(256)
+        for f in files:
+            px = cv2.imread(f, cv2.IMREAD_COLOR)[:, :, ::-1].copy()
+            cam = Camera("SIMPLE_PINHOLE", px.shape[1], px.shape[0], [1000.0, px.shape[1] / 2, px.shape[0] / 2])
+            counts += np.bincount(seg.segment(Image(f, px, cam)).labels.ravel(), minlength=256)
+        share = 100 * counts / counts.sum()
+        top = ", ".join(f"{L.NAMES[i] if i < 19 else 'void'} {share[i]:.1f}" for i in np.argsort(-share)[:6])
+        print(f"| {name} | {len(files)} | {top} | {share[10]:.1f} | {share[13:19].sum():.1f} | {share[[11, 12]].sum():.1f} |")
+
+
 if __name__ == "__main__":
-    if len(sys.argv) < 2 or sys.argv[1] not in ("speed", "miou", "localization"):
+    if len(sys.argv) < 2 or sys.argv[1] not in ("speed", "miou", "localization", "real"):
         sys.exit(__doc__)
-    {"speed": lambda: speed(), "miou": lambda: miou(sys.argv[2]), "localization": lambda: localization(sys.argv[2], sys.argv[3])}[sys.argv[1]]()
+    {"speed": lambda: speed(), "miou": lambda: miou(sys.argv[2]), "localization": lambda: localization(sys.argv[2], sys.argv[3]),
+     "real": lambda: real(own_size="own" in sys.argv[2:])}[sys.argv[1]]()

@@ -13,6 +13,7 @@ BUILTIN_PLUGINS: tuple[str, ...] = (
     "semloc.plugins.features.lightglue",
     "semloc.plugins.segmentation.label_files",
     "semloc.plugins.segmentation.deeplab",
+    "semloc.plugins.segmentation.espnetv2",
     "semloc.plugins.solvers.baselines",
     "semloc.plugins.solvers.weighted_ransac",
     "semloc.plugins.retrieval.densevlad",

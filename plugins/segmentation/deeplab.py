@@ -286,6 +286,7 @@ def load_model(path: str | Path, arch: Arch | None = None, ckpt: dict | None = N
     (default: MobileNetV2, output stride 16, 19 classes). `ckpt` = the file's contents when already
     loaded. Returns (model in eval mode, checkpoint)."""
     ckpt = load_checkpoint(path) if ckpt is None else ckpt
+    _check_family(path, ckpt)
     if arch is None:
         arch = Arch(**ckpt["arch"]) if isinstance(ckpt.get("arch"), dict) else Arch()
     model = DeepLabV3Plus(arch)
@@ -300,6 +301,12 @@ def load_model(path: str | Path, arch: Arch | None = None, ckpt: dict | None = N
     except RuntimeError as exc:
         raise SemlocError(f"{path}: parameter shapes do not fit DeepLabv3+ {arch.to_dict()}: {exc}") from exc
     return model.eval(), ckpt
+
+
+def _check_family(path, ckpt: dict) -> None:
+    family = ckpt["arch"].get("family", "deeplabv3plus") if isinstance(ckpt.get("arch"), dict) else "deeplabv3plus"
+    if family != "deeplabv3plus":
+        raise SemlocError(f"{path} is a {family} model, not DeepLabv3+: use segmentation={family} segmentation.weights={path}")
 
 
 def _key_diff(want: dict, have: dict) -> tuple[list[str], list[str]]:
@@ -400,6 +407,7 @@ class DeepLab(Segmenter):
         self.path = resolve_weights(c.weights)
         ckpt_arch = None
         ckpt = load_checkpoint(self.path)
+        _check_family(self.path, ckpt)
         if isinstance(ckpt.get("arch"), dict):
             ckpt_arch = Arch(**{**ckpt["arch"], "output_stride": c.output_stride})
         arch = ckpt_arch or Arch(c.backbone, c.num_classes, c.output_stride)

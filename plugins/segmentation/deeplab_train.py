@@ -1,4 +1,5 @@
-"""Training and fine-tuning DeepLabv3+ on label maps in the benchmark layout (`semloc train-segmenter`).
+"""Training and fine-tuning DeepLabv3+ on label maps in the benchmark layout (`semloc train-segmenter`);
+fine-tuning ESPNetv2 too (init = the authors' Cityscapes file or a semloc export of it).
 
     images/<name>, semantics/<name>.png (uint8 train ids) of one or more datasets
       -> per-condition selection and held-out split -> augmented crops (scale, flip, colour, night-like)
@@ -209,7 +210,8 @@ def evaluate(model: torch.nn.Module, samples: list[Sample], device: torch.device
     """mIoU per condition (and over all samples) with per-class IoU; the model runs on whole images."""
     model.eval()
     confs: dict[str, np.ndarray] = {}
-    n = model.arch.num_classes if hasattr(model, "arch") else L.NUM_CLASSES
+    # a class beyond the 19 (ESPNetv2's background) is a predicted void: an error for the true class
+    n = min(model.arch.num_classes, L.NUM_CLASSES) if hasattr(model, "arch") else L.NUM_CLASSES
     for s in samples:
         pred = predict_logits(model, normalize(s.rgb).to(device), window).argmax(1)[0].cpu().numpy()
         c = L.confusion(pred, s.labels, n)
@@ -231,11 +233,22 @@ def format_report(report: dict, title: str) -> str:
 
 
 # -- training --------------------------------------------------------------------------------------------
+def _initial_model(path: str) -> torch.nn.Module:
+    """The model to fine-tune: DeepLabv3+ (VainF's or semloc's checkpoint) or ESPNetv2 (its authors' or
+    semloc's), told apart by the file's contents."""
+    from . import deeplab, espnetv2
+
+    ckpt = deeplab.load_checkpoint(path)
+    if espnetv2.is_checkpoint(ckpt):
+        return espnetv2.load_model(path, ckpt)
+    return load_model(path, ckpt=ckpt)[0]
+
+
 def _epoch_seed(seed: int, epoch: int) -> int:
     return int(np.random.default_rng([seed, 13, epoch]).integers(2**62))
 
 
-def export(model: DeepLabV3Plus, path: Path, meta: dict) -> None:
+def export(model: torch.nn.Module, path: Path, meta: dict) -> None:
     """The shippable file: float16 weights (loaded back into float32) + architecture + label set."""
     state = {k: (v.half() if v.is_floating_point() else v) for k, v in model.state_dict().items()}
     atomic_save({"model_state": state, "arch": model.arch.to_dict(), "label_set": "train_id", **meta}, path)
@@ -252,7 +265,7 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     train_set, val_set = load_samples(conf)
     torch.manual_seed(conf.seed)
     if conf.init:
-        model, _ = load_model(conf.init)
+        model = _initial_model(conf.init)
         model.train()
     else:
         model = DeepLabV3Plus(Arch(**conf.arch))
