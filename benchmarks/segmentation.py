@@ -30,15 +30,20 @@ def speed(repeats: int = 5) -> None:
     print(f"{'model':<36} {'params M':>9} {'s/image':>8}")
     for name, arch in rows:
         net = D.DeepLabV3Plus(arch).eval()
-        with torch.no_grad():
-            net(x)
-            times = []
-            for _ in range(repeats):
-                t = time.perf_counter()
-                net(x)
-                times.append(time.perf_counter() - t)
-        print(f"{name:<36} {sum(p.numel() for p in net.parameters()) / 1e6:>9.2f} {np.median(times):>8.3f}")
+        print(f"{name:<36} {sum(p.numel() for p in net.parameters()) / 1e6:>9.2f} {_median_time(net, x, repeats):>8.3f}")
     espnetv2_speed(repeats)
+
+
+@torch.no_grad()
+def _median_time(net, x: torch.Tensor, repeats: int) -> float:
+    """Median seconds of net(x) over `repeats` runs after one warm-up run."""
+    net(x)
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        net(x)
+        times.append(time.perf_counter() - t)
+    return float(np.median(times))
 
 
 def espnetv2_speed(repeats: int = 5) -> None:
@@ -53,14 +58,7 @@ def espnetv2_speed(repeats: int = 5) -> None:
         x = torch.randn(1, 3, h, w).to(memory_format=torch.channels_last)
         for threads in (1, 2):
             torch.set_num_threads(threads)
-            with torch.no_grad():
-                net(x)
-                times = []
-                for _ in range(repeats):
-                    t = time.perf_counter()
-                    net(x)
-                    times.append(time.perf_counter() - t)
-            print(f"{f'{w} x {h}':<16} {threads:>7} {np.median(times):>8.3f}")
+            print(f"{f'{w} x {h}':<16} {threads:>7} {_median_time(net, x, repeats):>8.3f}")
 
 
 def miou(world: str) -> None:

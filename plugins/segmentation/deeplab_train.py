@@ -240,7 +240,7 @@ def _initial_model(path: str) -> torch.nn.Module:
 
     ckpt = deeplab.load_checkpoint(path)
     if espnetv2.is_checkpoint(ckpt):
-        return espnetv2.load_model(path, ckpt)
+        return espnetv2.load_model(path)
     return load_model(path, ckpt=ckpt)[0]
 
 

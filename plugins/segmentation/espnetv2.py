@@ -28,7 +28,6 @@ import torch.nn.functional as F
 from semloc.core import labels as L
 from semloc.core import official_weights
 from semloc.core.devices import resolve_device
-from semloc.core.errors import SemlocError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import Segmenter
 from semloc.core.types import Image, LabelMap
@@ -289,31 +288,18 @@ def is_checkpoint(ckpt: dict) -> bool:
     return any(k.removeprefix("module.").startswith("base_net.level1.") for k in ckpt)
 
 
-def load_model(path: str | Path, ckpt: dict | None = None) -> ESPNetv2Seg:
-    """ESPNetv2 from the authors' Cityscapes checkpoint (a plain state dict) or from semloc's export of a
-    fine-tuned one ({model_state (float16), arch, label_set}), loaded strictly, in eval mode. `ckpt`: the
-    file's contents when already loaded."""
-    if ckpt is None:
-        if not Path(path).is_file():
-            raise SemlocError(f"ESPNetv2 checkpoint {path} does not exist")
-        ckpt = torch.load(path, map_location="cpu", weights_only=True)
-    if not isinstance(ckpt, dict) or not ckpt:
-        raise SemlocError(f"{path} is not an ESPNetv2 state dict")
+def _state_of(ckpt: dict) -> dict:
+    """The state dict in the authors' file (flat) or in semloc's export (`model_state`, float16), as float32."""
     state = ckpt["model_state"] if isinstance(ckpt.get("model_state"), dict) else ckpt
-    state = {k.removeprefix("module."): (v.float() if v.is_floating_point() else v) for k, v in state.items()}
-    classes = state.get("bu_dec_l4.merge_layer.3.weight")
-    model = ESPNetv2Seg(classes.shape[0] if classes is not None else 20)
-    want = model.state_dict()
-    missing, unexpected = [k for k in want if k not in state], [k for k in state if k not in want]
-    if missing or unexpected:
-        raise SemlocError(f"{path} does not fit ESPNetv2 (s = 2.0, Cityscapes): {len(missing)} missing keys (e.g. "
-                          f"{missing[:3]}), {len(unexpected)} unexpected (e.g. {unexpected[:3]}); segmentation=espnetv2 "
-                          "loads espnetv2_s_2.0_city_1024x512.pth of sacmehta/EdgeNets")
-    try:
-        model.load_state_dict(state, strict=True)
-    except RuntimeError as exc:
-        raise SemlocError(f"{path}: parameter shapes do not fit ESPNetv2 (s = 2.0): {exc}") from exc
-    return model.eval()
+    return {k.removeprefix("module."): (v.float() if v.is_floating_point() else v) for k, v in state.items()}
+
+
+def load_model(path: str | Path) -> ESPNetv2Seg:
+    """ESPNetv2 from the authors' Cityscapes checkpoint (a plain state dict) or from semloc's export of a
+    fine-tuned one ({model_state (float16), arch, label_set}), loaded strictly, in eval mode."""
+    from semloc.plugins.features.checkpoints import load_strict
+
+    return load_strict(ESPNetv2Seg(), str(path), "segmentation.weights", "espnetv2_city", unwrap=_state_of)
 
 
 def preprocess(pixels: np.ndarray, size: tuple[int, int] | None) -> torch.Tensor:
