@@ -1,14 +1,17 @@
 # semloc import kapture mapping=DIR [query=DIR] out=DATASET
-# semloc import colmap model=SPARSE images=DIR out=DATASET
+# semloc import colmap model=SPARSE images=DIR [holdout=[NAME,...]] out=DATASET
+# semloc import imc calibration=DIR images=DIR [holdout=[NAME,...]] out=DATASET   (Image Matching Challenge ground truth)
 # semloc import images images=DIR [query=DIR] [camera="PINHOLE W H fx fy cx cy"] out=DATASET   (SfM finds the poses)
 # semloc import aachen root=DIR [version=1.0|1.1] out=DATASET
 # semloc import robotcar root=DIR out=DATASET
 # semloc import cmu root=DIR slice=N out=DATASET
-format: ???               # kapture | colmap | images | aachen | robotcar | cmu
+format: ???               # kapture | colmap | imc | images | aachen | robotcar | cmu
 mapping: null             # kapture: the folder holding sensors/ of the mapping (database) images
 query: null               # kapture: the folder holding sensors/ of the queries (their poses become ground truth); images: a query image folder
 model: null               # colmap: sparse model folder (cameras/images/points3D .txt or .bin)
-images: null              # colmap: image folder; images: the database images, poses unknown
+images: null              # colmap, imc: image folder; images: the database images, poses unknown
+calibration: null         # imc: folder of calibration_<image>.h5 (K, R, T: x_cam = R X + T)
+holdout: []               # colmap, imc: image names that become queries, their poses the ground truth (the points are dropped)
 camera: null              # images: intrinsics shared by all database images ("MODEL W H PARAMS...", COLMAP's order); null = estimated
 sfm:                      # images: COLMAP incremental SfM
   max_features: 4096

@@ -177,12 +177,64 @@ def import_kapture(mapping: str | Path, out: str | Path, query: str | Path | Non
 
 
 def import_colmap(model_dir: str | Path, images: str | Path, out: str | Path,
-                  queries: list[ImageRecord] | None = None) -> Path:
-    """A COLMAP sparse model (text or binary, points kept) and its image folder as the database."""
+                  queries: list[ImageRecord] | None = None, holdout: list[str] | None = None) -> Path:
+    """A COLMAP sparse model (text or binary, points kept) and its image folder as the database.
+    `holdout`: names of model images that become queries instead, their model poses the ground truth
+    (a held-out or leave-one-out check); the model's points are then dropped, since they were
+    triangulated with the held-out images' help (map=mvs triangulates the database's own)."""
     model = colmap_model.read_model(Path(model_dir))
-    db = [(im.name, Path(images) / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
-    qs = [(q.name, Path(images) / q.name, q.camera, None) for q in (queries or [])]
-    return write_layout(Path(out), db, qs, model=model, source=model_dir)
+    posed = [(im.name, Path(images) / im.name, model.cameras[im.camera_id], im.cam_from_world) for _, im in sorted(model.images.items())]
+    db, held = _split_holdout(posed, holdout, model_dir)
+    qs = [(q.name, Path(images) / q.name, q.camera, None) for q in (queries or [])] + held
+    return write_layout(Path(out), db, qs, model=None if held else model, source=model_dir)
+
+
+def _split_holdout(posed: list[tuple], holdout: list[str] | None, source) -> tuple[list[tuple], list[tuple]]:
+    """(database, held-out queries with their poses as ground truth) of posed images."""
+    holdout = [str(h) for h in (holdout or [])]
+    unknown = sorted(set(holdout) - {p[0] for p in posed})
+    if unknown:
+        raise DatasetError(f"{source}: holdout names {unknown[:3]} are not images of the model; use names as the model "
+                           f"writes them, e.g. {posed[0][0] if posed else '(no images)'}")
+    db = [p for p in posed if p[0] not in holdout]
+    if holdout and len(db) < 2:
+        raise DatasetError(f"{source}: holding out {len(holdout)} of {len(posed)} images leaves fewer than 2 for the database")
+    return db, [p for p in posed if p[0] in holdout]
+
+
+def read_imc_calibration(path: Path, image: Path) -> tuple[Camera, Pose]:
+    """One Image Matching Challenge ground-truth file (calibration_<image>.h5: K 3x3, R 3x3, T 3, x_cam =
+    R X + T; scale arbitrary) as a PINHOLE camera of the image's size and its cam_from_world."""
+    import h5py
+
+    with h5py.File(path, "r") as f:
+        missing = [k for k in ("K", "R", "T") if k not in f]
+        if missing:
+            raise DatasetError(f"{path}: no {', '.join(missing)} dataset; an IMC calibration file holds K, R and T")
+        K, R, T = np.asarray(f["K"][()], float), np.asarray(f["R"][()], float), np.asarray(f["T"][()], float).ravel()
+    w, h = _image_size(image)
+    return Camera("PINHOLE", w, h, [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]), Pose.from_Rt(R, T)
+
+
+def import_imc(calibration: str | Path, images: str | Path, out: str | Path, holdout: list[str] | None = None) -> Path:
+    """Photos with Image Matching Challenge ground truth (a folder of calibration_<image name>.h5, e.g.
+    hloc's Sacre Coeur): every image with a calibration file joins the database at its pose; `holdout`
+    names become queries with their poses as ground truth (import_colmap's holdout)."""
+    calibration, images = Path(calibration), Path(images)
+    files = sorted(calibration.glob("calibration_*.h5"))
+    if not files:
+        raise DatasetError(f"{calibration} holds no calibration_<image>.h5 files (the IMC ground-truth layout)")
+    stems = {Path(n).stem: n for n in _image_files(images)}
+    posed = []
+    for f in files:
+        stem = f.stem[len("calibration_"):]
+        if stem not in stems:
+            raise DatasetError(f"{f.name}: no image {stem}.* in {images}")
+        cam, pose = read_imc_calibration(f, images / stems[stem])
+        posed.append((stems[stem], images / stems[stem], cam, pose))
+    db, held = _split_holdout(posed, holdout, calibration)
+    logger.info("imc: %d database images, %d held out", len(db), len(held))
+    return write_layout(Path(out), db, held, source=calibration)
 
 
 IMAGE_SUFFIXES = (".jpg", ".jpeg", ".png", ".bmp", ".tif", ".tiff")

@@ -58,11 +58,12 @@ COMMANDS: dict[str, Command] = {
     "import": Command(
         "Convert a published dataset (kapture, COLMAP model + images, benchmarks) or photos without poses (SfM) to the benchmark layout.",
         _lazy("semloc.commands", "import_dataset"),
-        "semloc import kapture mapping=DIR [query=DIR] out=DATASET | colmap model=DIR images=DIR out=DATASET | "
-        "images images=DIR [query=DIR] out=DATASET | aachen|robotcar|cmu root=DIR out=DATASET",
+        "semloc import kapture mapping=DIR [query=DIR] out=DATASET | colmap model=DIR images=DIR [holdout=[NAME,..]] "
+        "out=DATASET | imc calibration=DIR images=DIR [holdout=[NAME,..]] out=DATASET | images images=DIR [query=DIR] "
+        "out=DATASET | aachen|robotcar|cmu root=DIR out=DATASET",
     ),
     "train-segmenter": Command(
-        "Train or fine-tune DeepLabv3+ on a dataset's label maps; checkpoints per epoch, resumes, mIoU per condition.",
+        "Train or fine-tune DeepLabv3+ (or fine-tune ESPNetv2) on a dataset's label maps; checkpoints per epoch, resumes, mIoU per condition.",
         _lazy("semloc.commands", "train_segmenter"),
         "semloc train-segmenter data=[DATASET,...] out=DIR [recipe=day|night_finetune init=CKPT]",
     ),

@@ -166,7 +166,11 @@ def import_dataset(cfg: DictConfig) -> int:
     elif cfg.format == "colmap":
         if not cfg.model or not cfg.images:
             raise SemlocError("format=colmap needs model=SPARSE_DIR and images=DIR")
-        out = importers.import_colmap(cfg.model, cfg.images, cfg.out)
+        out = importers.import_colmap(cfg.model, cfg.images, cfg.out, holdout=list(cfg.holdout or []))
+    elif cfg.format == "imc":
+        if not cfg.calibration or not cfg.images:
+            raise SemlocError("format=imc needs calibration=DIR (its calibration_<image>.h5 files) and images=DIR")
+        out = importers.import_imc(cfg.calibration, cfg.images, cfg.out, holdout=list(cfg.holdout or []))
     elif cfg.format == "images":
         if not cfg.images:
             raise SemlocError("format=images needs images=DIR (the database images; SfM finds their poses)")
@@ -188,7 +192,7 @@ def import_dataset(cfg: DictConfig) -> int:
             out = importers.import_cmu(cfg.root, int(cfg.slice), cfg.out)
         print(f"(localize with submission={cfg.format} to also write the benchmark's submission file)")
     else:
-        raise SemlocError(f"unknown format {cfg.format!r}; formats: kapture, colmap, images, aachen, robotcar, cmu")
+        raise SemlocError(f"unknown format {cfg.format!r}; formats: kapture, colmap, imc, images, aachen, robotcar, cmu")
     print(f"dataset written to {out}")
     return 0
 

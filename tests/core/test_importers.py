@@ -252,3 +252,40 @@ def test_import_images_errors_name_the_input_and_the_fix(tmp_path, capsys):
     assert "format=images needs images=DIR" in capsys.readouterr().err
     assert main(["import", "images", f"images={tmp_path / 'empty'}", "camera=FISHEYE 1 2", f"out={tmp_path / 'out'}"]) == 2
     assert "camera 'FISHEYE 1 2'" in capsys.readouterr().err
+
+
+def test_imc_ground_truth_imports_with_a_held_out_query(shared, tmp_path):
+    """hloc's Sacre Coeur with its Image Matching Challenge calibration files: 10 photos at their poses; one
+    held out becomes a query with its pose as ground truth. SOURCE.md's check: the median distance between
+    camera centres is about 6.8 units."""
+    root = shared / "data" / "hloc_sacre_coeur"
+    held = "02928139_3448003521.jpg"
+    out = importers.import_imc(root / "ground_truth", root / "mapping", tmp_path / "sc", holdout=[held])
+    ds = Dataset.open(out)
+    assert len(ds.database) == 9 and [q.name for q in ds.queries] == [held]
+    centres = np.array([r.cam_from_world.center for r in ds.database] + [ds.query_ground_truth()[held].center])
+    d = np.linalg.norm(centres[:, None] - centres[None], axis=-1)[np.triu_indices(10, 1)]
+    assert 5.5 < np.median(d) < 8.0
+    q = ds.queries[0].camera
+    assert (q.model, q.width, q.height) == ("PINHOLE", *cv2.imread(str(root / "mapping" / held)).shape[1::-1])
+    assert np.allclose(q.params, [1238.80078, 1238.80078, 390.0, 531.5], atol=1e-3)     # K of its file, printed by h5py
+    with pytest.raises(DatasetError, match="not images of the model"):
+        importers.import_imc(root / "ground_truth", root / "mapping", tmp_path / "x", holdout=["nope.jpg"])
+    with pytest.raises(DatasetError, match="no calibration_"):
+        importers.import_imc(root / "mapping", root / "mapping", tmp_path / "y")
+
+
+def test_colmap_holdout_makes_queries_and_drops_the_points(shared, tmp_path):
+    from semloc.cli import main
+
+    root = shared / "data" / "sceaux_castle"
+    model = root / "reconstructions_sbcv" / "colmap_example_model_txt"
+    full = colmap_model.read_model(model)
+    held = sorted(im.name for im in full.images.values())[3]
+    assert main(["import", "colmap", f"model={model}", f"images={root / 'images'}", f"holdout=[{held}]",
+                 f"out={tmp_path / 'sx'}"]) == 0
+    ds = Dataset.open(tmp_path / "sx")
+    assert len(ds.database) == len(full.images) - 1 and [q.name for q in ds.queries] == [held]
+    want = next(im.cam_from_world for im in full.images.values() if im.name == held)
+    assert ds.query_ground_truth()[held].errors_to(want)[0] < 1e-9
+    assert len(colmap_model.read_model(tmp_path / "sx" / "sparse").xyz) == 0      # no point saw the query for us
