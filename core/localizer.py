@@ -140,8 +140,8 @@ class Localizer:
         self._solver_takes_kinds = "kinds" in inspect.signature(comps.solver.solve).parameters
         if float(self.lc.get("lift_radius", 1.0)) < 0:
             raise SemlocError(f"localize.lift_radius must be >= 0 pixels, got {self.lc.lift_radius}")
-        #: {database image: (2D observations with a triangulated point, their 3D points)} for lift=sfm_then_depth
-        self._sfm_obs = self._sfm_observations() if self.lc.get("lift", "depth") == "sfm_then_depth" else None
+        #: {database image: (2D observations with a triangulated point, their 3D points)} for lift=sfm(_then_depth)
+        self._sfm_obs = self._sfm_observations() if self.lc.get("lift", "depth") != "depth" else None
         #: database pixels of these classes give no 2D-3D match (the paper removes them from the map)
         self.dynamic = ids_of(list(cfg.map.get("dynamic_classes", DEFAULT_DYNAMIC))) \
             if self.lc.get("drop_dynamic_matches", True) else np.zeros(0, np.uint8)
@@ -330,9 +330,13 @@ class Localizer:
             m = self.c.matchers[label].match(fq, fdb)
             kp = fdb.keypoints[m.indices[:, 1]]
             X, valid = lift.lift(kp, depth, rec.camera, rec.cam_from_world, float(self.lc.depth_tolerance))
-            if self._sfm_obs is not None and db_name in self._sfm_obs:   # lift=sfm_then_depth
-                Xs, found = lift.snap(kp, *self._sfm_obs[db_name], float(self.lc.get("lift_radius", 1.0)))
-                X, valid = np.where(found[:, None], Xs, X), valid | found
+            if self._sfm_obs is not None:                     # lift=sfm_then_depth, or sfm (triangulated points only)
+                obs = self._sfm_obs.get(db_name, (np.zeros((0, 2)), np.zeros((0, 3))))
+                Xs, found = lift.snap(kp, *obs, float(self.lc.get("lift_radius", 1.0)))
+                if self.lc.lift == "sfm":
+                    X, valid = Xs, found
+                else:
+                    X, valid = np.where(found[:, None], Xs, X), valid | found
                 if entry is not None:
                     entry["sfm_lifted"] = entry.get("sfm_lifted", 0) + int(found.sum())
             if len(self.dynamic) and len(kp):
@@ -465,13 +469,13 @@ class Localizer:
 
         m = self.cfg.map
         if m.name != "mvs":
-            raise SemlocError(f"localize.lift=sfm_then_depth needs a map=mvs map (its SfM points); this one is map={m.name}")
+            raise SemlocError(f"localize.lift={self.lc.lift} needs a map=mvs map (its SfM points); this one is map={m.name}")
         if mvs_uses_dataset_points(m.get("sfm", "auto"), self.ds):
             model = self.ds.model
         else:
             folder = self.md.path / "sfm" / "triangulated"
             if not (folder / "points3D.txt").exists():
-                raise SemlocError(f"localize.lift=sfm_then_depth: {folder} has no SfM points; rebuild the map with "
+                raise SemlocError(f"localize.lift={self.lc.lift}: {folder} has no SfM points; rebuild the map with "
                                   "`semloc build-map ... map=mvs`")
             model = colmap_model.read_text(folder)
         order = np.argsort(model.point_ids)
@@ -482,7 +486,7 @@ class Localizer:
             pos = np.clip(np.searchsorted(ids, pid), 0, max(len(ids) - 1, 0))
             has = (ids[pos] == pid) & (pid >= 0) if len(ids) else np.zeros(len(pid), bool)   # -1: no point
             out[im.name] = (np.asarray(im.points2d)[has], model.xyz[order[pos[has]]])
-        logger.info("lift=sfm_then_depth: %d SfM points observed %d times", len(model.xyz), sum(len(v[0]) for v in out.values()))
+        logger.info("lift=%s: %d SfM points observed %d times", self.lc.lift, len(model.xyz), sum(len(v[0]) for v in out.values()))
         return out
 
     def _db_data(self, name: str) -> tuple[np.ndarray, dict, np.ndarray, np.ndarray | None]:
@@ -555,7 +559,7 @@ class Localizer:
 
 
 PROJECTED_POINTS = ("all", "retrieved_image")
-LIFT = ("depth", "sfm_then_depth")
+LIFT = ("depth", "sfm_then_depth", "sfm")
 #: stages only the semantic variant needs; a variant without semantics is timed without them
 SEMANTIC_STAGES = ("segmentation", "temporary_poses", "semantic_scoring", "semantic_weights")
 

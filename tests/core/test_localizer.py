@@ -124,7 +124,7 @@ def test_lift_option_is_checked_and_needs_a_map_with_sfm_points(tiny_map):
     cfg, comps = tiny_map
     sub = cfg.copy()
     sub.localize.lift = "nearest"
-    with pytest.raises(SemlocError, match=r"localize.lift must be one of \('depth', 'sfm_then_depth'\)"):
+    with pytest.raises(SemlocError, match=r"localize.lift must be one of \('depth', 'sfm_then_depth', 'sfm'\)"):
         pipeline.Localizer(sub, comps)
     sub.localize.lift = "sfm_then_depth"
     with pytest.raises(SemlocError, match="needs a map=mvs map"):

@@ -167,6 +167,20 @@ def test_localizes_from_a_map_built_from_the_images_alone(tiny_world, tmp_path):
     from semloc.core.provenance import flags
 
     assert any(f.startswith("lift=sfm_then_depth (r=1 px)") for f in flags(loc2.provenance(True)))
+    # localize.lift=sfm (the triangulated map's reference): every match lifts to an SfM point, none by depth
+    c3 = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={tmp_path / 'map'}", f"out={tmp_path / 'out3'}",
+                                     "map=mvs", "map.sfm=triangulate", "localize.lift=sfm", "localize.max_queries=3"])
+    loc3 = pipeline.Localizer(c3, semloc.api.components(c3))
+    total = 0
+    with loc3.stores():
+        q = loc3.ds.queries[0]
+        feats_q, _ = loc3._query_features(q.name, loc3.ds.image(q.name, q.camera))
+        for name in list(loc3.db)[:6]:
+            corr = loc3.match_and_lift(feats_q, name, {"dynamic_dropped": 0})
+            total += len(corr)
+            if len(corr):
+                assert np.linalg.norm(corr.points3d[:, None] - sfm.xyz[None], axis=2).min(1).max() < 1e-9
+    assert total > 0
     assert not any(f.startswith("lift=") for f in flags(loc.provenance(True)))
 
     # map.lift_fill=neighbours on the same map: the PatchMatch maps are reused, depth.h5 and the fused points
