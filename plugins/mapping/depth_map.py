@@ -19,7 +19,7 @@ from semloc.core import colmap_model, lift
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import MapBuilder
-from semloc.core.labels import DEFAULT_DYNAMIC, NUM_CLASSES, VOID, ids_of
+from semloc.core.labels import DEFAULT_DYNAMIC, NAMES as L_NAMES, NUM_CLASSES, VOID, ids_of
 from semloc.core.mapdir import MapDir, SemanticPoints, store_depths, write_semantic_points
 from semloc.core.semantic import visibility_statistics
 from semloc.core.types import MapHandle
@@ -117,12 +117,19 @@ class DepthSemanticMap(MapBuilder):
         remap[keep] = np.arange(keep.sum())
         sel = keep[obs_pt]
         obs_pt, obs_img = remap[obs_pt[sel]], obs_img[sel]
+        raw = labels                 # every voxel's label, for the log of what was removed
         xyz, labels = xyz[keep], labels[keep]
         centers = np.array([r.cam_from_world.center for r in db])
         points = SemanticPoints(xyz, labels, *visibility_statistics(xyz, obs_pt, centers[obs_img], np.radians(c.min_cone_deg)))
         write_semantic_points(md, points, obs_pt, obs_img, [r.name for r in db])
-        logger.info("semantic map: %d points (%d removed as %s)", len(points), int((~keep).sum()),
-                    "unseen; unlabelled: segmentation=none" if self.unlabelled else "dynamic/void/unseen")
+        if self.unlabelled:
+            logger.info("semantic map: %d points (%d removed as unseen; unlabelled: segmentation=none)", len(points),
+                        int((~keep).sum()))
+        else:
+            dyn = seen & np.isin(raw, ids_of(list(c.dynamic_classes)))
+            per = {L_NAMES[k]: int(v) for k, v in enumerate(np.bincount(raw[dyn], minlength=NUM_CLASSES)) if v}
+            logger.info("semantic map: %d points; removed %d unseen, %d void, %d dynamic %s", len(points), int((~seen).sum()),
+                        int((seen & (raw == VOID)).sum()), int(dyn.sum()), per)
         return MapHandle(md.path, "depth", ("depth", "points", "visibility"))
 
     def _fuse(self, pts: np.ndarray) -> np.ndarray:
