@@ -25,7 +25,8 @@ Rows (each run with semantic weighting and without: the same matches and tempora
                             map (e.g. scale=1.0) needs its own work=DIR
 Errors: position error divided by the median distance between the dataset's camera centres (the scale is
 arbitrary), rotation error in degrees; a photo not localized counts as infinitely wrong in the medians.
-Fold results are cached in WORK/<dataset>/fold<i>/rows.json (rerun continues).
+Fold results are cached in WORK/<dataset>/fold<i>/rows.json by row name (a rerun continues; a row whose
+overrides change needs a new name or work=DIR).
 """
 from __future__ import annotations
 
@@ -97,13 +98,13 @@ def resized_source(name: str, max_side: int, work: Path) -> Path:
     return out
 
 
-def run_fold(name: str, fold: int, rows: dict, base: list[str], work: Path) -> dict:
+def run_fold(name: str, fold: int, rows: dict, base: list[str], work: Path, max_side: int) -> dict:
     import semloc
     from semloc.core import importers, pipeline
     from semloc.core.dataset import Dataset
     from semloc.core.provenance import flags
 
-    src = resized_source(name, int(base_opts["max_side"]), work)
+    src = resized_source(name, max_side, work)
     names = sorted(p.name for p in (src / "images").iterdir())
     held = names[fold]
     fdir = work / name / f"fold{fold}"
@@ -148,9 +149,6 @@ def run_fold(name: str, fold: int, rows: dict, base: list[str], work: Path) -> d
     return done
 
 
-base_opts = {"max_side": "1024", "scale": "0.5"}
-
-
 def main(argv: list[str]) -> None:
     logging.basicConfig(level=logging.INFO, format="%(asctime)s %(name)s %(message)s")
     name, *extra = argv
@@ -160,6 +158,7 @@ def main(argv: list[str]) -> None:
     own = {a.split("=", 1)[0][4:]: shlex.split(a.split("=", 1)[1]) for a in extra if a.startswith("row.")}
     extra = [a for a in extra if a.split("=", 1)[0] not in ("rows", "folds", "max_side", "scale", "work") and not a.startswith("row.")]
     ROWS.update(own)
+    base_opts = {"max_side": "1024", "scale": "0.5"}
     base_opts.update({k: v for k, v in opts.items() if k in base_opts})
     work = Path(opts.get("work", "/tmp/real_loo"))
     rows = {k: v for k, v in ROWS.items() if k in opts.get("rows", ",".join(ROWS)).split(",")}
@@ -169,7 +168,7 @@ def main(argv: list[str]) -> None:
     centres = np.array([im.cam_from_world.center for im in model.images.values()])
     unit = float(np.median(np.linalg.norm(centres[:, None] - centres[None], axis=-1)[np.triu_indices(len(centres), 1)]))
     folds = [int(f) for f in opts["folds"].split(",")] if "folds" in opts else list(range(len(model.images)))
-    results = {f: run_fold(name, f, rows, base, work) for f in folds}
+    results = {f: run_fold(name, f, rows, base, work, int(base_opts["max_side"])) for f in folds}
     print(f"{name}: leave-one-out, {len(folds)} folds; photos at {base_opts['max_side']} px, PatchMatch scale "
           f"{base_opts['scale']}; position error / median camera distance ({unit:.3g} units); {shlex.join(extra)}")
     print("| row | semantic | localized | median position error (rel.) | median rotation (deg) | per fold rel. error | "

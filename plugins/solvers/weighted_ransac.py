@@ -7,10 +7,11 @@ inlier count (MSAC cost breaks ties), or `weighted`, the summed sampling probabi
 semloc option: a hypothesis supported by semantically consistent images wins over one with more inliers
 from inconsistent ones). With several feature kinds, `kind_score: log` (a semloc option) scores a hypothesis
 by the sum over kinds of log(1 + the kind's count or weight), so two kinds agreeing on a place outvote one
-kind's larger crowd at a place only it aliases. Adaptive termination from the probability mass of the
-inliers, and a final robust refinement on the winner's inliers; `local_optimization` (off: not in the
-paper) also refines each new best (LO-RANSAC). `depth_range` (per match, from localize.max_scale_change; not in the paper) makes a
-match an inlier only at a plausible depth, which rejects the far-away camera that explains matches
+kind's larger crowd at a place only it aliases; `kind_sampling: stratified` (also a semloc option) draws
+each batch's samples from one kind's matches in turn. Adaptive termination from the probability mass of
+the inliers, and a final robust refinement on the winner's inliers; `local_optimization` (off: not in the
+paper) also refines each new best (LO-RANSAC). `depth_range` (per match, from localize.max_scale_change;
+not in the paper) makes a match an inlier only at a plausible depth, which rejects the far-away camera that explains matches
 crowded in a few pixels. Deterministic under `seed`.
 
 The inner loop (P3P on a batch of samples, preemptive and full scoring) is compiled with numba
@@ -92,8 +93,9 @@ def _support(masks: np.ndarray, support_w: np.ndarray, group: np.ndarray, ngroup
     return np.log1p(per).sum(1)
 
 
-def _sampling_segments(prob: np.ndarray, group: np.ndarray, ngroups: int) -> tuple[np.ndarray, list[tuple]]:
-    """The order the matches are sampled in and its segments (c0, c1, i_lo, i_hi): the batches take turns
+def _sampling_segments(prob: np.ndarray, group: np.ndarray, ngroups: int) -> tuple[np.ndarray, np.ndarray, list[tuple]]:
+    """The order the matches are sampled in, the cdf of their probabilities in that order, and its
+    segments (c0, c1, i_lo, i_hi): the batches take turns
     over the segments, each sample drawn within one (the cdf of the ordered probabilities from c0 to c1).
     One segment of all matches (kind_sampling: pooled), or one per kind with at least three matches and
     some weight (stratified; none qualifying: all matches)."""
@@ -101,14 +103,14 @@ def _sampling_segments(prob: np.ndarray, group: np.ndarray, ngroups: int) -> tup
     perm = np.arange(n, dtype=np.int64) if ngroups <= 1 else np.argsort(group, kind="stable").astype(np.int64)
     cdf = np.cumsum(prob[perm])
     if ngroups <= 1:
-        return perm, [(0.0, float(cdf[-1]), 0, n)]
+        return perm, cdf, [(0.0, float(cdf[-1]), 0, n)]
     ends = np.searchsorted(group[perm], np.arange(ngroups + 1))
     segments = []
     for lo, hi in zip(ends[:-1], ends[1:]):
         c0 = float(cdf[lo - 1]) if lo else 0.0
         if hi - lo >= 3 and cdf[hi - 1] > c0:
             segments.append((c0, float(cdf[hi - 1]), int(lo), int(hi)))
-    return (perm, segments) if segments else (perm, [(0.0, float(cdf[-1]), 0, n)])
+    return perm, cdf, segments or [(0.0, float(cdf[-1]), 0, n)]
 
 
 def _inlier_mass(prob: np.ndarray, mask: np.ndarray, perm: np.ndarray, segments: list[tuple]) -> float:
@@ -191,8 +193,7 @@ class WeightedRansac(PoseSolver):
         ngroups = nkinds if c.kind_score == "log" else 1        # the groups the score sums over
         if c.kind_score == "log":
             support_w = support_w * (n / support_w.sum())    # in inlier units (the weighted score's mean is 1)
-        perm, segments = _sampling_segments(prob, group, nkinds if c.kind_sampling == "stratified" else 1)
-        cdf = np.cumsum(prob[perm])
+        perm, cdf, segments = _sampling_segments(prob, group, nkinds if c.kind_sampling == "stratified" else 1)
         needed, it = c.max_iterations, 0
         compiled = c.kernel == "compiled"
         if compiled:

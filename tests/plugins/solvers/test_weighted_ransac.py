@@ -220,12 +220,12 @@ def test_sampling_segments_and_inlier_mass_by_hand():
 
     prob = np.array([0.1, 0.2, 0.1, 0.1, 0.2, 0.1, 0.1, 0.1]) / 1.0
     group = np.array([1, 0, 1, 0, 1, 0, 2, 2])          # kind 2 has two matches: never sampled alone
-    perm, seg = _sampling_segments(prob, group, 3)
-    assert perm.tolist() == [1, 3, 5, 0, 2, 4, 6, 7]
+    perm, cdf, seg = _sampling_segments(prob, group, 3)
+    assert perm.tolist() == [1, 3, 5, 0, 2, 4, 6, 7] and np.allclose(cdf, np.cumsum(prob[perm]))
     assert np.allclose([s[:2] for s in seg], [(0.0, 0.4), (0.4, 0.8)]) and [s[2:] for s in seg] == [(0, 3), (3, 6)]
     mask = np.array([1, 1, 0, 0, 0, 1, 0, 0], bool)        # kind 0: 0.2 + 0.1 of 0.4; kind 1: 0.1 of 0.4
     assert np.isclose(_inlier_mass(prob, mask, perm, seg), ((0.75**3 + 0.25**3) / 2) ** (1 / 3))
-    perm1, seg1 = _sampling_segments(prob, group, 1)          # pooled: all matches, the plain inlier mass
+    perm1, _, seg1 = _sampling_segments(prob, group, 1)          # pooled: all matches, the plain inlier mass
     assert perm1.tolist() == list(range(8)) and np.isclose(_inlier_mass(prob, mask, perm1, seg1), 0.4)
     with pytest.raises(ValueError, match="kind_sampling"):
         semloc.create("solver", "weighted_ransac", kind_sampling="each")
