@@ -62,13 +62,9 @@ def posed_model(name: str):
         full = colmap_model.read_model(src)
         return colmap_model.ColmapModel(dict(full.cameras), {k: colmap_model.ColmapImage(im.name, im.camera_id, im.cam_from_world)
                                                               for k, im in full.images.items()}), images
-    cams, ims = {}, {}
-    for k, f in enumerate(sorted(src.glob("calibration_*.h5")), 1):
-        stem = f.stem[len("calibration_"):]
-        file = next(images.glob(stem + ".*"))
-        cams[k], pose = importers.read_imc_calibration(f, file)
-        ims[k] = colmap_model.ColmapImage(file.name, k, pose)
-    return colmap_model.ColmapModel(cams, ims), images
+    posed = importers.read_imc(src, images)
+    return colmap_model.ColmapModel({k: cam for k, (_, _, cam, _) in enumerate(posed, 1)},
+                                    {k: colmap_model.ColmapImage(name, k, pose) for k, (name, _, _, pose) in enumerate(posed, 1)}), images
 
 
 def resized_source(name: str, max_side: int, work: Path) -> Path:

@@ -216,10 +216,9 @@ def read_imc_calibration(path: Path, image: Path) -> tuple[Camera, Pose]:
     return Camera("PINHOLE", w, h, [K[0, 0], K[1, 1], K[0, 2], K[1, 2]]), Pose.from_Rt(R, T)
 
 
-def import_imc(calibration: str | Path, images: str | Path, out: str | Path, holdout: list[str] | None = None) -> Path:
-    """Photos with Image Matching Challenge ground truth (a folder of calibration_<image name>.h5, e.g.
-    hloc's Sacre Coeur): every image with a calibration file joins the database at its pose; `holdout`
-    names become queries with their poses as ground truth (import_colmap's holdout)."""
+def read_imc(calibration: str | Path, images: str | Path) -> list[tuple[str, Path, Camera, Pose]]:
+    """(name, file, camera, cam_from_world) of every image of `images` with an Image Matching Challenge
+    calibration file calibration_<image stem>.h5 in `calibration`."""
     calibration, images = Path(calibration), Path(images)
     files = sorted(calibration.glob("calibration_*.h5"))
     if not files:
@@ -230,9 +229,15 @@ def import_imc(calibration: str | Path, images: str | Path, out: str | Path, hol
         stem = f.stem[len("calibration_"):]
         if stem not in stems:
             raise DatasetError(f"{f.name}: no image {stem}.* in {images}")
-        cam, pose = read_imc_calibration(f, images / stems[stem])
-        posed.append((stems[stem], images / stems[stem], cam, pose))
-    db, held = _split_holdout(posed, holdout, calibration)
+        posed.append((stems[stem], images / stems[stem], *read_imc_calibration(f, images / stems[stem])))
+    return posed
+
+
+def import_imc(calibration: str | Path, images: str | Path, out: str | Path, holdout: list[str] | None = None) -> Path:
+    """Photos with Image Matching Challenge ground truth (a folder of calibration_<image name>.h5, e.g.
+    hloc's Sacre Coeur): every image with a calibration file joins the database at its pose; `holdout`
+    names become queries with their poses as ground truth (import_colmap's holdout)."""
+    db, held = _split_holdout(read_imc(calibration, images), holdout, calibration)
     logger.info("imc: %d database images, %d held out", len(db), len(held))
     return write_layout(Path(out), db, held, source=calibration)
 
