@@ -82,7 +82,7 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
             depths[k], _, costs[k] = P.refine_geometric(conf, dev, views[k], [views[j] for j in have], raw[k], normals[k],
                                                         [raw[j] for j in have])
             gtimes.append(time.perf_counter() - t)
-    depths = {k: np.where(costs[k] <= conf.max_cost, depths[k], 0) for k in need}
+    depths = {k: P.cost_cut(depths[k], costs[k], conf.max_cost) for k in need}
     for k in refs:
         r = db[k]
         sens[k] = P.depth_sensitivity(gts[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec,

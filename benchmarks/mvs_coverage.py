@@ -72,7 +72,7 @@ def main() -> None:
             zt = sample_depth(gt, kp)
             has = zt > 0
             r = fr.get(n)
-            raw = np.where(r["cost"].astype(np.float32) <= conf.max_cost, r["depth"].astype(np.float32), 0)
+            raw = P.cost_cut(r["depth"].astype(np.float32), r["cost"].astype(np.float32), conf.max_cost)
             raw = P.depth_to_camera_grid(raw, P.scaled_K(rec.camera, conf.scale), rec.camera)   # as load_depth
             filt = MapDir.get_array(fd, "", n).astype(np.float32)
             maps = [("filtered", filt), ("raw", raw), ("filled", filled(rec, filt))]

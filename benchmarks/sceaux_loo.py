@@ -110,11 +110,11 @@ def mvs_depths(model, tri, scale: float, cache: Path, near: float) -> dict[str, 
         im = by_name[n]
         cam = model.cameras[im.camera_id]
         K = P.scaled_K(cam, scale)
-        d = np.where(costs[k] <= conf.max_cost, depths[k], 0)
+        d = P.cost_cut(depths[k], costs[k], conf.max_cost)
         neigh = []
         for j in srcs[k][:5]:
             o = by_name[names[j]]
-            neigh.append((np.where(costs[j] <= conf.max_cost, depths[j], 0), P.scaled_K(model.cameras[o.camera_id], scale),
+            neigh.append((P.cost_cut(depths[j], costs[j], conf.max_cost), P.scaled_K(model.cameras[o.camera_id], scale),
                           o.cam_from_world.R, o.cam_from_world.tvec))
         agree = P.consistent_views(d, K, im.cam_from_world.R, im.cam_from_world.tvec, neigh, conf.tau)
         d = np.where(agree >= conf.min_views, d, 0).astype(np.float32)

@@ -1,11 +1,11 @@
 # What every command that localizes shares. The defaults list reads as the method's table of contents.
 defaults:
   - dataset: benchmark
-  - features: [sift]              # a list: features=[sift,r2d2] is the paper's hybrid
+  - features: [rootsift]          # a list: RootSIFT is the paper's SIFT (section 4); features=[rootsift,r2d2_paper] its hybrid
   - matcher: mutual_nn            # default matcher; each feature may override options under `matcher:`
-  - retrieval: densevlad
-  - segmentation: label_files
-  - map: depth
+  - retrieval: auto              # synthetic world: NetVLAD (semloc's model); real photos: DenseVLAD (no weights)
+  - segmentation: auto           # synthetic world: semloc's segmenter; real photos: Cityscapes ESPNetv2
+  - map: mvs                     # the map from the images (map=depth reads DATASET/depth/: on a synthetic world, ground truth)
   - solver: weighted_ransac       # the final pose
   - solver@temp_solver: poselib   # the temporary pose per retrieved image (for its semantic score)
   - scorer: image_consistency     # semantic weights of the matches: per retrieved image (the paper) or per match
@@ -17,8 +17,9 @@ seed: 0                   # every random choice (RANSAC, codebooks) derives from
 semantic: true            # false = the paper's "without semantic" ablation (uniform RANSAC sampling)
 device: cpu               # cpu | cuda | auto, for the learned components
 num_threads: null         # torch threads; null = torch's default
-weights: default          # default: each component's weights option | synth: semloc's models trained on synthetic
-                          # worlds for every learned component that has one (NetVLAD; README "Shipped models")
+weights: auto             # auto: synth on a synthetic world, else default | default: each component's weights
+                          # option | synth: semloc's models trained on synthetic worlds for every learned component
+                          # that has one (NetVLAD; README "Shipped models")
 
 localize:
   top_k: 20                       # retrieved database images per query (paper: 20 day)

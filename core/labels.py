@@ -126,3 +126,14 @@ def mean_iou(conf: np.ndarray) -> float:
     conf = np.asarray(conf)
     present = conf.sum(1) > 0
     return float(np.nanmean(iou(conf)[present])) if present.any() else float("nan")
+
+
+def vote_labels(votes: np.ndarray, void_vote: str = "majority") -> np.ndarray:
+    """Labels (N,) uint8 from votes (N, NUM_CLASSES + 1), the last column void's. majority: the most votes, void
+    included (a tie between void and a class goes to the class); ignore: the most class votes, void only without any."""
+    classes = votes[:, :NUM_CLASSES]
+    labels = np.argmax(classes, 1).astype(np.uint8)
+    labels[classes.sum(1) == 0] = VOID
+    if void_vote == "majority":
+        labels[votes[:, NUM_CLASSES] > classes.max(1)] = VOID
+    return labels

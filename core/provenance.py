@@ -39,6 +39,9 @@ def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
         out = {"source": "mvs", "detail": "PatchMatch MVS depth maps from the database images",
                "sfm_points": "dataset sparse/" if uses_dataset_points else "triangulated from the images",
                "lift_fill": str(m.get("lift_fill", "none"))}
+        cut = (m.get("patchmatch") or {}).get("max_cost")
+        if cut is not None:      # not the paper's: a photometric cost cut before its filter
+            out["max_cost"] = float(cut)
         if synth and uses_dataset_points:
             gt.append("sfm_points")   # MVS source views and depth ranges come from them
     elif m.name in ("depth", "sparse") and m.get("depth_source", "dataset") == "dataset":
@@ -76,6 +79,7 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
         "adopted_from_map": [str(n) for n in (cfg.get("adopted_from_map") or [])],
         "retrieval": {"name": str(cfg.retrieval.name), "weights": _weights_of(cfg.retrieval)},
         "weights": str(cfg.get("weights", "default")),
+        "auto": {str(k): str(v) for k, v in (cfg.get("auto_picked") or {}).items()},   # what each `auto` choice became
         "random_weights": random,
         "features": list(comps.features),
         "dropped_features": [str(f) for f in (cfg.get("dropped_features") or [])],
@@ -85,7 +89,8 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
         # the final solver's options that are not the paper's (plugins/solvers/weighted_ransac.py)
         "solver": {"name": str(cfg.solver.name), "local_optimization": bool(cfg.solver.get("local_optimization", False)),
                    "score": str(cfg.solver.get("score", "count")), "kind_score": str(cfg.solver.get("kind_score", "sum")),
-                   "kind_sampling": str(cfg.solver.get("kind_sampling", "pooled"))},
+                   "kind_sampling": str(cfg.solver.get("kind_sampling", "pooled")),
+                   "preemptive": int(cfg.solver.get("preemptive", 0) or 0)},
     }
 
 
@@ -132,6 +137,10 @@ def flags(block: dict[str, Any]) -> list[str]:
         out.append(f"RANSAC kind score {block['solver']['kind_score']} (not the paper's)")
     if block.get("solver", {}).get("kind_sampling", "pooled") != "pooled":
         out.append(f"RANSAC kind sampling {block['solver']['kind_sampling']} (not the paper's)")
+    if block.get("depth", {}).get("max_cost") is not None:
+        out.append(f"MVS cost cut {block['depth']['max_cost']:g} (not the paper's)")
+    if block.get("solver", {}).get("preemptive"):
+        out.append(f"RANSAC preemptive {block['solver']['preemptive']} (not the paper's)")
     if block.get("depth", {}).get("lift_fill", "none") != "none":   # not the paper's filtered depth for lifting
         out.append(f"lift fill={block['depth']['lift_fill']}")
     seg = block.get("segmentation", {})

@@ -6,7 +6,9 @@ chosen per run by `visibility`:
 - `paper` (Shi et al., eq. 2): v_l and v_u are the two extreme lines of sight (C_m -> X) of the point's
   database views, the pair with the largest angle between them; the cone's axis is their bisector
   v_m = (v_l + v_u) / |v_l + v_u| and its half-angle theta is the angle between v_l and v_u. A point
-  seen from a single direction has theta = 0 and is visible from nowhere.
+  seen from a single direction has theta = 0 and is visible from nowhere; one seen along exactly opposite
+  lines of sight has no bisector and theta = 180 degrees: it is visible from every direction (the
+  limit of the paper's cone, which keeps both lines of sight inside).
 - `mean_cone` (semloc's earlier form): the axis is the unit mean of all lines of sight and the
   half-angle the largest angle between that mean and one of them, at least the map's `min_cone_deg`:
   about half as wide as the paper's cone.
@@ -91,8 +93,9 @@ def extreme_lines_of_sight(unit: np.ndarray, starts: np.ndarray, budget: int = 4
             ul, uu = u[np.arange(len(g)), i], u[np.arange(len(g)), j]
             s = ul + uu
             norm = np.linalg.norm(s, axis=1, keepdims=True)
-            bis[g] = np.where(norm > 1e-9, s / np.maximum(norm, 1e-12), ul)               # opposite views: any axis
-            ang[g] = np.arccos(np.clip(np.sum(ul * uu, 1), -1, 1))
+            opposite = norm[:, 0] <= 1e-9
+            bis[g] = np.where(opposite[:, None], ul, s / np.maximum(norm, 1e-12))          # opposite views: any axis,
+            ang[g] = np.where(opposite, np.pi, np.arccos(np.clip(np.sum(ul * uu, 1), -1, 1)))  # the whole sphere
     return bis, ang
 
 
@@ -115,7 +118,9 @@ def _visible(points: SemanticPoints, rel: np.ndarray, distance_margin: float, co
         raise ValueError(f"visibility must be one of {VISIBILITY}, got {visibility!r}")
     dist = np.linalg.norm(rel, axis=-1)
     in_range = (dist > points.d_min * (1 - distance_margin)) & (dist < points.d_max * (1 + distance_margin))
-    in_cone = np.einsum("...k,...k->...", rel, axis) > np.cos(np.minimum(angle + cone_margin, np.pi)) * dist
+    half = angle + cone_margin
+    in_cone = np.einsum("...k,...k->...", rel, axis) > np.cos(np.minimum(half, np.pi)) * dist
+    in_cone |= half >= np.pi          # lines of sight 180 degrees apart: no bisector, every direction passes
     return in_range & in_cone
 
 

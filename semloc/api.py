@@ -9,7 +9,7 @@ from __future__ import annotations
 import threading
 from typing import Any, Sequence
 
-from omegaconf import DictConfig
+from omegaconf import DictConfig, OmegaConf
 
 from .core.components import MAP_NODES
 from .core.interfaces import Component
@@ -100,7 +100,41 @@ def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
     with _lock:
         GlobalHydra.instance().clear()
         with initialize_config_module(config_module="semloc.conf", version_base=None):
-            return apply_weight_set(hydra_compose(config_name=config_name, overrides=list(overrides)))
+            cfg = hydra_compose(config_name=config_name, overrides=list(overrides))
+            picks = auto_choices(cfg)
+            if picks:     # the `auto` groups composed again as the option they stand for, the user's keys over it
+                groups = [f"{g}={o}" for g, o in picks.items() if g != "weights"]
+                rest = [o for o in overrides if o.lstrip("+~").split("=", 1)[0] not in picks]   # e.g. segmentation=auto
+                cfg = hydra_compose(config_name=config_name, overrides=[*rest, *groups])
+                OmegaConf.update(cfg, "auto_picked", picks, force_add=True)
+                if "weights" in picks:
+                    cfg.weights = picks["weights"]
+            return apply_weight_set(cfg)
+
+
+#: group -> (its option on a synthetic world, on real photos) when the group is `auto` (conf/<group>/auto.yaml)
+AUTO_OPTIONS: dict[str, tuple[str, str]] = {"segmentation": ("synth", "espnetv2"), "retrieval": ("netvlad_synth", "densevlad")}
+
+
+def is_synthetic_world(cfg: DictConfig) -> bool:
+    """Whether cfg.dataset.path is a world written by `semloc synth` (its synthetic.json)."""
+    from pathlib import Path
+
+    path = cfg.get("dataset", {}).get("path") if OmegaConf.is_dict(cfg.get("dataset")) else None
+    return bool(path) and (Path(str(path)) / "synthetic.json").is_file()
+
+
+def auto_choices(cfg: DictConfig) -> dict[str, str]:
+    """What the `auto` choices of a composed config stand for: {group: option}, and `weights`: synth or default.
+    On a synthetic world: semloc's models trained on synthetic worlds (the shipped segmenter and NetVLAD,
+    `weights=synth`); elsewhere: what a user with only real photos can run (ESPNetv2 for Cityscapes labels,
+    DenseVLAD, each component's own weights). Ground truth is never among them."""
+    synthetic = is_synthetic_world(cfg)
+    picks = {g: opts[0 if synthetic else 1] for g, opts in AUTO_OPTIONS.items()
+             if OmegaConf.is_dict(cfg.get(g)) and cfg[g].get("name") == "auto"}
+    if cfg.get("weights") == "auto":
+        picks["weights"] = "synth" if synthetic else "default"
+    return picks
 
 
 def group_options(group: str) -> list[str]:
@@ -234,11 +268,12 @@ def apply_weight_set(cfg: DictConfig) -> DictConfig:
     from .plugins.segmentation.deeplab import shipped_model_path
 
     choice = cfg.get("weights", "default") if OmegaConf.is_dict(cfg) else "default"
-    if choice in (None, "default"):
+    if choice in (None, "default", "auto"):   # auto without a dataset to tell (synth, before the world exists)
         return cfg
     if choice != "synth":
-        raise ConfigError(f"weights={choice!r}: choose weights=default (each component's own weights option) or "
-                          "weights=synth (the models semloc trained on synthetic worlds)")
+        raise ConfigError(f"weights={choice!r}: choose weights=auto (synth on a synthetic world, else default), "
+                          "weights=default (each component's own weights option) or weights=synth (the models "
+                          "semloc trained on synthetic worlds)")
 
     def patch(kind: str, node, label: str | None = None) -> None:
         if not OmegaConf.is_dict(node):
@@ -315,11 +350,22 @@ def components(cfg: DictConfig):
             if "name" not in _own_matcher(cfg, label):
                 raise
             raise MissingWeightsError(str(exc).replace("matcher.weights", f"features.{label}.matcher.weights")) from None
+    try:
+        segmentation = build("segmentation", cfg.segmentation)
+    except MissingWeightsError as exc:
+        if (cfg.get("auto_picked") or {}).get("segmentation") != "espnetv2":
+            raise
+        raise MissingWeightsError(
+            f"segmentation=auto on real photos is the Cityscapes ESPNetv2, whose file is missing ({exc}). Or choose "
+            "another segmenter: your own label maps (segmentation=label_files segmentation.oracle=false, in "
+            "DATASET/semantics/), "
+            "segmentation=deeplabv3plus segmentation.weights=FILE, or none for a run without labels "
+            "(semantic=false localize.drop_dynamic_matches=false)") from None
     return Components(
         features=feats,
         matchers=matchers,
         retrieval=build("retrieval", cfg.retrieval),
-        segmentation=build("segmentation", cfg.segmentation),
+        segmentation=segmentation,
         map=build("map", cfg.map),
         solver=build("solver", cfg.solver),
         temp_solver=build("solver", cfg.temp_solver),

@@ -467,6 +467,9 @@ def demo(cfg: DictConfig) -> int:
         print(evaluation.format_table(result, title=provenance.title(
             f"\n{cfg.method.name} pipeline, {variant.replace('_', ' ')} (segmentation: {cfg.segmentation.name}"
             + (f" {cfg.segmentation.weights}" if cfg.segmentation.get("weights") else "") + ")", block)))
+    if str(cfg.map.name) == "depth":
+        print("\nthe map rests on the world's ground-truth depth (GT depth), for speed; from the images alone "
+              "(about 17 min more): semloc demo map=mvs")
     print("\ntime: " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + f"; results in {root}")
     if cfg.get("report", True):
         _report(root)

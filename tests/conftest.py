@@ -47,12 +47,14 @@ def tiny_world(tmp_path_factory) -> Path:
 
 @pytest.fixture(scope="session")
 def tiny_map(tiny_world, tmp_path_factory):
-    """(config, components) of the default pipeline with its map built on the tiny world."""
+    """(config, components) of the default pipeline with its map built on the tiny world from its ground-truth
+    depth and label files (asked for by name: the defaults build the map from the images)."""
     import semloc
     from semloc.core import pipeline
 
     map_dir = tmp_path_factory.mktemp("maps") / "tiny"
-    cfg = semloc.compose("localize", [f"dataset.path={tiny_world}", f"map_dir={map_dir}", "out=unused"])
+    cfg = semloc.compose("localize", [f"dataset.path={tiny_world}", f"map_dir={map_dir}", "out=unused", "map=depth",
+                                      "segmentation=label_files"])
     comps = semloc.api.components(cfg)
     pipeline.build_map(cfg, comps)
     return cfg, comps

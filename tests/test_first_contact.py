@@ -32,16 +32,16 @@ def test_an_unknown_group_option_lists_the_groups_files(override, group, capsys)
 
 
 def test_an_unknown_key_lists_the_components_options(capsys):
-    from semloc.plugins.features.sift import SIFTConf
+    from semloc.plugins.features.sift import RootSIFTConf
 
-    assert main(["localize", "dataset.path=d", "map_dir=m", "out=o", "features.sift.bogus=1"]) == 2
+    assert main(["localize", "dataset.path=d", "map_dir=m", "out=o", "features.rootsift.bogus=1"]) == 2
     err = _err(capsys)
     assert len(err) == 1 and "'bogus'" in err[0]
-    for f in dataclasses.fields(SIFTConf):           # the component's own options, from its Conf
+    for f in dataclasses.fields(RootSIFTConf):       # the component's own options, from its Conf
         assert f.name in err[0], f.name
     # an option SIFT has but its file does not list: how to set it
-    assert main(["localize", "dataset.path=d", "map_dir=m", "out=o", "features.sift.sigma=1.2"]) == 2
-    assert "+features.sift.sigma=" in _err(capsys)[0]
+    assert main(["localize", "dataset.path=d", "map_dir=m", "out=o", "features.rootsift.sigma=1.2"]) == 2
+    assert "+features.rootsift.sigma=" in _err(capsys)[0]
     assert main(["localize", "dataset.path=d", "map_dir=m", "out=o", "localize.top_kk=3"]) == 2
     err = _err(capsys)[0]
     assert "'top_kk'" in err and "top_k," in err and "min_matches" in err
@@ -78,21 +78,21 @@ def test_localize_takes_the_maps_pipeline_and_options(tmp_path):
     from semloc import api
 
     (tmp_path / "map.json").write_text(json.dumps({"format_version": 1, "parts": {}, "build_config": {
-        "pipeline": "sift", "segmentation_auto": False,
-        "features": {"sift": {"name": "sift", "max_keypoints": 700, "contrast_threshold": 0.01}},
+        "pipeline": "rootsift", "segmentation_auto": False,
+        "features": {"rootsift": {"name": "rootsift", "max_keypoints": 700, "contrast_threshold": 0.01}},
         "retrieval": {"name": "densevlad", "clusters": 32, "seed": 0, "step": 4},
         "segmentation": {"name": "label_files", "root": "${dataset.path}", "oracle": True},
         "map": {"name": "depth", "voxel_size": 0.3}}}))
-    over = [f"map_dir={tmp_path}", "out=o", "dataset.path=/data/elsewhere", "seed=3", "features.sift.matcher.ratio_test=0.7"]
+    over = [f"map_dir={tmp_path}", "out=o", "dataset.path=/data/elsewhere", "seed=3", "features.rootsift.matcher.ratio_test=0.7"]
     cfg = api.command_config("localize", over)
-    assert cfg.method.name == "sift" and semloc.compose("localize", over).method.name == "default"
-    assert cfg.features.sift.max_keypoints == 700 and cfg.features.sift.matcher.ratio_test == 0.7
+    assert cfg.method.name == "rootsift" and semloc.compose("localize", over).method.name == "default"
+    assert cfg.features.rootsift.max_keypoints == 700 and cfg.features.rootsift.matcher.ratio_test == 0.7
     assert cfg.retrieval.clusters == 32 and cfg.retrieval.seed == 0 and cfg.seed == 3
     assert cfg.segmentation.root == "/data/elsewhere" and cfg.map.voxel_size == 0.3
     assert set(cfg.adopted_from_map) == {"pipeline", "features", "retrieval", "segmentation", "map"}
     # what the command line names stays its own
-    cfg = api.command_config("localize", [*over, "features.sift.max_keypoints=900", "pipeline=hybrid"])
-    assert cfg.method.name == "hybrid" and cfg.features.sift.max_keypoints == 900 and "features" not in cfg.adopted_from_map
+    cfg = api.command_config("localize", [*over, "features.rootsift.max_keypoints=900", "pipeline=hybrid"])
+    assert cfg.method.name == "hybrid" and cfg.features.rootsift.max_keypoints == 900 and "features" not in cfg.adopted_from_map
 
 
 @pytest.mark.slow
@@ -109,19 +109,19 @@ def test_a_map_without_labels_and_localize_with_the_maps_options(tiny_world, tmp
     shutil.copytree(tiny_world, world, ignore=shutil.ignore_patterns("semantics"))
     assert not (world / "semantics").exists()
     build = [f"dataset.path={world}", f"map_dir={tmp_path / 'map'}", "semantic=false", "localize.drop_dynamic_matches=false",
-             "features.sift.max_keypoints=700", "map.voxel_size=0.3"]
+             "features.rootsift.max_keypoints=700", "map.voxel_size=0.3", "map=depth"]
     assert main(["build-map", *build]) == 0
     meta = json.loads((tmp_path / "map" / "map.json").read_text())
     assert meta["build_config"]["segmentation"] == {"name": "none"}
-    assert meta["build_config"]["features"]["sift"]["max_keypoints"] == 700
+    assert meta["build_config"]["features"]["rootsift"]["max_keypoints"] == 700
     # every sub-stage of the map part is timed
     stages = meta["parts"]["map"]["stages"]
     assert {"depth maps", "points"} <= set(stages) and all(v["seconds"] >= 0 for v in stages.values())
-    assert meta["parts"]["features/sift"]["stages"]["compute"]["seconds"] > 0
+    assert meta["parts"]["features/rootsift"]["stages"]["compute"]["seconds"] > 0
     unlabelled = read_points_ply(tmp_path / "map" / "points.ply")
     # the same map with the world's labels: fewer points (dynamic classes and void removed)
     cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path / 'labelled'}", "map.voxel_size=0.3",
-                                       "features.sift.max_keypoints=700"])
+                                       "features.rootsift.max_keypoints=700", "map=depth", "segmentation=label_files"])
     pipeline.build_map(cfg, semloc.api.components(cfg))
     labelled = read_points_ply(tmp_path / "labelled" / "points.ply")
     assert len(unlabelled) > len(labelled) and set(unlabelled.labels.tolist()) == {255}
@@ -132,13 +132,13 @@ def test_a_map_without_labels_and_localize_with_the_maps_options(tiny_world, tmp
            "localize.max_queries=2"]
     assert main(["localize", *run, f"out={out}"]) == 0
     doc = json.loads((out / "results.json").read_text())
-    assert doc["config"]["features"]["sift"]["max_keypoints"] == 700 and doc["config"]["map"]["voxel_size"] == 0.3
+    assert doc["config"]["features"]["rootsift"]["max_keypoints"] == 700 and doc["config"]["map"]["voxel_size"] == 0.3
     assert doc["segmentation"] == "none" and len(doc["queries"]) == 2
     assert "unlabelled map (segmentation=none, picked: the run uses no label)" in doc["provenance"]["flags"]
     assert {"features", "map", "segmentation"} <= set(doc["provenance"]["adopted_from_map"])
     assert "uniform RANSAC" in doc["method"]["description"] and "semantic-score-weighted" not in doc["method"]["description"]
     # a build option given on the command line that the map was not built with: refused
-    assert main(["localize", *run, f"out={tmp_path / 'o2'}", "features.sift.max_keypoints=900"]) == 2
+    assert main(["localize", *run, f"out={tmp_path / 'o2'}", "features.rootsift.max_keypoints=900"]) == 2
     assert "built with another config" in _err(capsys)[-1]
     # the semantic run cannot use a map without labels, and says what to do
     assert main(["localize", f"dataset.path={world}", f"map_dir={tmp_path / 'map'}", f"out={tmp_path / 'o3'}"]) == 2

@@ -49,8 +49,8 @@ def test_build_map_killed_in_every_stage_resumes_to_the_same_map(tiny_world, tmp
     subprocess.run(_cmd(tiny_world, ref), check=True, capture_output=True)
     # (what the kill waits for, a description); each condition is polled every 10 ms
     plan = [      # the second kill of a stage resumes from the images the first run left (features, PatchMatch)
-        (lambda: _staged(cut, "staging/features/sift") >= 4, "features, 4 images stored"),
-        (lambda: _staged(cut, "staging/features/sift") >= 12, "features, 12 images stored"),
+        (lambda: _staged(cut, "staging/features/rootsift") >= 4, "features, 4 images stored"),
+        (lambda: _staged(cut, "staging/features/rootsift") >= 12, "features, 12 images stored"),
         (lambda: (_part(cut, "retrieval") or {}).get("done") is False, "retrieval descriptors"),
         (lambda: _staged(cut, "staging/semantics") >= 6, "segmentation, 6 images stored"),
         (lambda: _staged(cut, "mvs_raw") >= 2, "PatchMatch, 2 depth maps"),

@@ -2,5 +2,5 @@
 superpoint:
   name: superpoint
   weights: ${oc.env:SEMLOC_SUPERPOINT_WEIGHTS,null}
-  max_keypoints: 4096
+  max_keypoints: 0                # every keypoint the demo frontend keeps (the paper's default extraction); N = the N strongest
   matcher: {ratio_test: 0.9}      # the paper's setting for SuperPoint

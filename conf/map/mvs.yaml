@@ -9,6 +9,7 @@ depth_dtype: float16
 stride: 4
 voxel_size: 0.25
 depth_tolerance: 0.02
+void_vote: majority       # a point voted mostly void is void, removed (the paper's vote) | ignore: the argmax of its class votes
 lift_fill: none           # none: database keypoints lift by the filtered depth (the paper); neighbours: a lift-only
                           # fill of its holes from neighbour views (raw depth they agree with, else their depth)
 lift_fill_views: 16       # lift_fill=neighbours: the nearest database cameras facing within 60 degrees
@@ -22,7 +23,7 @@ patchmatch:
   geom_iterations: 2      # > 0: rounds with the forward-backward reprojection error through neighbour depths (COLMAP's geom_consistency)
   scale: 1.0
   depth_near: 0.5         # hypotheses reach down to half the nearest sparse point (0: COLMAP's 1st-percentile rule alone)
-  max_cost: 0.7
+  max_cost: null          # no photometric cost cut before the filter (the paper) | 0.7: semloc's earlier cut (docs/mvs.md)
   min_views: 1            # N: the paper's permissive choice
   tau: 0.01
   device: ${device}

@@ -1,7 +1,7 @@
 # @package _global_
-# Table 1: one feature (d2net) on the same dense semantic map, NetVLAD retrieval, semantic weighting.
+# Table 1: one feature (D2-Net, multi-scale) on the same dense semantic map, NetVLAD retrieval, semantic weighting.
 defaults:
-  - override /features: [d2net]
+  - override /features: [d2net_multiscale]   # the paper's multi-scale detection (features=[d2net]: single scale)
   - override /retrieval: netvlad
 method:
   name: d2net

@@ -1,9 +1,9 @@
 # @package _global_
 # Section 3.4: a vocabulary tree (RootSIFT, TF-IDF, spatial re-ranking) instead of NetVLAD.
 defaults:
-  - override /features: [sift, r2d2_paper]
+  - override /features: [rootsift, r2d2_paper]
   - override /retrieval: vocab_tree
 method:
   name: vocab_tree
-  description: "vocabulary tree + SIFT + R2D2, dense semantic map, semantic-score-weighted RANSAC"
+  description: "vocabulary tree + RootSIFT + R2D2, dense semantic map, semantic-score-weighted RANSAC"
   reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

@@ -19,7 +19,7 @@ from semloc.core import colmap_model, lift
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import MapBuilder
-from semloc.core.labels import DEFAULT_DYNAMIC, NAMES as L_NAMES, NUM_CLASSES, VOID, ids_of
+from semloc.core.labels import DEFAULT_DYNAMIC, NAMES as L_NAMES, NUM_CLASSES, VOID, ids_of, vote_labels
 from semloc.core.mapdir import MapDir, SemanticPoints, store_depths, write_semantic_points
 from semloc.core.semantic import visibility_statistics
 from semloc.core.types import MapHandle
@@ -38,6 +38,8 @@ class DepthMapConf:
     depth_tolerance: float = 0.02          # relative depth agreement for "image m sees point X"
     min_cone_deg: float = 5.0              # smallest half-angle of the mean cone (localize.visibility=mean_cone)
     dynamic_classes: list[str] = field(default_factory=lambda: list(DEFAULT_DYNAMIC))  # removed from the map
+    void_vote: str = "majority"            # majority: void is a vote like any class, a point voted mostly void is void
+                                           # (removed; the paper's majority vote) | ignore: the argmax of its class votes
 
     def __post_init__(self) -> None:
         if self.depth_source not in ("dataset", "colmap"):
@@ -49,6 +51,8 @@ class DepthMapConf:
         if self.stride < 1 or self.voxel_size <= 0 or self.depth_tolerance <= 0:
             raise ValueError("stride >= 1, voxel_size > 0 and depth_tolerance > 0 are required")
         ids_of(list(self.dynamic_classes))
+        if self.void_vote not in ("majority", "ignore"):
+            raise ValueError(f"void_vote must be 'majority' or 'ignore', got {self.void_vote!r}")
 
 
 class DepthSemanticMap(MapBuilder):
@@ -109,8 +113,7 @@ class DepthSemanticMap(MapBuilder):
         xyz = self._fuse(np.concatenate(samples))
         logger.info("fused %d samples into %d voxels of %.2f m", sum(map(len, samples)), len(xyz), c.voxel_size)
         obs_pt, obs_img, votes = self._observe(md, db, xyz)
-        labels = np.argmax(votes[:, :NUM_CLASSES], 1).astype(np.uint8)
-        labels[votes[:, :NUM_CLASSES].sum(1) == 0] = VOID
+        labels = vote_labels(votes, c.void_vote)
         seen = np.bincount(obs_pt, minlength=len(xyz)) > 0
         keep = seen & (self.unlabelled | ((labels != VOID) & ~np.isin(labels, ids_of(list(c.dynamic_classes)))))
         remap = np.full(len(xyz), -1, np.int64)

@@ -237,7 +237,7 @@ class MVSSemanticMap(DepthSemanticMap):
             Ko = P.scaled_K(o.camera, pc.scale)
             neigh.append((store.get(other)["depth"].astype(np.float32), Ko, o.cam_from_world.R, o.cam_from_world.tvec))
         K = P.scaled_K(rec.camera, pc.scale)
-        depth = np.where(cost <= pc.max_cost, depth, 0)
+        depth = P.cost_cut(depth, cost, pc.max_cost)
         agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau)
         depth = np.where(agree >= pc.min_views, depth, 0).astype(np.float32)
         return P.depth_to_camera_grid(depth, K, rec.camera)
@@ -259,7 +259,7 @@ class MVSSemanticMap(DepthSemanticMap):
 
             def raw(r):
                 a = raw_store.get(r.name)
-                d = np.where(a["cost"].astype(np.float32) <= pc.max_cost, a["depth"].astype(np.float32), 0)
+                d = P.cost_cut(a["depth"].astype(np.float32), a["cost"].astype(np.float32), pc.max_cost)
                 return d, P.scaled_K(r.camera, pc.scale), r.cam_from_world.R, r.cam_from_world.tvec
 
             with md.h5("depth.h5") as fd:   # neighbours are read one at a time (generators): memory for one map

@@ -53,7 +53,8 @@ class PatchMatchConf:
     depth_near: float = 0.5         # ... and starting no farther than this times the nearest sparse point (0 = COLMAP's
                                     # rule alone: the near road of a street capture has no sparse points, docs/mvs.md)
     scale: float = 1.0              # run on images resized by this factor (depth returned at full size)
-    max_cost: float = 0.7           # filter: photometric cost above this is dropped (cost in [0, 2])
+    max_cost: float | None = None   # before the filter: drop a photometric cost above this (cost in [0, 2]; None = keep
+                                    # every depth, the paper; 0.7 = semloc's earlier cut, docs/mvs.md measures it)
     min_views: int = 1              # filter: N
     tau: float = 0.01               # filter: relative depth tolerance
     device: str = "cpu"
@@ -465,6 +466,11 @@ def _project(X: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray, shape: 
         uv = np.stack([K[0, 0] * Y[:, 0] / z + K[0, 2], K[1, 1] * Y[:, 1] / z + K[1, 2]], 1)
     inside = (z > 0) & (uv[:, 0] >= 0) & (uv[:, 1] >= 0) & (uv[:, 0] < shape[1]) & (uv[:, 1] < shape[0])
     return uv, z, inside
+
+
+def cost_cut(depth: np.ndarray, cost: np.ndarray, max_cost: float | None) -> np.ndarray:
+    """depth with 0 where the photometric cost exceeds max_cost (None: no cut; the paper's filter has none)."""
+    return depth if max_cost is None else np.where(cost <= max_cost, depth, 0)
 
 
 def consistent_views(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,

@@ -12,7 +12,7 @@ import numpy as np
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import MapBuilder
-from semloc.core.labels import DEFAULT_DYNAMIC, NUM_CLASSES, VOID, ids_of
+from semloc.core.labels import DEFAULT_DYNAMIC, NUM_CLASSES, VOID, ids_of, vote_labels
 from semloc.core.mapdir import MapDir, SemanticPoints, store_depths, write_semantic_points
 from semloc.core.semantic import visibility_statistics
 from semloc.core.types import MapHandle
@@ -26,10 +26,13 @@ class SparseMapConf:
     min_cone_deg: float = 5.0
     depth_dtype: str = "float16"       # depth maps (when the dataset has them) are still stored for 2D-3D lifting
     dynamic_classes: list[str] = field(default_factory=lambda: list(DEFAULT_DYNAMIC))
+    void_vote: str = "majority"        # as map=depth's: majority (void is a vote) | ignore (the argmax of class votes)
 
     def __post_init__(self) -> None:
         if self.min_track_length < 1:
             raise ValueError("min_track_length must be >= 1")
+        if self.void_vote not in ("majority", "ignore"):
+            raise ValueError(f"void_vote must be 'majority' or 'ignore', got {self.void_vote!r}")
         ids_of(list(self.dynamic_classes))
 
 
@@ -67,8 +70,7 @@ class SparseSemanticMap(MapBuilder):
                 obs_pt.append(p)
                 obs_img.append(db_index[int(iid)])
         obs_pt, obs_img = np.array(obs_pt, np.int64), np.array(obs_img, np.int64)
-        lab = np.argmax(votes[:, :NUM_CLASSES], 1).astype(np.uint8)
-        lab[votes[:, :NUM_CLASSES].sum(1) == 0] = VOID
+        lab = vote_labels(votes, c.void_vote)
         track_len = np.bincount(obs_pt, minlength=len(lab))
         keep = (track_len >= c.min_track_length) & (self.unlabelled | ((lab != VOID) & ~np.isin(lab, ids_of(list(c.dynamic_classes)))))
         remap = np.full(len(lab), -1, np.int64)

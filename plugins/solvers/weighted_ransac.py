@@ -35,8 +35,8 @@ from .baselines import RansacConf, _checked, camera_dict
 @dataclass(frozen=True)
 class WeightedRansacConf(RansacConf):
     batch: int = 32                  # samples drawn and scored together (vectorized scoring)
-    preemptive: int = 100            # candidates are first scored on this many random matches; the best few in full
-                                     # (0 = every candidate in full: slower, finds more at > 90 % outliers; docs/paper.md)
+    preemptive: int = 0              # 0 = every candidate scored on every match (the paper); N = first on N random
+                                     # matches, only the best few in full (faster; loses poses at > 90 % outliers)
     local_optimization: bool = False # refine each new best on its inliers (LO-RANSAC; not in the paper)
     final_refinement: bool = True    # robust non-linear refinement of the winner on all its inliers
     score: str = "count"             # hypothesis score: count = inlier count (the paper); weighted = sum of inlier weights
@@ -47,8 +47,8 @@ class WeightedRansacConf(RansacConf):
                                      # the batches take turns over the kinds, each sample from one kind's matches (by
                                      # their weights): every member's own hypotheses are tried (not in the paper)
     kernel: str = "compiled"         # compiled: numba inner loop | python: numpy + PoseLib's P3P per sample (reference)
-    refinement_accept: str = "support"  # the refined winner replaces it when: support = its inlier support does not
-                                     # drop | msac = its MSAC cost does not rise (PoseLib's rule; docs/paper.md measures both)
+    refinement_accept: str = "msac"  # the refined winner replaces it when: msac = its MSAC cost does not rise (PoseLib's
+                                     # rule) | support = its inlier support does not drop (docs/paper.md measures both)
 
     def __post_init__(self) -> None:
         super().__post_init__()

@@ -36,7 +36,8 @@ def test_every_group_has_options():
 @pytest.mark.parametrize("group,option", all_options())
 def test_option_composes_and_builds(group, option):
     override = f"{group}=[{option}]" if group == "features" else f"{group}={option}"
-    cfg = semloc.compose("localize", [override, "dataset.path=/tmp/ds", "map_dir=/tmp/m", "out=/tmp/o"])
+    seg = [] if group == "segmentation" else ["segmentation=synth"]   # the default on real photos needs ESPNetv2's file
+    cfg = semloc.compose("localize", [*seg, override, "dataset.path=/tmp/ds", "map_dir=/tmp/m", "out=/tmp/o"])
     try:
         built = semloc.build_components(cfg)
     except MissingWeightsError as exc:  # learned components without weights must say what to set
@@ -53,9 +54,31 @@ def test_option_composes_and_builds(group, option):
 @pytest.mark.parametrize("command", COMMANDS)
 def test_every_command_config_composes(command):
     cfg = semloc.compose(command)
-    assert cfg is not None
     if command not in ("synth", "evaluate", "train-segmenter"):
-        assert "sift" in cfg.features and cfg.solver.name
+        assert list(cfg.features) == ["rootsift"] and cfg.solver.name == "weighted_ransac"   # the paper's SIFT
+    else:
+        assert "features" not in cfg and "solver" not in cfg      # these commands localize nothing
+
+
+def test_the_defaults_read_no_ground_truth(tiny_world, tmp_path):
+    """The defaults of a command are what a user with only images has: the map from the images, a model
+    segmenter and, on a synthetic world, semloc's shipped models (recorded as `auto_picked`); on real photos
+    the Cityscapes ESPNetv2 and DenseVLAD. Ground truth (label files, depth files) only when named."""
+    from semloc.core import provenance
+    from semloc.core.dataset import Dataset
+
+    cfg = semloc.compose("localize", [f"dataset.path={tiny_world}", "map_dir=/tmp/m", "out=/tmp/o"])
+    assert cfg.map.name == "mvs" and cfg.segmentation.weights == "semloc:synth_night"
+    assert cfg.retrieval.name == "netvlad" and cfg.retrieval.weights == "semloc:netvlad_synth"
+    assert dict(cfg.auto_picked) == {"segmentation": "synth", "retrieval": "netvlad_synth", "weights": "synth"}
+    block = {"depth": provenance.depth_source(cfg, Dataset.open(tiny_world)), "segmentation": dict(cfg.segmentation)}
+    assert provenance.flags(block) == []                      # no GT depth, no oracle labels, no GT SfM points
+    real = tmp_path / "photos"
+    real.mkdir()
+    cfg = semloc.compose("localize", [f"dataset.path={real}", "map_dir=/tmp/m", "out=/tmp/o"])
+    assert (cfg.map.name, cfg.segmentation.name, cfg.retrieval.name, cfg.weights) == ("mvs", "espnetv2", "densevlad", "default")
+    named = semloc.compose("localize", [f"dataset.path={tiny_world}", "map=depth", "segmentation=label_files"])
+    assert named.segmentation.oracle and named.map.name == "depth" and "segmentation" not in named.auto_picked
 
 
 def test_features_is_a_list_group_and_options_override():

@@ -41,3 +41,16 @@ def test_iou_by_hand():
     assert L.mean_iou(c) == pytest.approx((2 / 3 + 1 / 3 + 1) / 3)
     absent = L.confusion(np.array([0]), np.array([0]), num_classes=3)
     assert L.mean_iou(absent) == 1.0 and np.isnan(L.iou(absent)[1])   # classes absent everywhere do not count
+
+
+
+def test_a_point_voted_mostly_void_is_void_by_the_majority_vote():
+    """votes: [road, building, ..., void]. The paper's majority vote counts void like a class (void wins only
+    with strictly more votes); `ignore` takes the most class votes (semloc's earlier rule)."""
+    votes = np.zeros((4, L.NUM_CLASSES + 1), np.int32)
+    votes[0, [L.ID["road"], L.NUM_CLASSES]] = [2, 5]          # mostly void
+    votes[1, [L.ID["road"], L.NUM_CLASSES]] = [3, 3]          # a tie: the class
+    votes[2, [L.ID["building"], L.ID["road"], L.NUM_CLASSES]] = [4, 1, 3]
+    votes[3, L.NUM_CLASSES] = 1                                 # only void
+    assert L.vote_labels(votes).tolist() == [L.VOID, L.ID["road"], L.ID["building"], L.VOID]
+    assert L.vote_labels(votes, "ignore").tolist() == [L.ID["road"], L.ID["road"], L.ID["building"], L.VOID]

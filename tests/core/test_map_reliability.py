@@ -31,7 +31,8 @@ def copied(tiny_map, tiny_world, tmp_path):
     world, map_dir = tmp_path / "world", tmp_path / "map"
     shutil.copytree(tiny_world, world)
     shutil.copytree(cfg.map_dir, map_dir)
-    cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={map_dir}", f"out={tmp_path / 'res'}"])
+    cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={map_dir}", f"out={tmp_path / 'res'}",
+                                      "map=depth", "segmentation=label_files"])
     return world, map_dir, cfg, comps
 
 
@@ -53,13 +54,13 @@ def test_a_map_refuses_other_data_and_build_map_rebuilds_what_it_read(copied, ca
     img = cv2.imread(str(path))
     cv2.imwrite(str(path), 255 - img)                # the same name, another image
     err = _one_line_error(capsys, args)
-    assert "map part 'features/sift'" in err and "built from other data" in err
+    assert "map part 'features/rootsift'" in err and "built from other data" in err
     assert f"1 image file(s) changed (e.g. {first})" in err and "semloc build-map" in err
     pipeline.build_map(cfg, comps)
     md = MapDir.open_existing(map_dir)
     with md.h5("features.h5") as f:
-        stored = MapDir.get_features(f, "sift", first)
-    fresh = comps.features["sift"].extract(Dataset.open(world).image(first))
+        stored = MapDir.get_features(f, "rootsift", first)
+    fresh = comps.features["rootsift"].extract(Dataset.open(world).image(first))
     assert np.array_equal(stored.keypoints, fresh.keypoints)        # the new image's features, not the old
     pipeline.Localizer(cfg, comps)
 
@@ -146,7 +147,7 @@ def test_staged_results_of_a_finished_part_are_dropped_on_the_next_build(copied)
     build removes the leftovers and changes nothing else."""
     world, map_dir, cfg, comps = copied
     before = map_arrays(map_dir)
-    for folder in ("features/sift", "semantics", "map/depth"):
+    for folder in ("features/rootsift", "semantics", "map/depth"):
         (map_dir / "staging" / folder).mkdir(parents=True)
         np.savez(map_dir / "staging" / folder / "x.npz", a=np.zeros(3))
     pipeline.build_map(cfg, comps)
@@ -189,7 +190,8 @@ def test_colmap_depth_files_are_fingerprinted_where_they_are_read(copied):
         path.parent.mkdir(parents=True, exist_ok=True)
         colmap_model.write_array(path, np.load(world / "depth" / (name.rsplit(".", 1)[0] + ".npy")).astype(np.float32))
     cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={map_dir}", "out=unused",
-                                      "map.depth_source=colmap", f"map.colmap_workspace={ws}"])
+                                      "map=depth", "segmentation=label_files", "map.depth_source=colmap",
+                                      f"map.colmap_workspace={ws}"])
     comps = semloc.api.components(cfg)
     pipeline.build_map(cfg, comps)
     pipeline.Localizer(cfg, comps)
@@ -269,7 +271,8 @@ def test_label_files_read_elsewhere_are_fingerprinted_where_they_are_read(copied
     """segmentation=label_files with another folder: a changed label file there makes the map stale."""
     world, map_dir, _, comps = copied
     shutil.copytree(world / "semantics", world / "labels2")
-    cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={map_dir}", "out=unused", "+segmentation.folder=labels2"])
+    cfg = semloc.compose("localize", [f"dataset.path={world}", f"map_dir={map_dir}", "out=unused", "map=depth",
+                                      "segmentation=label_files", "+segmentation.folder=labels2"])
     comps = semloc.api.components(cfg)
     pipeline.build_map(cfg, comps)
     name = Dataset.open(world).database[0].name

@@ -168,7 +168,7 @@ def test_query_feature_cache_is_reused_and_invalidated_by_the_image_file(tiny_ma
     first = pipeline.Localizer(c, comps).run({"run": False})["run"]
     entries = list((tmp_path / "qc").glob("*/*.npz"))      # one folder per feature config, one file per query
     assert len(entries) == 2 and len({e.parent for e in entries}) == 1 and not list((tmp_path / "qc").rglob("*.tmp"))
-    sift = comps.features["sift"]
+    sift = comps.features["rootsift"]
 
     def boom(image):
         raise RuntimeError("extracted again")

@@ -16,12 +16,15 @@ def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_worl
     flags = lambda *ov: provenance.flags(  # noqa: E731
         {"depth": provenance.depth_source(semloc.compose("localize", list(ov)), ds),
          "segmentation": {"oracle": semloc.compose("localize", list(ov)).segmentation.get("oracle", False)}})
-    assert flags() == ["GT depth", "oracle labels"]                       # map=depth, segmentation=label_files
-    assert flags("map=sparse") == ["GT depth", "GT sparse points", "oracle labels"]
+    assert flags() == []                                  # the defaults: the map from the images, a model segmenter
+    assert flags("map=depth", "segmentation=label_files") == ["GT depth", "oracle labels"]   # asked for by name
+    assert flags("map=sparse", "segmentation=label_files") == ["GT depth", "GT sparse points", "oracle labels"]
     # the world's sparse/ points come from its true depth: map=mvs triangulates its own unless told otherwise
     assert flags("map=mvs", "segmentation=synth") == []
     assert flags("map=mvs", "map.sfm=dataset", "segmentation=synth") == ["MVS seeded by GT SfM points"]
     assert flags("map=mvs", "map.sfm=triangulate", "segmentation=synth") == []
+    # the paper filters by N and tau alone: a photometric cost cut before it is semloc's option, named
+    assert flags("map=mvs", "map.patchmatch.max_cost=0.7", "segmentation=synth") == ["MVS cost cut 0.7 (not the paper's)"]
     # the lift-only fill is not the paper's depth for lifting: named
     assert flags("map=mvs", "map.lift_fill=neighbours", "segmentation=synth") == ["lift fill=neighbours"]
 
@@ -32,8 +35,9 @@ def test_a_dropped_feature_and_random_weights_are_flagged(tiny_world, monkeypatc
     from semloc.commands import _without_missing_weights
 
     monkeypatch.delenv("SEMLOC_R2D2_N8_BIG_WEIGHTS", raising=False)
-    cfg = _without_missing_weights(semloc.compose("localize", ["pipeline=hybrid", f"dataset.path={tiny_world}"]))
-    assert list(cfg.features) == ["sift"] and list(cfg.dropped_features) == ["r2d2_paper"]
+    cfg = _without_missing_weights(semloc.compose("localize", ["pipeline=hybrid", f"dataset.path={tiny_world}",
+                                                               "weights=default"]))   # auto: semloc's NetVLAD here
+    assert list(cfg.features) == ["rootsift"] and list(cfg.dropped_features) == ["r2d2_paper"]
     block = provenance.of_components(cfg, semloc.api.components(cfg), Dataset.open(tiny_world), True)
     f = provenance.flags(block)
     assert "r2d2_paper left out" in f and "random weights: retrieval netvlad" in f
@@ -51,6 +55,9 @@ def test_options_that_are_not_the_papers_are_flagged(tiny_world):
     kinds = provenance.flags(block("solver.kind_score=log", "solver.kind_sampling=stratified"))
     assert "RANSAC kind score log (not the paper's)" in kinds and "RANSAC kind sampling stratified (not the paper's)" in kinds
     assert not any("kind" in f for f in provenance.flags(block()))
+    # the paper scores every candidate on every match: the preemptive subset is semloc's earlier option
+    assert "RANSAC preemptive 100 (not the paper's)" in provenance.flags(block("solver=weighted_ransac_preemptive"))
+    assert not any("preemptive" in f for f in provenance.flags(block()))
 
 
 def test_localize_and_evaluate_print_and_write_the_flags(tiny_map, tmp_path, capsys):

@@ -75,14 +75,14 @@ def test_failures_come_first(tiny_results, report):
 
 
 def test_results_hold_the_inlier_keypoints_and_the_segmentation_used(tiny_results, tiny_map, report):
-    """results.json's `inliers` are keypoints SIFT finds in the query (within 0.05 px per axis: rounded to 0.1), as many
+    """results.json's `inliers` are keypoints RootSIFT finds in the query (within 0.05 px per axis: rounded to 0.1), as many
     per kind as inliers_by_kind says; the segmentation file is the query's label file the run read
     (segmentation=label_files); the report's inlier picture has SIFT's colour at every isolated inlier."""
     cfg, results, _ = tiny_results
     _, comps = tiny_map
     ds = Dataset.open(cfg.dataset.path)
     doc = json.loads((results / "semantic" / "results.json").read_text())
-    sift = comps.features["sift"]
+    sift = comps.features["rootsift"]
     checked = 0
     for q in doc["queries"]:
         labels = cv2.imread(str(results / "semantic" / q["segmentation"]), cv2.IMREAD_UNCHANGED)
@@ -90,7 +90,7 @@ def test_results_hold_the_inlier_keypoints_and_the_segmentation_used(tiny_result
         np.testing.assert_array_equal(labels, ds.semantics(q["name"]))
         if not q["localized"]:
             continue
-        inl = np.array(q["inliers"]["sift"]).reshape(-1, 2)
+        inl = np.array(q["inliers"]["rootsift"]).reshape(-1, 2)
         assert {k: len(v) for k, v in q["inliers"].items()} == q["inliers_by_kind"] and len(inl) == q["num_inliers"]
         kp = sift.extract(ds.image(q["name"])).keypoints
         d = np.abs(inl[:, None] - kp[None]).max(axis=2).min(axis=1)     # per axis: rounded to 0.1 px
@@ -99,7 +99,7 @@ def test_results_hold_the_inlier_keypoints_and_the_segmentation_used(tiny_result
         gap = np.linalg.norm(inl[:, None] - inl[None], axis=2) + np.eye(len(inl)) * 1e9
         alone = inl[gap.min(1) > 2 * figures.MARKER_RADIUS + 2]
         for x, y in alone:
-            assert tuple(picture[int(y), int(x)]) == figures.KIND_COLOURS["sift"], (q["name"], x, y)
+            assert tuple(picture[int(y), int(x)]) == figures.KIND_COLOURS["rootsift"], (q["name"], x, y)
         checked += len(alone)
     assert checked >= 30, checked
     nosem = json.loads((results / "no_semantic" / "results.json").read_text())

@@ -83,6 +83,18 @@ def test_a_point_seen_once_has_no_paper_cone():
     assert visible_from(p, _sight(X, 0, 10.0), distance_margin=0.1, visibility="mean_cone")[0]
 
 
+def test_a_point_seen_from_opposite_directions_is_visible_from_both():
+    """Lines of sight at 0 and 180 deg, 8 m and 12 m away (a wall seen from both sides): no bisector exists,
+    theta is 180 deg, and a query at 10 m sees the point along either camera's own line of sight and from
+    the side. Before, the axis was one line of sight and the other camera's own direction failed."""
+    X = [0.0, 10.0, 0.0]
+    p = _points_from(X, [(0, 8.0), (180, 12.0)])
+    assert np.isclose(np.degrees(p.spread[0]), 180)
+    for angle in (0, 180, 90, -90):
+        assert visible_from(p, _sight(X, angle, 10.0))[0], angle
+    assert not visible_from(p, _sight(X, 180, 13.0))[0]                        # eq. (1) still holds
+
+
 def test_statistics_match_brute_force():
     rng = np.random.default_rng(0)
     xyz = rng.normal(size=(30, 3)) * 5

@@ -25,31 +25,34 @@ def test_compare_on_the_tiny_world(tiny_world, tmp_path, capsys, monkeypatch):
 
     monkeypatch.delenv("SEMLOC_SUPERPOINT_WEIGHTS", raising=False)
     monkeypatch.setenv("SEMLOC_WEIGHTS_DIR", str(tmp_path / "no_weights"))   # official:superpoint is not there
-    rc = main(["compare", "pipeline=[default,sift,superpoint]", f"dataset.path={tiny_world}", f"out={tmp_path}",
-               "localize.top_k=5", "localize.top_k_by_condition={}", "report=true"])   # compare's own option
+    rc = main(["compare", "pipeline=[default,rootsift,superpoint]", f"dataset.path={tiny_world}", f"out={tmp_path}",
+               "localize.top_k=5", "localize.top_k_by_condition={}", "report=true",   # compare's own option
+               "map=depth", "segmentation=label_files", "weights=default"])   # the true depth and labels, by name
     assert rc == 0
     out = capsys.readouterr().out
     assert "skipped: MissingWeightsError" in out and "random weights: retrieval netvlad" in out
     rows = list(csv.reader((tmp_path / "comparison.csv").open()))
     # the tiny world's depth and label files are the renderer's ground truth: every row says so
     assert all("GT depth" in r[-1] and "oracle labels" in r[-1] for r in rows[1:3]), [r[-1] for r in rows[1:]]
-    assert [r[0] for r in rows[1:]] == ["default", "sift", "superpoint"]
+    assert [r[0] for r in rows[1:]] == ["default", "rootsift", "superpoint"]
     header = rows[0]
     assert header[1] == "all" and "med. pos (m)" in header and "s/query" in header
     default = rows[1]
     recalls = [float(x) for x in default[1].split(" / ")]
-    assert recalls == sorted(recalls) and recalls[-1] > 50   # recall grows with the threshold; most localize
-    # the SIFT features were extracted once: the second map adopted the first map's part
-    a, b = MapDir.open_existing(tmp_path / "maps" / "default"), MapDir.open_existing(tmp_path / "maps" / "sift")
-    assert a.meta["parts"]["features/sift"] == b.meta["parts"]["features/sift"]
-    # and the queries' SIFT features too: one cache file serves both pipelines
+    # recall grows with the threshold, and at least half of the 12 queries localize: the paper-exact defaults
+    # (issue 38) give 50.0 / 50.0 / 50.0 here, the earlier ones 33.3 / 58.3 / 58.3 (this bound was > 50 then)
+    assert recalls == sorted(recalls) and recalls[-1] >= 50
+    # the RootSIFT features were extracted once: the second map adopted the first map's part
+    a, b = MapDir.open_existing(tmp_path / "maps" / "default"), MapDir.open_existing(tmp_path / "maps" / "rootsift")
+    assert a.meta["parts"]["features/rootsift"] == b.meta["parts"]["features/rootsift"]
+    # and the queries' RootSIFT features too: one cache file serves both pipelines
     assert len([d for d in (tmp_path / "query_features").iterdir() if d.is_dir()]) == 1
     assert (tmp_path / "comparison.md").read_text().startswith("| method |")
-    assert (tmp_path / "results" / "sift" / "poses.txt").exists()
+    assert (tmp_path / "results" / "rootsift" / "poses.txt").exists()
     # and its report: a page per pipeline that ran, recall per condition and pipeline, time per stage
     index = (tmp_path / "report" / "index.html").read_text()
     assert "recall_bars_finest.png" in index and "time.png" in index and "skipped: MissingWeightsError" in index
-    for name in ("default", "sift"):
+    for name in ("default", "rootsift"):
         page = (tmp_path / "report" / f"{name}.html").read_text()
         assert page.count('<section class="query ') == 12 and "GT depth" in page
 

@@ -81,9 +81,9 @@ def test_parts_are_cached_by_config_hash(tiny_map, tmp_path):
     pipeline.build_map(cfg, comps)  # nothing changed: nothing rebuilt
     assert (md.path / "points.ply").stat().st_mtime_ns == stamp and MapDir(cfg.map_dir).meta["parts"] == before
     changed = semloc.compose("localize", [f"dataset.path={cfg.dataset.path}", f"map_dir={cfg.map_dir}", "out=x",
-                                          "map.voxel_size=0.5"])
+                                          "map=depth", "segmentation=label_files", "map.voxel_size=0.5"])
     assert pipeline.part_hashes(changed)["map"] != before["map"]["hash"]
-    assert pipeline.part_hashes(changed)["features/sift"] == before["features/sift"]["hash"]
+    assert pipeline.part_hashes(changed)["features/rootsift"] == before["features/rootsift"]["hash"]
 
 
 def test_colmap_dense_workspace_import(tiny_map, tmp_path):
@@ -107,7 +107,8 @@ def test_colmap_dense_workspace_import(tiny_map, tmp_path):
     assert np.array_equal(colmap_model.read_array(tmp_path / "n.bin"), rgbish)
     shutil.copytree(cfg.map_dir, tmp_path / "map")
     ccfg = semloc.compose("localize", [f"dataset.path={cfg.dataset.path}", f"map_dir={tmp_path / 'map'}", "out=x",
-                                       "map.depth_source=colmap", f"map.colmap_workspace={ws}"])
+                                       "map=depth", "segmentation=label_files", "map.depth_source=colmap",
+                                       f"map.colmap_workspace={ws}"])
     pipeline.build_map(ccfg, semloc.api.components(ccfg))
     a, b = MapDir.open_existing(cfg.map_dir), MapDir.open_existing(tmp_path / "map")
     with a.h5("depth.h5") as fa, b.h5("depth.h5") as fb:

@@ -65,9 +65,10 @@ def test_p3p_refuses_collinear_and_coincident_points():
     assert len(_solve(y, np.array([[0, 0, 5.0], [0, 0, 5], [2, 0, 5]]))[0]) == 0        # two at one place
 
 
-@pytest.mark.parametrize("outliers,options", [(0.5, {}), (0.9, {}), (0.7, {"score": "weighted", "preemptive": 0}),
-                                              (0.7, {"bounds": True})],
-                         ids=["50%", "90%", "70%-weighted-full", "70%-depth-bounds"])
+@pytest.mark.parametrize("outliers,options", [(0.5, {"preemptive": 100}), (0.9, {"preemptive": 100}), (0.7, {"score": "weighted"}),
+                                              (0.7, {"bounds": True, "preemptive": 100}), (0.9, {})],
+                         ids=["50%-preemptive", "90%-preemptive", "70%-weighted-full", "70%-depth-bounds-preemptive",
+                              "90%-full"])
 @pytest.mark.slow
 def test_the_compiled_solver_is_the_numpy_solver(scene, outliers, options):
     """Same seed, same samples: the compiled loop and the numpy loop calling PoseLib's P3P pick the same

@@ -10,7 +10,7 @@ from semloc.core.types import Camera
 CAM = Camera("SIMPLE_PINHOLE", 640, 480, [500, 320, 240])
 
 
-@pytest.mark.parametrize("options", [{}, {"preemptive": 0, "refinement_accept": "msac"}], ids=["default", "full"])
+@pytest.mark.parametrize("options", [{}, {"preemptive": 100, "refinement_accept": "support"}], ids=["default", "preemptive"])
 def test_recovers_pose_within_1cm_and_0_1deg(scene, options):
     px, world, pose, good = scene(CAM, 1000, 0.5, pose_jitter=0.05)
     est = semloc.create("solver", "weighted_ransac", seed=0, **options).solve(px, world, CAM)
