@@ -469,7 +469,7 @@ def demo(cfg: DictConfig) -> int:
             + (f" {cfg.segmentation.weights}" if cfg.segmentation.get("weights") else "") + ")", block)))
     if str(cfg.map.name) == "depth":
         print("\nthe map rests on the world's ground-truth depth (GT depth), for speed; from the images alone "
-              "(about 17 min more): semloc demo map=mvs")
+              "(PatchMatch MVS: about 17 min for the default world on 2 cores): semloc demo map=mvs")
     print("\ntime: " + ", ".join(f"{k} {v:.0f} s" for k, v in times.items()) + f"; results in {root}")
     if cfg.get("report", True):
         _report(root)
