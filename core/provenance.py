@@ -10,6 +10,7 @@ nothing but images, models with weights and the method as configured.
 from __future__ import annotations
 
 from collections import Counter
+from pathlib import Path
 from typing import Any, Iterable
 
 from omegaconf import DictConfig
@@ -17,7 +18,12 @@ from omegaconf import DictConfig
 
 def is_synthetic(dataset) -> bool:
     """A world written by `semloc synth`: its depth, labels and sparse points are the renderer's ground truth."""
-    return (dataset.root / "synthetic.json").exists()
+    return is_synthetic_root(dataset.root)
+
+
+def is_synthetic_root(root) -> bool:
+    """is_synthetic for a dataset folder that need not be opened (or exist) yet."""
+    return (Path(str(root)) / "synthetic.json").is_file()
 
 
 def mvs_uses_dataset_points(sfm: str, dataset) -> bool:

@@ -116,20 +116,15 @@ def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
 AUTO_OPTIONS: dict[str, tuple[str, str]] = {"segmentation": ("synth", "espnetv2"), "retrieval": ("netvlad_synth", "densevlad")}
 
 
-def is_synthetic_world(cfg: DictConfig) -> bool:
-    """Whether cfg.dataset.path is a world written by `semloc synth` (its synthetic.json)."""
-    from pathlib import Path
-
-    path = cfg.get("dataset", {}).get("path") if OmegaConf.is_dict(cfg.get("dataset")) else None
-    return bool(path) and (Path(str(path)) / "synthetic.json").is_file()
-
-
 def auto_choices(cfg: DictConfig) -> dict[str, str]:
     """What the `auto` choices of a composed config stand for: {group: option}, and `weights`: synth or default.
     On a synthetic world: semloc's models trained on synthetic worlds (the shipped segmenter and NetVLAD,
     `weights=synth`); elsewhere: what a user with only real photos can run (ESPNetv2 for Cityscapes labels,
     DenseVLAD, each component's own weights). Ground truth is never among them."""
-    synthetic = is_synthetic_world(cfg)
+    from .core.provenance import is_synthetic_root
+
+    path = cfg.dataset.get("path") if OmegaConf.is_dict(cfg.get("dataset")) else None
+    synthetic = bool(path) and is_synthetic_root(path)
     picks = {g: opts[0 if synthetic else 1] for g, opts in AUTO_OPTIONS.items()
              if OmegaConf.is_dict(cfg.get(g)) and cfg[g].get("name") == "auto"}
     if cfg.get("weights") == "auto":
