@@ -7,6 +7,7 @@
 from __future__ import annotations
 
 import threading
+from pathlib import Path
 from typing import Any, Sequence
 
 from omegaconf import DictConfig, OmegaConf
@@ -336,6 +337,11 @@ def components(cfg: DictConfig):
     from .core.errors import MissingWeightsError
     from .core.pipeline import Components
 
+    path = cfg.dataset.get("path") if OmegaConf.is_dict(cfg.get("dataset")) else None
+    if cfg.get("auto_picked") and path and not Path(str(path)).is_dir():   # the auto picks rest on the folder
+        from .core.dataset import Dataset
+
+        Dataset.open(path)   # raises: the folder does not exist
     feats = build_features(cfg.features)
     matchers = {}
     for label in cfg.features:

@@ -20,15 +20,6 @@ from semloc.commands import evaluate_results
 from semloc.core import importers, pipeline
 
 
-class _NoLabels:
-    """The gallery has no label maps: every pixel is 'building' (semantics are off in this test)."""
-
-    def segment(self, image):
-        from semloc.core.types import LabelMap
-
-        return LabelMap(np.full(image.pixels.shape[:2], 2, np.uint8), source="constant", oracle=False)
-
-
 @pytest.mark.slow
 def test_virtual_gallery_localizes_its_queries(shared, tmp_path, monkeypatch):
     root = shared / "data" / "virtual_gallery_tutorial"
@@ -38,11 +29,10 @@ def test_virtual_gallery_localizes_its_queries(shared, tmp_path, monkeypatch):
         cfg = semloc.compose("localize", [
             f"dataset.path={data}", f"map_dir={tmp_path / 'map'}", f"out={tmp_path / '_'.join(features)}",
             f"features=[{','.join(features)}]", *(["features.r2d2.top_k=2000", "+features.r2d2.max_size=400"] if "r2d2" in features else []),
-            "semantic=false", "map=mvs",
+            "semantic=false", "localize.drop_dynamic_matches=false", "segmentation=none", "map=mvs",   # no labels here
             "map.patchmatch.scale=0.125", "map.patchmatch.levels=2", "map.patchmatch.num_sources=4", "map.sfm=triangulate",
             "map.voxel_size=0.05", "localize.top_k=6", "localize.top_k_by_condition={}"])
         comps = semloc.api.components(cfg)
-        comps.segmentation = _NoLabels()
         pipeline.build_map(cfg, comps)   # the second round reuses the map and adds the R2D2 features only
         loc = pipeline.Localizer(cfg, comps)
         res = loc.run({"run": False})["run"]
