@@ -53,12 +53,12 @@ def test_a_kinds_own_matcher_without_weights_names_its_own_key(shared, tmp_path,
 
     monkeypatch.setenv("SEMLOC_WEIGHTS_DIR", str(tmp_path))
     disk = shared / "reference" / "official_weights" / "cvlab_disk" / "depth-save.pth"
-    cfg = semloc.compose("localize", ["dataset.path=x", "map_dir=y", "out=z", "pipeline=hybrid_disk_lightglue",
+    cfg = semloc.compose("localize", [f"dataset.path={tmp_path}", "map_dir=y", "out=z", "pipeline=hybrid_disk_lightglue",
                                       f"features.disk.weights={disk}", "retrieval=densevlad"])
     with pytest.raises(MissingWeightsError, match=r"features\.disk\.matcher\.weights=official:disk_lightglue"):
         semloc.api.components(cfg)
     # a kind's own matcher node without a weights key: LightGlue's own default, still named by the kind's key
-    cfg = semloc.compose("localize", ["dataset.path=x", "map_dir=y", "out=z", "features=[sift,disk]", f"features.disk.weights={disk}",
+    cfg = semloc.compose("localize", [f"dataset.path={tmp_path}", "map_dir=y", "out=z", "features=[sift,disk]", f"features.disk.weights={disk}",
                                       "+features.disk.matcher={name: lightglue, features: disk}"])
     with pytest.raises(MissingWeightsError, match=r"needs its weights: set features\.disk\.matcher\.weights=official:disk_lightglue"):
         semloc.api.components(cfg)
