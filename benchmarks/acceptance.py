@@ -3,7 +3,7 @@
     python benchmarks/acceptance.py DATASET RESULTS [RESULTS ...]
 
 Each RESULTS folder holds results.json and poses.txt (semloc localize). A query's pose is "right"
-within the finest threshold of its condition's benchmark set (core.evaluation.acceptance). Every rule of the grid
+within the finest threshold of its condition's benchmark set (core.evaluation.metrics.acceptance). Every rule of the grid
 (min_inliers x min_hull_fraction x min_image_score) is scored by Youden's J (share of right poses
 accepted + share of wrong ones rejected - 1); the table prints the best rules and their precision
 (right among accepted) and rejected-wrong (wrong among rejected).
@@ -15,9 +15,10 @@ import json
 import sys
 from pathlib import Path
 
-from semloc.core.dataset import Dataset, read_poses
-from semloc.core.evaluation import acceptance
-from semloc.core.localizer import accepted
+from semloc.core.evaluation.metrics import acceptance
+from semloc.core.io.dataset import Dataset, read_poses
+from semloc.core.localization.conf import AcceptConf
+from semloc.core.localization.localizer import accepted
 
 
 def main(argv: list[str]) -> None:
@@ -35,7 +36,7 @@ def main(argv: list[str]) -> None:
     rows = []
     for n, hull, score in grid:
         rule = {"min_inliers": n, "min_hull_fraction": hull, "min_image_score": score}
-        a = acceptance({key: accepted(confidences[key], rule) for key in keys}, estimates, gt_k, conds_k, ds.benchmark)["all"]
+        a = acceptance({key: accepted(confidences[key], AcceptConf(**rule)) for key in keys}, estimates, gt_k, conds_k, ds.benchmark)["all"]
         tp = round(a["precision"] * a["accepted"]) if a["accepted"] else 0
         tn = round(a["rejected_wrong"] * (a["queries"] - a["accepted"])) if a["queries"] > a["accepted"] else 0
         wrong = a["queries"] - a["right"]

@@ -20,8 +20,8 @@ from pathlib import Path
 import numpy as np
 
 import semloc
+from semloc import pipeline
 from semloc.commands import _meta, evaluate_results
-from semloc.core import pipeline
 
 #: row name -> the overrides that flip it (empty: the paper's settings)
 ROWS = {

@@ -14,9 +14,10 @@ from pathlib import Path
 import torch
 
 import semloc
-from semloc.core import evaluation, pipeline
-from semloc.core.dataset import Dataset
-from semloc.core.results import run_provenance
+from semloc import pipeline
+from semloc.core.evaluation import metrics as evaluation
+from semloc.core.io.dataset import Dataset
+from semloc.core.io.results import run_provenance
 from semloc.core.synth.world import write_world
 
 

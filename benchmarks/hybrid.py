@@ -32,10 +32,10 @@ import numpy as np
 from omegaconf import open_dict
 
 import semloc
+from semloc import pipeline
 from semloc.commands import _meta
-from semloc.core import pipeline
-from semloc.core.dataset import Dataset
-from semloc.core.evaluation import evaluate, threshold_sets
+from semloc.core.evaluation.metrics import evaluate, threshold_sets
+from semloc.core.io.dataset import Dataset
 from semloc.core.types import Correspondences2D3D
 
 logger = logging.getLogger("benchmarks.hybrid")
@@ -47,7 +47,7 @@ _HITS: set[str] = set()               # the stages a run took from the memo
 def _memoize(loc: pipeline.Localizer) -> None:
     """Share retrieval, segmentation and matching between Localizers of one dataset (module doc)."""
     current = {}
-    lift = json.dumps({k: loc.lc.get(k) for k in ("depth_tolerance", "drop_dynamic_matches", "lift", "lift_radius")},
+    lift = json.dumps({k: getattr(loc.lc, k) for k in ("depth_tolerance", "drop_dynamic_matches", "lift", "lift_radius")},
                       sort_keys=True, default=str)
     localize, retrieve, match = loc._localize, loc.retrieve, loc.match_and_lift
     segment = loc.c.segmentation.segment

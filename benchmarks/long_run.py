@@ -32,7 +32,7 @@ def main() -> None:
     args = ap.parse_args()
 
     import semloc
-    from semloc.core import pipeline
+    from semloc import pipeline
     from semloc.core.synth.world import write_world
 
     work = Path(args.work or tempfile.mkdtemp(prefix="semloc_long_"))

@@ -24,7 +24,7 @@ truth and reach the near road (map=mvs triangulates its own from the images, whi
 benchmarks/mvs_coverage.py measures a built map); accuracy = median relative error of kept pixels, completeness = share of textured
 static pixels (ground truth > 0, not sky/dynamic, local grey std > 0.02) kept AND within 1% of the truth;
 keypoint coverage = share of the database SIFT keypoints (conf/features/sift.yaml) with a true depth that
-get a depth within 5% of it by the lookup lifting uses (core.lift.sample_depth), the issue-16 target;
+get a depth within 5% of it by the lookup lifting uses (core.localization.lift.sample_depth), the issue-16 target;
 "of observable" restricts that to pixels where a 1% depth change moves the projection by >= 0.5 px in some
 source view (P.depth_sensitivity), the ones where 1% is resolvable at all.
 """
@@ -49,8 +49,8 @@ def textured_static(gray: np.ndarray, gt: np.ndarray, labels: np.ndarray) -> np.
 
 
 def run(world: str, num_refs: int, overrides: dict) -> dict:
-    from semloc.core.dataset import Dataset
-    from semloc.plugins.mapping import patchmatch as P
+    from semloc.core.io.dataset import Dataset
+    from semloc.plugins.mapping.mvs import patchmatch as P
 
     ds = Dataset.open(world)
     db, model = ds.database, ds.model
@@ -72,7 +72,8 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
         r = db[k]
         z = (model.xyz[list(tracks[k])] @ r.cam_from_world.R.T + r.cam_from_world.tvec)[:, 2] if tracks[k] else np.zeros(0)
         t = time.perf_counter()
-        raw[k], normals[k], costs[k] = P.estimate(pm, views[k], [views[j] for j in srcs[k]], P.depth_range(z, conf.depth_margin, (0.5, 200.0), conf.depth_near))
+        raw[k], normals[k], costs[k] = P.estimate(pm, views[k], [views[j] for j in srcs[k]],
+                                                    P.depth_range(z, conf.depth_margin, (0.5, 200.0), conf.depth_near))
         times.append(time.perf_counter() - t)
     depths = dict(raw)
     if conf.geom_iterations > 0:              # sources without a map here (outside `need`) are left out of the pass
@@ -86,10 +87,11 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
     for k in refs:
         r = db[k]
         sens[k] = P.depth_sensitivity(gts[k], views[k][1], r.cam_from_world.R, r.cam_from_world.tvec,
-                                      [(views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec, views[j][0].shape) for j in srcs[k]])
+                                      [(views[j][1], db[j].cam_from_world.R, db[j].cam_from_world.tvec, views[j][0].shape)
+                                       for j in srcs[k]])
     out = {"seconds_per_map": float(np.median(times)), "seconds_geometric": float(np.median(gtimes)) if gtimes else 0.0,
            "maps": len(need), "size": views[refs[0]][0].shape[::-1], "rows": []}
-    from semloc.core.lift import sample_depth
+    from semloc.core.localization.lift import sample_depth
     from semloc.plugins.features.sift import SIFT, SIFTConf
 
     sift = SIFT(SIFTConf(max_keypoints=4096, contrast_threshold=0.01))
@@ -130,8 +132,8 @@ def run(world: str, num_refs: int, overrides: dict) -> dict:
 def _middle(world: str, conf) -> tuple:
     """(name, ref, sources, depth range, true depth) of the middle database image, as run() and map=mvs set
     them up: (grey, K, R, t) views, sources and range from the world's sparse points."""
-    from semloc.core.dataset import Dataset
-    from semloc.plugins.mapping import patchmatch as P
+    from semloc.core.io.dataset import Dataset
+    from semloc.plugins.mapping.mvs import patchmatch as P
 
     ds = Dataset.open(world)
     db, model = ds.database, ds.model
@@ -145,7 +147,7 @@ def _middle(world: str, conf) -> tuple:
 
 
 def time_cost(world: str, repeats: int = 3) -> None:
-    from semloc.plugins.mapping import patchmatch as P
+    from semloc.plugins.mapping.mvs import patchmatch as P
 
     name, ref_view, src, _, gt = _middle(world, P.PatchMatchConf())
     cpu = torch.device("cpu")
@@ -177,7 +179,7 @@ def profile(world: str, overrides: dict) -> None:
     import cProfile
     import pstats
 
-    from semloc.plugins.mapping import patchmatch as P
+    from semloc.plugins.mapping.mvs import patchmatch as P
 
     conf = P.PatchMatchConf(**overrides)
     pm = P.PatchMatch(conf, torch.device(conf.device))
@@ -217,10 +219,11 @@ def main() -> None:
             res = run(args[0], num, {**over, "kernel": k})
             report(args[0], res, {**over, "kernel": k})
             table.append((k, res))
-        print(f"\n| kernel | photometric s / map | geometric s / map | keypoints within 5 % (N = 1) |")
+        print("\n| kernel | photometric s / map | geometric s / map | keypoints within 5 % (N = 1) |")
         print("|---|---:|---:|---:|")
         for k, res in table:
-            print(f"| {k} | {res['seconds_per_map']:.2f} | {res['seconds_geometric']:.2f} | {100 * res['rows'][0]['keypoint_coverage']:.1f} % |")
+            print(f"| {k} | {res['seconds_per_map']:.2f} | {res['seconds_geometric']:.2f} | "
+                  f"{100 * res['rows'][0]['keypoint_coverage']:.1f} % |")
         return
     report(args[0], run(args[0], num, over), over)
 
@@ -231,9 +234,11 @@ def report(world: str, res: dict, over: dict) -> None:
     sens = res["sensitivity"]
     print(f"a 1% depth change moves a textured pixel by {sens['median_px']:.2f} px (median, in its best source view); "
           f"{100 * sens['share_ge_0.5px']:.1f}% of them move >= 0.5 px ('observable')")
-    print(f"{'N':>2} {'tau':>5} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13} {'of observable':>14} {'keypoints 5%':>13}")
+    print(f"{'N':>2} {'tau':>5} {'median rel err':>15} {'kept within 1%':>15} {'completeness':>13} {'of observable':>14} "
+          f"{'keypoints 5%':>13}")
     for r in res["rows"]:
-        print(f"{r['N']:>2} {r['tau']:>5} {100 * r['median_rel_error']:>14.2f}% {100 * r['kept_within_1pct']:>14.1f}% {100 * r['completeness']:>12.1f}%"
+        print(f"{r['N']:>2} {r['tau']:>5} {100 * r['median_rel_error']:>14.2f}% {100 * r['kept_within_1pct']:>14.1f}% "
+              f"{100 * r['completeness']:>12.1f}%"
               f" {100 * r['completeness_observable']:>13.1f}% {100 * r['keypoint_coverage']:>12.1f}%")
 
 

@@ -5,7 +5,7 @@
 MAP_DIR was built by `semloc build-map dataset.path=WORLD map=mvs ...` (SfM points triangulated from the
 images, every database image's PatchMatch map). For every `step`-th database image (default 8), the map's
 own database SIFT keypoints (features.h5) with a true depth count as covered when the depth the localizer
-lifts them by (depth.h5 through core.lift.sample_depth) is within 5 % of the truth: the issue-16 target, on
+lifts them by (depth.h5 through core.localization.lift.sample_depth) is within 5 % of the truth: the issue-16 target, on
 the map itself rather than on benchmarks/mvs.py's six references with ground-truth sparse points. Rows:
 the filtered map (what lifts), and the raw geometric-round PatchMatch maps with only the cost threshold
 (the ceiling any filter or lift-only tolerance could reach), and "filled": the filtered map where each
@@ -27,19 +27,19 @@ import numpy as np
 def main() -> None:
     if len(sys.argv) < 3:
         sys.exit(__doc__)
-    from semloc.core import colmap_model
-    from semloc.core.dataset import Dataset
+    from semloc.core.io import colmap_model
+    from semloc.core.io.dataset import Dataset
+    from semloc.core.io.mapdir import MapDir
     from semloc.core.labels import NAMES
-    from semloc.core.lift import sample_depth
-    from semloc.core.mapdir import MapDir
-    from semloc.plugins.mapping import patchmatch as P
-    from semloc.plugins.mapping.mvs_map import fill_neighbours, reprojected_depth
+    from semloc.core.localization.lift import sample_depth
+    from semloc.plugins.mapping.mvs import patchmatch as P
+    from semloc.plugins.mapping.mvs.builder import fill_neighbours, reprojected_depth
 
     ds, md = Dataset.open(sys.argv[1]), MapDir.open_existing(sys.argv[2])
     step = int(sys.argv[3]) if len(sys.argv) > 3 else 8
     import json
 
-    from semloc.core.mapdir import ImageStore
+    from semloc.core.io.mapdir import ImageStore
 
     # the PatchMatch options the raw maps were made with (maps older than depth_near used COLMAP's range: 0)
     raw_conf = json.loads((md.path / "mvs_raw" / "conf.json").read_text())["patchmatch"]

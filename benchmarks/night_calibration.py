@@ -24,14 +24,13 @@ from pathlib import Path
 
 import cv2
 import numpy as np
+import wxbs  # noqa: E402  (benchmarks/ is the script's folder)
+from wxbs import magsac, symmetric_epipolar  # noqa: E402
 
 import semloc
 from semloc.core.synth import render as R
 from semloc.core.synth import world as W
 from semloc.core.types import Image
-
-import wxbs  # noqa: E402  (benchmarks/ is the script's folder)
-from wxbs import magsac, symmetric_epipolar  # noqa: E402
 
 ROWS = {"r2d2 N16 single scale": ("[r2d2]", ["+features.r2d2.min_scale=1.0"]),
         **{k: wxbs.ROWS[k] for k in ("sift", "superpoint", "disk", "aliked n16", "xfeat", "disk + lightglue",
@@ -66,7 +65,8 @@ def render_pairs(preset: str, seed: int, condition: str, jpeg: bool = True, base
                                                       supersample=world.preset.supersample)[:2]
         rgb_d, depth_d = _DAY[preset, seed, d.name]
         if jpeg:   # as the world writes them
-            rgb_q = cv2.imdecode(cv2.imencode(".jpg", rgb_q[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cond.jpeg_quality])[1], 1)[..., ::-1].copy()
+            jpeg = cv2.imencode(".jpg", rgb_q[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, cond.jpeg_quality])[1]
+            rgb_q = cv2.imdecode(jpeg, 1)[..., ::-1].copy()
             rgb_d = cv2.imdecode(cv2.imencode(".jpg", rgb_d[..., ::-1], [cv2.IMWRITE_JPEG_QUALITY, 95])[1], 1)[..., ::-1].copy()
         out.append((Image(q.name, rgb_q), depth_q, qcam, q.pose, Image(d.name, rgb_d), depth_d, dcam, d.pose))
     return out

@@ -4,7 +4,7 @@
 
 For each query of the condition and each RESULTS folder (its results.json and eval.json): the rank of the
 first true neighbour among the retrieved database images (camera centres within 10 m, viewing directions
-within 45 degrees: core.evaluation.same_scene) and the inliers of its temporary pose (0: fewer matches than
+within 45 degrees: core.evaluation.metrics.same_scene) and the inliers of its temporary pose (0: fewer matches than
 a temporary pose needs), how many true neighbours were retrieved and the most inliers among their temporary
 poses, and whether the final pose is within the condition's finest threshold. Prints a markdown table and the counts.
 """
@@ -14,13 +14,14 @@ import json
 import sys
 from pathlib import Path
 
-from semloc.core.dataset import Dataset
-from semloc.core.evaluation import same_scene
+from semloc.core.evaluation.metrics import same_scene
+from semloc.core.io.dataset import Dataset
 
 
 def rows(ds: Dataset, gt: dict, results: Path, condition: str) -> dict[str, tuple]:
     """{query: (rank of the first true neighbour or None, its temporary pose's inliers, images retrieved,
-    within the finest threshold, true neighbours retrieved, the most inliers of their temporary poses)} from RESULTS/results.json and RESULTS/eval.json (`semloc evaluate`)."""
+    within the finest threshold, true neighbours retrieved, the most inliers of their temporary poses)} from RESULTS/results.json
+    and RESULTS/eval.json (`semloc evaluate`)."""
     doc = json.loads((results / "results.json").read_text())
     ev = json.loads((results / "eval.json").read_text())
     db = {r.name: r.cam_from_world for r in ds.database}

@@ -55,7 +55,7 @@ logger = logging.getLogger("benchmarks.real_loo")
 
 def posed_model(name: str):
     """The dataset's photos at their ground-truth poses, as a COLMAP model without points."""
-    from semloc.core import colmap_model, importers
+    from semloc.core.io import colmap_model, importers
 
     kind, src, images = DATASETS[name]
     if kind == "colmap":
@@ -71,7 +71,7 @@ def resized_source(name: str, max_side: int, work: Path) -> Path:
     """WORK/<name>/source/{sparse,images}: the photos at most max_side pixels, the cameras scaled."""
     import cv2
 
-    from semloc.core import colmap_model
+    from semloc.core.io import colmap_model
     from semloc.core.types import Camera
 
     out = work / name / "source"
@@ -96,8 +96,9 @@ def resized_source(name: str, max_side: int, work: Path) -> Path:
 
 def run_fold(name: str, fold: int, rows: dict, base: list[str], work: Path, max_side: int) -> dict:
     import semloc
-    from semloc.core import importers, pipeline
-    from semloc.core.dataset import Dataset
+    from semloc import pipeline
+    from semloc.core.io import importers
+    from semloc.core.io.dataset import Dataset
     from semloc.core.provenance import flags
 
     src = resized_source(name, max_side, work)

@@ -40,8 +40,8 @@ def scaling() -> None:
 
 def recall(world: Path, only: list[str] | None = None, netvlad: str = "semloc:netvlad_synth") -> None:
     import semloc
-    from semloc.core.dataset import Dataset
-    from semloc.core.evaluation import retrieval_recall
+    from semloc.core.evaluation.metrics import retrieval_recall
+    from semloc.core.io.dataset import Dataset
 
     ds = Dataset.open(world)
     gt = ds.query_ground_truth()

@@ -25,8 +25,8 @@ from pathlib import Path
 import numpy as np
 
 from semloc.core import semantic
-from semloc.core.dataset import Dataset
-from semloc.core.mapdir import read_points_ply
+from semloc.core.io.dataset import Dataset
+from semloc.core.io.mapdir import read_points_ply
 from semloc.core.nn_index import NNIndex
 
 

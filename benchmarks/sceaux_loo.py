@@ -5,7 +5,7 @@
     python benchmarks/sceaux_loo.py [scales=0.125,0.25] [folds=0,1,...] [near=0.5] [work=DIR]
 
 Per fold, on the ten database images: COLMAP SIFT (max side 1600, 4096 features) and exhaustive matching,
-the point triangulator with the model's poses held fixed (`core.colmap.triangulate_known_poses`; the
+the point triangulator with the model's poses held fixed (`core.io.colmap.triangulate_known_poses`; the
 held-out photo gets features from the same extractor and takes no part). Those points choose the
 PatchMatch sources and depth ranges, as map=mvs does with a dataset's points; each depth map is computed as
 map=mvs computes it (`PatchMatchConf(scale=S)` defaults: photometric + geometric rounds, the paper's
@@ -16,7 +16,7 @@ map=mvs compares with their unmasked depths.
 The query is matched with all ten database images (mutual nearest neighbours, ratio 0.8); the same
 matches give every variant its 2D-3D correspondences:
     triangulated      the database keypoint's triangulated point (hloc)
-    mvs@S             its depth in the map=mvs depth map at scale S (core.lift.lift)
+    mvs@S             its depth in the map=mvs depth map at scale S (core.localization.lift.lift)
     mvs@S+triangulated   the triangulated point where there is one, the MVS depth elsewhere
 Pose: pycolmap LO-RANSAC P3P + refinement, 12 px threshold. Prints per variant the queries localized
 (>= 12 inliers), the median position error (scene units) and rotation error over all queries (a
@@ -26,7 +26,6 @@ depth range rule alone).
 """
 from __future__ import annotations
 
-import dataclasses
 import json
 import sys
 import time
@@ -40,7 +39,7 @@ MIN_INLIERS = 12
 
 
 def fold_model(full, held_out: int):
-    from semloc.core import colmap_model
+    from semloc.core.io import colmap_model
 
     images = {iid: colmap_model.ColmapImage(im.name, im.camera_id, im.cam_from_world)
               for iid, im in full.images.items() if iid != held_out}
@@ -76,7 +75,7 @@ def mvs_depths(model, tri, scale: float, cache: Path, near: float) -> dict[str, 
     """Filtered depth per database image on its camera grid, computed as map=mvs does."""
     import cv2
 
-    from semloc.plugins.mapping import patchmatch as P
+    from semloc.plugins.mapping.mvs import patchmatch as P
 
     if cache.exists():
         z = np.load(cache)
@@ -124,7 +123,7 @@ def mvs_depths(model, tri, scale: float, cache: Path, near: float) -> dict[str, 
 
 
 def localize(q2d: np.ndarray, X: np.ndarray, camera, seed: int = 0):
-    from semloc.core.colmap import estimate_absolute_pose
+    from semloc.core.io.colmap import estimate_absolute_pose
 
     if len(X) < 4:
         return None, 0
@@ -135,8 +134,8 @@ def localize(q2d: np.ndarray, X: np.ndarray, camera, seed: int = 0):
 
 
 def run_fold(full, held_out: int, scales: list[float], work: Path, near: float) -> dict:
-    from semloc.core import colmap, colmap_model
-    from semloc.core.lift import lift
+    from semloc.core.io import colmap, colmap_model
+    from semloc.core.localization.lift import lift
 
     q = full.images[held_out]
     fdir = work / f"fold_{held_out}"
@@ -205,12 +204,12 @@ def run_fold(full, held_out: int, scales: list[float], work: Path, near: float) 
 
 
 def main() -> None:
-    from semloc.core import colmap_model
+    from semloc.core.io import colmap_model
 
     args = dict(a.split("=", 1) for a in sys.argv[1:])
     scales = [float(s) for s in args.get("scales", "0.125,0.25").split(",")]
     work = Path(args.get("work", "/tmp/sceaux_loo"))
-    from semloc.plugins.mapping.patchmatch import PatchMatchConf
+    from semloc.plugins.mapping.mvs.patchmatch import PatchMatchConf
 
     near = float(args.get("near", PatchMatchConf().depth_near))   # 0: COLMAP's depth range rule alone
     work.mkdir(parents=True, exist_ok=True)

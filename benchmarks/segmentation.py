@@ -63,7 +63,7 @@ def espnetv2_speed(repeats: int = 5) -> None:
 
 def miou(world: str) -> None:
     from semloc.core import labels as L
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
     from semloc.plugins.segmentation import deeplab as D
 
     ds = Dataset.open(world)
@@ -86,8 +86,8 @@ def miou(world: str) -> None:
 
 def localization(world: str, out: str) -> None:
     import semloc
+    from semloc import pipeline
     from semloc.commands import evaluate_results
-    from semloc.core import pipeline
 
     root = Path(out)
     table = {}

@@ -6,7 +6,8 @@ compared array for array; the retrieval descriptors' largest difference, BLAS ro
     python benchmarks/workers.py worlds/default maps/default [--workers 1 2] [overrides ...]
     python benchmarks/workers.py worlds/default /tmp/maps --build [--workers 1 2]   # builds /tmp/maps/w1, w2
 
-The shipped segmenter (`segmentation=synth`) is the default here, as in the demo. Prints wall time, queries per second, the speedup over the first row, the CPU time per query summed
+The shipped segmenter (`segmentation=synth`) is the default here, as in the demo. Prints wall time, queries per second, the
+speedup over the first row, the CPU time per query summed
 over every process (from each query's own timings) and whether the poses equal the first row's.
 """
 from __future__ import annotations
@@ -18,7 +19,7 @@ import time
 import numpy as np
 
 import semloc
-from semloc.core import pipeline
+from semloc import pipeline
 
 
 def main() -> None:

@@ -8,7 +8,8 @@ Per row: a fundamental matrix is estimated from the matches (OpenCV's MAGSAC++, 
 10,000 iterations; one run per seed, the seed as USAC's random state); a pair is *solved* when the median symmetric epipolar distance of its
 labelled correspondences under that F is below 3 px, and *labelled within 3 px* is the share of them below
 3 px. *Inlier ratio*: the share of the matches within 3 px of the epipolar lines of the F that the labelled
-correspondences alone give (8-point on all of them), as night_calibration.py measures synthetic pairs. Both averaged over the seeds (a single pair can flip between seeds), over all 12 pairs and over the 9
+correspondences alone give (8-point on all of them), as night_calibration.py measures synthetic pairs. Both averaged over the
+seeds (a single pair can flip between seeds), over all 12 pairs and over the 9
 day-night pairs. Images at their own size (at most 1024 px). Official weights: ../shared/reference for the
 features; LightGlue's from the weights cache (`semloc weights get=disk_lightglue`, `aliked_lightglue`).
 """
@@ -42,8 +43,10 @@ ROWS = {
     "sift + r2d2 (the paper's union)": ("[sift,r2d2]", []),
     "sift + disk": ("[sift,disk]", []),
     "sift + xfeat": ("[sift,xfeat]", []),
-    "sift + disk (lightglue)": ("[sift,disk]", ["+features.disk.matcher={name: lightglue, features: disk, weights: 'official:disk_lightglue'}"]),
-    "sift + aliked (lightglue)": ("[sift,aliked]", ["+features.aliked.matcher={name: lightglue, features: aliked, weights: 'official:aliked_lightglue'}"]),
+    "sift + disk (lightglue)": ("[sift,disk]",
+                                ["+features.disk.matcher={name: lightglue, features: disk, weights: 'official:disk_lightglue'}"]),
+    "sift + aliked (lightglue)": ("[sift,aliked]",
+                                  ["+features.aliked.matcher={name: lightglue, features: aliked, weights: 'official:aliked_lightglue'}"]),
 }
 
 

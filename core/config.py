@@ -7,7 +7,7 @@ from typing import Any, Mapping
 from omegaconf import OmegaConf
 from omegaconf.errors import OmegaConfBaseException
 
-from .errors import ConfigError
+from semloc.core.errors import ConfigError
 
 
 def conf_from_options(conf_cls: type, options: Mapping[str, Any], where: str) -> Any:
@@ -32,8 +32,9 @@ def conf_from_options(conf_cls: type, options: Mapping[str, Any], where: str) ->
         _writable(base)  # frozen dataclasses make (nested) read-only nodes; to_object freezes the result again
         merged = OmegaConf.merge(base, options)
         return OmegaConf.to_object(merged)
-    except OmegaConfBaseException as exc:
-        raise ConfigError(f"invalid option for {where}: {_first_line(exc)}") from None
+    except OmegaConfBaseException as exc:   # a wrong type: name the key (`top_k`, `accept.min_inliers`)
+        key = getattr(exc, "full_key", None)
+        raise ConfigError(f"invalid option for {where}{f' ({key})' if key else ''}: {_first_line(exc)}") from None
     except (ValueError, TypeError) as exc:  # raised by the Conf's own __post_init__ checks
         raise ConfigError(f"invalid option for {where}: {exc}") from None
 

@@ -13,7 +13,17 @@ from typing import Any, ClassVar, Sequence
 
 import numpy as np
 
-from .types import Camera, Correspondences2D3D, Image, LabelMap, LocalFeatures, MapHandle, Matches, Pose, PoseEstimate
+from semloc.core.types import (
+    Camera,
+    Correspondences2D3D,
+    Image,
+    LabelMap,
+    LocalFeatures,
+    MapHandle,
+    Matches,
+    Pose,
+    PoseEstimate,
+)
 
 
 @dataclass(frozen=True)
@@ -120,7 +130,7 @@ class Retriever(GlobalDescriptor):
     """
 
     def index(self, names: Sequence[str], descriptors: np.ndarray, kind: str = "exact") -> None:
-        from .nn_index import NNIndex
+        from semloc.core.nn_index import NNIndex
 
         descriptors = np.asarray(descriptors, dtype=np.float32)
         if descriptors.ndim != 2 or descriptors.shape[0] != len(names):
@@ -162,13 +172,13 @@ _UNTIMED = _Untimed()
 class MapBuilder(Component):
     """Builds a (dense semantic) map of a dataset's database images into a directory."""
 
-    #: set by build-map before `build`: where per-image work may run (core.executor; `map(fn, items, state)`);
+    #: set by build-map before `build`: where per-image work may run (core.executors; `map(fn, items, state)`);
     #: a builder that ignores it runs in the calling process
     executor: Any = None
     #: set by build-map: the database has no segmentation (segmentation=none), so the points stay unlabelled
     #: (void) and none is removed as void or dynamic
     unlabelled: bool = False
-    #: set by build-map: times the builder's stages into map.json (core.mapdir.StageClock; `with self.stage(...)`)
+    #: set by build-map: times the builder's stages into map.json (core.io.mapdir.StageClock; `with self.stage(...)`)
     clock: Any = None
 
     def stage(self, name: str):
@@ -226,7 +236,7 @@ class ScoringInput:
     corr: Correspondences2D3D
     camera: Camera                   # the query's intrinsics
     labels: np.ndarray               # (H, W) the query's segmentation, train ids (255 = void)
-    points: Any                      # core.mapdir.SemanticPoints: the whole map (images index it)
+    points: Any                      # core.io.mapdir.SemanticPoints: the whole map (images index it)
     images: Sequence[RetrievedImage]
     up: np.ndarray                   # (3,) the map's up direction (unit), from its database cameras
     distance_margin: float = 0.0     # eq. (1)-(2) margins (localize.distance_margin, cone_margin_deg)

@@ -90,7 +90,7 @@ def of_components(cfg: DictConfig, comps, dataset, semantic: bool) -> dict[str, 
         "features": list(comps.features),
         "dropped_features": [str(f) for f in (cfg.get("dropped_features") or [])],
         "semantic": semantic,
-        # not the paper's: the final RANSAC counts a match only at a plausible depth (core.localizer.depth_bounds)
+        # not the paper's: the final RANSAC counts a match only at a plausible depth (core.localization.localizer.depth_bounds)
         "max_scale_change": None if cfg.localize.get("max_scale_change") is None else float(cfg.localize.max_scale_change),
         # the final solver's options that are not the paper's (plugins/solvers/weighted_ransac.py)
         "solver": {"name": str(cfg.solver.name), "local_optimization": bool(cfg.solver.get("local_optimization", False)),
@@ -172,3 +172,24 @@ def title(base: str, block: dict[str, Any]) -> str:
     """A table title that carries the flags: `base [flag, flag]` (a run's block has them already)."""
     f = block["flags"] if "flags" in block else flags(block)
     return f"{base} [{', '.join(f)}]" if f else base
+
+
+#: how pipeline descriptions name the semantic weighting, replaced in a run without it
+_WEIGHTING = ("semantic-score-weighted RANSAC", "per-match semantic consistency weights", "weighted RANSAC")
+
+
+def method_of(cfg: DictConfig, semantic: bool) -> dict:
+    """The pipeline's method block as this run ran it: a run with semantic=false says uniform RANSAC (the
+    pipeline file describes the semantic run), and a map without segmentation says it is unlabelled."""
+    from omegaconf import OmegaConf
+
+    m = OmegaConf.to_container(cfg.method, resolve=True)
+    d = str(m.get("description", ""))
+    if not semantic:
+        for words in _WEIGHTING:
+            if words in d:
+                d = d.replace(words, "uniform RANSAC (semantic=false: no semantic score)")
+                break
+    if str(cfg.segmentation.name) == "none":
+        d = d.replace("dense semantic map", "dense map without labels (segmentation=none)")
+    return {**m, "description": d, "semantic": semantic}

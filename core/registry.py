@@ -11,17 +11,16 @@ import dataclasses
 import importlib
 import logging
 import os
-from importlib import resources
 from dataclasses import dataclass
-from importlib import metadata
+from importlib import metadata, resources
 from typing import Any, Iterable, Mapping
 
 import pluggy
 
-from . import hookspecs
-from .config import conf_from_options
-from .errors import ComponentTypeError, DuplicateComponentError, UnknownComponentError
-from .interfaces import KINDS, Component
+from semloc.core import hookspecs
+from semloc.core.config import conf_from_options
+from semloc.core.errors import ComponentTypeError, DuplicateComponentError, UnknownComponentError
+from semloc.core.interfaces import KINDS, Component
 
 logger = logging.getLogger(__name__)
 
@@ -133,14 +132,23 @@ def _has_packaged_yaml(kind: str, name: str) -> bool:
         return False
 
 
+#: ConfigStore group of every component's default node: a packaged YAML starts from it
+#: (`defaults: [/_defaults/map/mvs@_here_, _self_]`) and lists only what it changes.
+DEFAULTS_GROUP = "_defaults"
+
+
 def _store_conf(kind: str, name: str, cls: type) -> None:
     """File the component's default node in Hydra's ConfigStore, so that `kind=name` composes without
-    YAML. A component with a packaged YAML of the same group/name is left to it (Hydra would otherwise
-    merge the two by its deprecated automatic schema matching)."""
+    YAML, and under `_defaults/<kind>/<name>` for the packaged YAML files that start from it. A component
+    with a packaged YAML of the same group/name is left to it (Hydra would otherwise merge the two by its
+    deprecated automatic schema matching)."""
     from hydra.core.config_store import ConfigStore
 
+    node = conf_node(kind, name, cls)
+    ConfigStore.instance().store(group=f"{DEFAULTS_GROUP}/{kind}", name=name,
+                                 node=node[name] if kind in LIST_KINDS else node, provider="semloc")
     if not _has_packaged_yaml(kind, name):
-        ConfigStore.instance().store(group=kind, name=name, node=conf_node(kind, name, cls), provider="semloc")
+        ConfigStore.instance().store(group=kind, name=name, node=node, provider="semloc")
 
 
 def _autoload_enabled() -> bool:
@@ -204,7 +212,8 @@ def _report_unknown_hooks(pm: pluggy.PluginManager, registry: Registry, sources:
         if name.startswith("semloc_") and not caller.has_spec():
             for impl in caller.get_hookimpls():
                 valid = ", ".join(f"semloc_register_{k}" for k in KINDS)
-                _record(registry, impl.plugin_name, sources.get(impl.plugin_name, "?"), f"implements unknown hook {name!r}; hooks are {valid}")
+                _record(registry, impl.plugin_name, sources.get(impl.plugin_name, "?"),
+                        f"implements unknown hook {name!r}; hooks are {valid}")
 
 
 def _record(registry: Registry, plugin: str, source: str, error: str) -> None:

@@ -22,10 +22,8 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from .labels import VOID
-from .mapdir import SemanticPoints
-from .types import Camera, Pose
-
+from semloc.core.labels import VOID
+from semloc.core.types import Camera, Pose, SemanticPoints
 
 VISIBILITY = ("paper", "mean_cone")
 

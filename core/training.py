@@ -3,21 +3,20 @@ from __future__ import annotations
 
 import json
 import logging
-import os
 from pathlib import Path
 
 import torch
 
-from .errors import SemlocError
+from semloc.core.errors import SemlocError
+from semloc.core.io import files
 
 logger = logging.getLogger(__name__)
 
 
 def atomic_save(obj, path: Path) -> None:
     """torch.save through a temporary file and a rename: a killed run never leaves a half-written file."""
-    tmp = path.with_name(path.name + ".tmp")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with files.atomic_path(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def save_last(path: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, epoch: int, best: float,
@@ -44,3 +43,11 @@ def resume(path: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, conf_
     opt.load_state_dict(ck["optimizer_state"])
     logger.info("resuming %s from epoch %d", path.parent, int(ck["epoch"]) + 1)
     return int(ck["epoch"]) + 1, json.loads(ck["history"]), float(ck["best_score"])
+
+
+def resume_or_start(path: Path, model: torch.nn.Module, opt: torch.optim.Optimizer, conf_key: str,
+                    enabled: bool = True) -> tuple[int, list, float]:
+    """(first epoch, history, best score): where the `save_last` file at `path` left off when `enabled` and
+    it exists (model and optimizer restored), else a fresh start (0, [], -1.0)."""
+    resumed = resume(path, model, opt, conf_key) if enabled else None
+    return resumed if resumed else (0, [], -1.0)

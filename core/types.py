@@ -11,7 +11,7 @@ from typing import Sequence
 
 import numpy as np
 
-from .geometry import qvec_to_rotmat, rotation_angle_deg, rotmat_to_qvec
+from semloc.core.geometry import qvec_to_rotmat, rotation_angle_deg, rotmat_to_qvec
 
 #: COLMAP camera models semloc handles, with their parameter names in COLMAP's order.
 CAMERA_MODELS: dict[str, tuple[str, ...]] = {
@@ -441,3 +441,29 @@ class MapHandle:
     path: Path
     builder: str
     parts: tuple[str, ...] = field(default_factory=tuple)
+
+
+@dataclass
+class SemanticPoints:
+    """The fused map: xyz (N, 3) float64, labels (N,) uint8, visibility statistics of eq. (1)-(2)
+    (core.semantic): d_min, d_max (N,) distances to the database cameras that see the point; the mean
+    cone: view (N, 3) unit mean viewing direction (camera -> point), theta (N,) its half-angle in radians;
+    n_obs (N,) observation count; the paper's cone: bisector (N, 3) v_m of the two extreme lines of sight,
+    spread (N,) the angle between them in radians (its half-angle in eq. 2)."""
+
+    xyz: np.ndarray
+    labels: np.ndarray
+    d_min: np.ndarray
+    d_max: np.ndarray
+    view: np.ndarray
+    theta: np.ndarray
+    n_obs: np.ndarray
+    bisector: np.ndarray
+    spread: np.ndarray
+
+    def __len__(self) -> int:
+        return len(self.xyz)
+
+    def subset(self, idx: np.ndarray) -> "SemanticPoints":
+        return SemanticPoints(self.xyz[idx], self.labels[idx], self.d_min[idx], self.d_max[idx], self.view[idx],
+                              self.theta[idx], self.n_obs[idx], self.bisector[idx], self.spread[idx])

@@ -7,6 +7,6 @@ from __future__ import annotations
 
 __version__ = "0.1.0"
 
-from .api import build, build_components, build_features, compose, create, registry  # noqa: E402 (imports no plugin)
+from semloc.api import build, build_components, build_features, compose, create, registry  # noqa: E402 (imports no plugin)
 
 __all__ = ["__version__", "build", "build_components", "build_features", "compose", "create", "registry"]

@@ -12,12 +12,19 @@ from typing import Any, Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from .core.components import MAP_NODES
-from .core.interfaces import Component
-from .core.registry import Registry, load_registry
+from semloc import overrides as ov
+from semloc.core.components import (  # noqa: F401 (re-exported: the Python API)
+    Components,
+    build,
+    build_features,
+    components,
+    create,
+    matcher_options,
+    registry,
+)
+from semloc.core.mapping.parts import MAP_NODES, part_hashes  # noqa: F401 (re-exported)
 
-_lock = threading.Lock()
-_registry: Registry | None = None
+_lock = threading.Lock()   # Hydra's global state: one composition at a time
 
 #: CLI command -> name of its top config in semloc.conf.
 COMMAND_CONFIGS: dict[str, str] = {
@@ -37,50 +44,13 @@ COMMAND_CONFIGS: dict[str, str] = {
 }
 
 
-def registry(reload: bool = False) -> Registry:
-    """The registry of built-in and (unless SEMLOC_DISABLE_PLUGIN_AUTOLOAD=1) third-party components.
+def _store_core_nodes() -> None:
+    """The config nodes whose defaults live in core dataclasses (`localize:`: core.localization.conf)."""
+    from hydra.core.config_store import ConfigStore
 
-    Plugins load on the first call, once; `reload=True` loads them again (after installing a plugin).
-    """
-    global _registry
-    from ._builtins import BUILTIN_PLUGINS
+    from semloc.core.localization.conf import default_node
 
-    with _lock:
-        if _registry is None or reload:
-            _registry = load_registry(BUILTIN_PLUGINS)
-        return _registry
-
-
-def create(kind: str, name: str, **options: Any) -> Component:
-    """A configured component, e.g. `create("features", "sift", max_keypoints=4096)`.
-
-    Args:
-        kind: a config group: features, matcher, retrieval, segmentation, map, solver.
-        name: a registered component name (`semloc plugins` lists them).
-        **options: options of the component's Conf; unknown keys are errors.
-    """
-    return registry().create(kind, name, options)
-
-
-def build(kind: str, node: Any) -> Component:
-    """A component from a composed config node (`{name: ..., <options>}`), e.g. `build("solver", cfg.solver)`."""
-    return registry().build(kind, node)
-
-
-def build_features(nodes: Any) -> dict[str, Component]:
-    """Feature extractors of a composed `features` group: {label: extractor}, label = the option key."""
-    from .core.errors import MissingWeightsError
-
-    out = {}
-    for label, node in nodes.items():
-        node = dict(node)
-        node.pop("matcher", None)  # this kind's matcher options (see `components`)
-        node.setdefault("name", label)
-        try:
-            out[str(label)] = registry().build("features", node)
-        except MissingWeightsError as exc:  # name the key of this config entry, e.g. features.r2d2_paper.weights
-            raise MissingWeightsError(str(exc).replace(f"features.{node['name']}.weights", f"features.{label}.weights")) from None
-    return out
+    ConfigStore.instance().store(name="localize_defaults", node=default_node(), provider="semloc")
 
 
 def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
@@ -97,19 +67,27 @@ def compose(command: str, overrides: Sequence[str] = ()) -> DictConfig:
     from hydra.core.global_hydra import GlobalHydra
 
     registry()  # plugins file their Conf nodes in the ConfigStore before composition
+    _store_core_nodes()
     config_name = COMMAND_CONFIGS.get(command, command)
     with _lock:
         GlobalHydra.instance().clear()
         with initialize_config_module(config_module="semloc.conf", version_base=None):
-            cfg = hydra_compose(config_name=config_name, overrides=list(overrides))
+            # `+key=value` adds a key a node did not have; every option of a component's Conf is in its node now,
+            # so such a key (+map.patchmatch.geom_weight=0.5, written for the older nodes) is set as `++` does
+            overrides = [f"+{o}" if o.startswith("+") and not o.startswith("++") and "." in ov.key(o) else o for o in overrides]
+            # the keys of a group that may be `auto` (segmentation.weights=...) exist only once it is resolved
+            inner = [o for o in overrides if "." in ov.key(o) and ov.key(o).split(".", 1)[0] in AUTO_OPTIONS]
+            cfg = hydra_compose(config_name=config_name, overrides=[o for o in overrides if o not in inner])
             picks = auto_choices(cfg)
             if picks:     # the `auto` groups composed again as the option they stand for, the user's keys over it
                 groups = [f"{g}={o}" for g, o in picks.items() if g != "weights"]
-                rest = [o for o in overrides if o.lstrip("+~").split("=", 1)[0] not in picks]   # e.g. segmentation=auto
+                rest = ov.without(overrides, picks)   # e.g. segmentation=auto
                 cfg = hydra_compose(config_name=config_name, overrides=[*rest, *groups])
                 OmegaConf.update(cfg, "auto_picked", picks, force_add=True)
                 if "weights" in picks:
                     cfg.weights = picks["weights"]
+            elif inner:
+                cfg = hydra_compose(config_name=config_name, overrides=list(overrides))
             return apply_weight_set(cfg)
 
 
@@ -122,7 +100,7 @@ def auto_choices(cfg: DictConfig) -> dict[str, str]:
     On a synthetic world: semloc's models trained on synthetic worlds (the shipped segmenter and NetVLAD,
     `weights=synth`); elsewhere: what a user with only real photos can run (ESPNetv2 for Cityscapes labels,
     DenseVLAD, each component's own weights). Ground truth is never among them."""
-    from .core.provenance import is_synthetic_root
+    from semloc.core.provenance import is_synthetic_root
 
     path = cfg.dataset.get("path") if OmegaConf.is_dict(cfg.get("dataset")) else None
     synthetic = bool(path) and is_synthetic_root(path)
@@ -160,7 +138,7 @@ def command_config(command: str, overrides: Sequence[str] = ()) -> DictConfig:
 def _named(overrides: Sequence[str]) -> tuple[set[str], list[str]]:
     """(top-level nodes the overrides set, the features.LABEL.matcher.* keys among them: matcher options
     only, which no map part depends on)."""
-    keys = [o.lstrip("+~").split("=", 1)[0] for o in overrides]
+    keys = [ov.key(o) for o in overrides]
     matcher = [k for k in keys if k.startswith("features.") and ".matcher" in k]
     named = {k.split(".", 1)[0] for k in keys if k not in matcher}
     if "weights" in named:
@@ -186,7 +164,7 @@ def segmentation_when_needed(cfg: DictConfig, overrides: Sequence[str] = ()) -> 
     if cfg.get("semantic", True) or cfg.localize.get("drop_dynamic_matches", True) or cfg.segmentation.get("name") == "none":
         return cfg
     named, _ = _named(overrides)
-    pipelines = [o.split("=", 1)[1] for o in overrides if o.lstrip("+~").split("=", 1)[0] == "pipeline"]
+    pipelines = ov.values(overrides, "pipeline")
     if "segmentation" in named or (pipelines and "segmentation" in _pipeline_sets("build_map", pipelines[-1])):
         return cfg
     import logging
@@ -208,7 +186,6 @@ def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = 
     A node set on the command line stays as given, and the Localizer still refuses a map built otherwise."""
     import json
     import logging
-    from pathlib import Path
 
     from omegaconf import OmegaConf
 
@@ -221,7 +198,7 @@ def adopt_map_options(cfg: DictConfig, overrides: Sequence[str], command: str = 
         return cfg
     named, matcher = _named(overrides)
     taken = []
-    pipelines = [o.split("=", 1)[1] for o in overrides if o.lstrip("+~").split("=", 1)[0] == "pipeline"]
+    pipelines = ov.values(overrides, "pipeline")
     built_with = recorded.get("pipeline")
     if not pipelines and built_with and built_with != cfg.method.get("name") and built_with in group_options("pipeline"):
         composed = compose(command, [f"pipeline={built_with}", *overrides])
@@ -260,8 +237,8 @@ def apply_weight_set(cfg: DictConfig) -> DictConfig:
     `weights` option. Components without a shipped model (R2D2: the official weights) are left alone."""
     from omegaconf import OmegaConf, open_dict
 
-    from .core.errors import ConfigError, MissingWeightsError
-    from .plugins.segmentation.deeplab import shipped_model_path
+    from semloc.core.errors import ConfigError, MissingWeightsError
+    from semloc.core.io.weights import shipped_model_path
 
     choice = cfg.get("weights", "default") if OmegaConf.is_dict(cfg) else "default"
     if choice in (None, "default", "auto"):   # auto without a dataset to tell (synth, before the world exists)
@@ -293,82 +270,6 @@ def apply_weight_set(cfg: DictConfig) -> DictConfig:
 
 
 def build_components(cfg: DictConfig) -> dict[str, Any]:
-    """Every component a composed config selects: {kind: component}, `features` as {label: extractor}.
-
-    Raises the component's error when one cannot be built (unknown option, missing weight file).
-    """
-    from .core.interfaces import KINDS
-
-    out: dict[str, Any] = {}
-    for kind in KINDS:
-        if kind not in cfg or cfg[kind] is None:
-            continue
-        out[kind] = build_features(cfg[kind]) if kind == "features" else build(kind, cfg[kind])
-    if "temp_solver" in cfg:
-        out["temp_solver"] = build("solver", cfg.temp_solver)
-    return out
-
-
-def matcher_options(cfg: DictConfig, label: str) -> dict:
-    """The matcher of feature kind `label`: the `matcher` group's options under the kind's own `matcher:` keys;
-    a kind whose `matcher:` names another matcher (`{name: lightglue, ...}`) takes that one with its own
-    options alone, so `features=[sift,disk]` can match SIFT by mutual NN + ratio and DISK by LightGlue. A kind's
-    keys for another matcher than its own node names are an error of that matcher's Conf, never dropped
-    (`features=[sift,disk] matcher=lightglue` gives LightGlue SIFT's ratio_test: refused)."""
-    from omegaconf import OmegaConf
-
-    options = OmegaConf.to_container(cfg.matcher, resolve=True)
-    own = _own_matcher(cfg, label)
-    if own.get("name", options.get("name")) != options.get("name"):
-        return dict(own)
-    options.update(own)
-    return options
-
-
-def _own_matcher(cfg: DictConfig, label: str) -> dict:
-    """The `matcher:` node of feature kind `label` ({} without one)."""
-    from omegaconf import OmegaConf
-
-    return OmegaConf.to_container(cfg.features[label], resolve=True).get("matcher") or {}
-
-
-def components(cfg: DictConfig):
-    """The pipeline's components (core.pipeline.Components) for a composed build-map/localize config."""
-    from .core.errors import MissingWeightsError
-    from .core.pipeline import Components
-
-    path = cfg.dataset.get("path") if OmegaConf.is_dict(cfg.get("dataset")) else None
-    if cfg.get("auto_picked") and path and not Path(str(path)).is_dir():   # the auto picks rest on the folder
-        from .core.dataset import Dataset
-
-        Dataset.open(path)   # raises: the folder does not exist
-    feats = build_features(cfg.features)
-    matchers = {}
-    for label in cfg.features:
-        try:
-            matchers[str(label)] = registry().build("matcher", matcher_options(cfg, label))
-        except MissingWeightsError as exc:   # a matcher the kind names itself: name the key of that node
-            if "name" not in _own_matcher(cfg, label):
-                raise
-            raise MissingWeightsError(str(exc).replace("matcher.weights", f"features.{label}.matcher.weights")) from None
-    try:
-        segmentation = build("segmentation", cfg.segmentation)
-    except MissingWeightsError as exc:
-        if (cfg.get("auto_picked") or {}).get("segmentation") != "espnetv2":
-            raise
-        raise MissingWeightsError(
-            f"segmentation=auto on real photos is the Cityscapes ESPNetv2, whose file is missing ({exc}). Or choose "
-            "another segmenter: your own label maps (segmentation=label_files segmentation.oracle=false, in "
-            "DATASET/semantics/), "
-            "segmentation=deeplabv3plus segmentation.weights=FILE, or none for a run without labels "
-            "(semantic=false localize.drop_dynamic_matches=false)") from None
-    return Components(
-        features=feats,
-        matchers=matchers,
-        retrieval=build("retrieval", cfg.retrieval),
-        segmentation=segmentation,
-        map=build("map", cfg.map),
-        solver=build("solver", cfg.solver),
-        temp_solver=build("solver", cfg.temp_solver),
-        scorer=build("scorer", cfg.scorer),
-    )
+    """`components(cfg)` as a dict {field: component} (features and matchers as {label: ...}), without the
+    nodes the config does not have."""
+    return {k: v for k, v in vars(components(cfg)).items() if v is not None}

@@ -8,7 +8,8 @@ from typing import Callable, Sequence
 
 from omegaconf import DictConfig, OmegaConf
 
-from .core.errors import SemlocError
+from semloc import overrides as ov
+from semloc.core.errors import SemlocError
 
 logger = logging.getLogger("semloc")
 
@@ -63,7 +64,8 @@ COMMANDS: dict[str, Command] = {
         "out=DATASET | aachen|robotcar|cmu root=DIR out=DATASET",
     ),
     "train-segmenter": Command(
-        "Train or fine-tune DeepLabv3+ (or fine-tune ESPNetv2) on a dataset's label maps; checkpoints per epoch, resumes, mIoU per condition.",
+        "Train or fine-tune DeepLabv3+ (or fine-tune ESPNetv2) on a dataset's label maps; checkpoints per epoch, resumes, "
+        "mIoU per condition.",
         _lazy("semloc.commands", "train_segmenter"),
         "semloc train-segmenter data=[DATASET,...] out=DIR [recipe=day|night_finetune init=CKPT]",
     ),
@@ -117,7 +119,7 @@ def _usage() -> str:
 
 
 def plugins_table() -> str:
-    from . import api
+    from semloc import api
 
     reg = api.registry()
     rows = [(e.kind, e.name, e.source, f"{e.cls.__module__}.{e.cls.__qualname__}") for e in reg.entries()]
@@ -143,7 +145,7 @@ def explain_config_error(exc: Exception, command: str, overrides: Sequence[str])
     (`features=[nonexistent]`) or the keys of a node (`features.sift.bogus=1`)."""
     import re
 
-    from . import api
+    from semloc import api
 
     text = str(exc).strip()
     first = text.splitlines()[0]
@@ -156,7 +158,7 @@ def explain_config_error(exc: Exception, command: str, overrides: Sequence[str])
     m = re.search(r"Could not override '([^']+)'", first)
     if m:
         key = m.group(1)
-        rest = [o for o in overrides if o.lstrip("~").split("=", 1)[0] != key]
+        rest = ov.without(overrides, key)
         try:
             cfg = api.compose(api.COMMAND_CONFIGS.get(command, command), rest)
         except Exception:
@@ -197,8 +199,8 @@ def _component_options(path: list[str], node) -> tuple[str, list[str]] | None:
     temp_solver, retrieval.first, ...), else None."""
     import dataclasses
 
-    from . import api
-    from .core.interfaces import KINDS
+    from semloc import api
+    from semloc.core.interfaces import KINDS
 
     if not path or "name" not in node:
         return None
@@ -235,12 +237,12 @@ def main(argv: Sequence[str] | None = None) -> int:
     if name in POSITIONAL and overrides and "=" not in overrides[0]:  # `semloc import kapture ...`
         overrides = [f"{POSITIONAL[name]}={overrides[0]}", *overrides[1:]]
     if name == "compare":  # pipeline=[a,b] lists the pipelines to compare, not configs to merge
-        overrides = [("pipelines=" + a.split("=", 1)[1]) if a.startswith("pipeline=") else a for a in overrides]
+        overrides = [f"pipelines={ov.value(a)}" if ov.key(a) == "pipeline" else a for a in overrides]
     try:
-        from . import api
+        from semloc import api
 
         if name == "compare":   # feature options for the pipelines' features, not the base config's
-            from .commands import feature_overrides
+            from semloc.commands import feature_overrides
 
             cfg = api.compose(name, feature_overrides(overrides, None))
         else:     # localize: the map's own build options where the command line leaves them alone

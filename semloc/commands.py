@@ -5,11 +5,15 @@ import logging
 
 from omegaconf import DictConfig
 
+from semloc import overrides as ov
+from semloc.core.io import files
+from semloc.core.provenance import method_of
+
 logger = logging.getLogger(__name__)
 
 
 def synth(cfg: DictConfig) -> int:
-    from .core.synth import grid, world
+    from semloc.core.synth import grid, world
 
     night = cfg.get("night")
     out = world.write_world(cfg.preset, int(cfg.seed), cfg.out, overwrite=bool(cfg.overwrite), night=night)
@@ -34,27 +38,6 @@ def _meta(cfg: DictConfig, semantic: bool, loc) -> dict:
     }
 
 
-#: how pipeline descriptions name the semantic weighting, replaced in a run without it
-_WEIGHTING = ("semantic-score-weighted RANSAC", "per-match semantic consistency weights", "weighted RANSAC")
-
-
-def method_of(cfg: DictConfig, semantic: bool) -> dict:
-    """The pipeline's method block as this run ran it: a run with semantic=false says uniform RANSAC (the
-    pipeline file describes the semantic run), and a map without segmentation says it is unlabelled."""
-    from omegaconf import OmegaConf
-
-    m = OmegaConf.to_container(cfg.method, resolve=True)
-    d = str(m.get("description", ""))
-    if not semantic:
-        for words in _WEIGHTING:
-            if words in d:
-                d = d.replace(words, "uniform RANSAC (semantic=false: no semantic score)")
-                break
-    if str(cfg.segmentation.name) == "none":
-        d = d.replace("dense semantic map", "dense map without labels (segmentation=none)")
-    return {**m, "description": d, "semantic": semantic}
-
-
 def _summary(res, block: dict) -> str:
     failed = sum(r.error for r in res)
     line = f"localized {sum(r.localized for r in res)}/{len(res)} queries ({sum(r.accepted for r in res)} accepted"
@@ -71,8 +54,7 @@ def _threads(cfg: DictConfig) -> None:
 
 
 def build_map(cfg: DictConfig) -> int:
-    from . import api
-    from .core import pipeline
+    from semloc import api, pipeline
 
     _threads(cfg)
     md = pipeline.build_map(cfg, api.components(cfg))
@@ -81,8 +63,7 @@ def build_map(cfg: DictConfig) -> int:
 
 
 def localize(cfg: DictConfig) -> int:
-    from . import api
-    from .core import pipeline
+    from semloc import api, pipeline
 
     _threads(cfg)
     loc = pipeline.Localizer(cfg, api.components(cfg))
@@ -102,11 +83,11 @@ def evaluate_results(dataset_path, out, conf=None) -> dict:
     """RESULTS/eval.json from RESULTS/poses.txt (and results.json): recall per condition at the benchmark's
     thresholds, or the dataset's (DATASET/thresholds.txt) and the config's (`conf`: the `evaluate` node)."""
     import json
-    import os
     from pathlib import Path
 
-    from .core import dataset, evaluation
-    from .core.errors import SemlocError
+    from semloc.core.errors import SemlocError
+    from semloc.core.evaluation import metrics as evaluation
+    from semloc.core.io import dataset
 
     ds = dataset.Dataset.open(dataset_path)
     gt = ds.query_ground_truth()
@@ -132,16 +113,13 @@ def evaluate_results(dataset_path, out, conf=None) -> dict:
     if ds.benchmark is None and any(dataset.condition_matches(c, "night") for c in conds.values()):
         logger.info("%s has no benchmark.txt: night queries are scored at the standard thresholds (an Aachen "
                     "dataset imported by an older semloc: write `aachen` into it)", ds.root)
-    tmp = Path(out) / "eval.json.tmp"
-    tmp.write_text(json.dumps(result, indent=1))
-    os.replace(tmp, Path(out) / "eval.json")
+    files.write_text(Path(out) / "eval.json", json.dumps(result, indent=1))
     return result
 
 
 def evaluate(cfg: DictConfig) -> int:
-    from .core import evaluation
-
-    from .core import provenance
+    from semloc.core import provenance
+    from semloc.core.evaluation import metrics as evaluation
 
     result = evaluate_results(cfg.dataset.path, cfg.out, cfg.get("evaluate"))
     print(evaluation.format_table(result, title=provenance.title(f"recall, {cfg.out}", result.get("provenance", {}))))
@@ -155,8 +133,8 @@ def evaluate(cfg: DictConfig) -> int:
 
 
 def import_dataset(cfg: DictConfig) -> int:
-    from .core import importers
-    from .core.errors import SemlocError
+    from semloc.core.errors import SemlocError
+    from semloc.core.io import importers
 
     prefix = tuple(cfg.prefix)
     if cfg.format == "kapture":
@@ -201,7 +179,7 @@ def _train_conf(cfg: DictConfig, conf_cls, where: str, lists=("data", "val")):
     """A training command's config as its TrainConf (threads set; `data=DIR` taken as a one-item list)."""
     from omegaconf import OmegaConf
 
-    from .core.config import conf_from_options
+    from semloc.core.config import conf_from_options
 
     _threads(cfg)
     opts = OmegaConf.to_container(cfg, resolve=True)
@@ -213,7 +191,7 @@ def _train_conf(cfg: DictConfig, conf_cls, where: str, lists=("data", "val")):
 
 
 def train_segmenter(cfg: DictConfig) -> int:
-    from .plugins.segmentation import deeplab_train
+    from semloc.plugins.segmentation import deeplab_train
 
     conf = _train_conf(cfg, deeplab_train.TrainConf, "train-segmenter", lists=("data",))
     result = deeplab_train.train(conf)
@@ -224,7 +202,7 @@ def train_segmenter(cfg: DictConfig) -> int:
 
 
 def train_retrieval(cfg: DictConfig) -> int:
-    from .plugins.retrieval import netvlad_train
+    from semloc.plugins.retrieval import netvlad_train
 
     conf = _train_conf(cfg, netvlad_train.TrainConf, "train-retrieval")
     result = netvlad_train.train(conf)
@@ -239,8 +217,8 @@ def train_retrieval(cfg: DictConfig) -> int:
 def train_features(cfg: DictConfig) -> int:
     from omegaconf import OmegaConf
 
-    from .core.errors import ConfigError
-    from .plugins.features import d2net_train, superpoint_train
+    from semloc.core.errors import ConfigError
+    from semloc.plugins.features import d2net_train, superpoint_train
 
     trainers = {"superpoint": superpoint_train, "d2net": d2net_train}
     model = str(cfg.get("model", "superpoint"))
@@ -262,14 +240,14 @@ def train_features(cfg: DictConfig) -> int:
 
 
 def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
-    """Each pipeline composed as `semloc localize pipeline=NAME <the other overrides>`, run by core.study."""
-    from . import api
-    from .core import study
+    """Each pipeline composed as `semloc localize pipeline=NAME <the other overrides>`, run by core.evaluation.study."""
+    from semloc import api
+    from semloc.core.evaluation import study
 
     _threads(cfg)
     # compare's own options (compare.yaml) are not options of the pipelines' localize configs
     own = ("out=", "map_dir=", "report=", "threshold_sets=", "ablate_semantic=")
-    base = [o for o in (overrides or []) if not o.lstrip("+~").startswith(own)]
+    base = [o for o in (overrides or []) if not (ov.key(o) + "=").startswith(own)]
     configs = {}
     for name in cfg.pipelines:
         args = [f"pipeline={name}", *feature_overrides(base, name), f"out={cfg.out}", f"map_dir={cfg.out}/maps/{name}"]
@@ -288,7 +266,7 @@ def compare(cfg: DictConfig, overrides: list[str] | None = None) -> int:
 
 def _report(results) -> None:
     """The report of a demo's or a study's folder, with the defaults of `semloc report`."""
-    from .core.report import write_report
+    from semloc.core.report import write_report
 
     index = write_report(results)
     print(f"report: {index} (open it in a browser)")
@@ -298,8 +276,8 @@ def report(cfg: DictConfig) -> int:
     """`semloc report RESULTS`: core.report with the config's options."""
     from omegaconf import OmegaConf
 
-    from .core.config import conf_from_options
-    from .core.report import ReportConf, write_report
+    from semloc.core.config import conf_from_options
+    from semloc.core.report import ReportConf, write_report
 
     opts = OmegaConf.to_container(cfg, resolve=True)
     results = opts.pop("results")
@@ -309,12 +287,12 @@ def report(cfg: DictConfig) -> int:
 
 
 def export_map(cfg: DictConfig) -> int:
-    """`semloc export-map MAP out=FILE.ply`: the map's points coloured by class (core.export)."""
+    """`semloc export-map MAP out=FILE.ply`: the map's points coloured by class (core.io.export)."""
     from pathlib import Path
 
-    from .core.errors import ConfigError
-    from .core.export import write_coloured_ply
-    from .core.mapdir import read_points_ply
+    from semloc.core.errors import ConfigError
+    from semloc.core.io.export import write_coloured_ply
+    from semloc.core.io.mapdir import read_points_ply
 
     if Path(cfg.out).suffix.lower() != ".ply":
         raise ConfigError(f"export-map writes a PLY file: out={cfg.out} must end in .ply")
@@ -325,11 +303,11 @@ def export_map(cfg: DictConfig) -> int:
 
 
 def weights(cfg: DictConfig) -> int:
-    """`semloc weights [get=NAME|all] [source=FILE]`: the official files (core.official_weights), and getting one."""
+    """`semloc weights [get=NAME|all] [source=FILE]`: the official files (core.io.weights), and getting one."""
     from pathlib import Path
 
-    from .core import official_weights as ow
-    from .core.errors import ConfigError
+    from semloc.core.errors import ConfigError
+    from semloc.core.io import weights as ow
 
     wanted = cfg["get"]          # (cfg.get is DictConfig's method)
     if wanted:
@@ -354,13 +332,12 @@ def feature_overrides(overrides: list[str], pipeline: str | None) -> list[str]:
     """The overrides that apply to `pipeline` (None: the base config): `features.LABEL.option=...` only
     where it uses LABEL (features.r2d2_paper.top_k=5000 tunes the pipelines with R2D2 and leaves the
     SIFT-only ones alone)."""
-    from . import api
+    from semloc import api
 
     used = set(api.compose("localize", [f"pipeline={pipeline}"] if pipeline else []).features)
     out = []
     for o in overrides:
-        key = o.lstrip("+~").split("=", 1)[0]
-        parts = key.split(".")
+        parts = ov.key(o).split(".")
         if len(parts) > 2 and parts[0] == "features" and parts[1] not in used:
             logger.info("compare: %s does not use features %r; %s not applied to it", pipeline, parts[1], o)
             continue
@@ -371,10 +348,10 @@ def feature_overrides(overrides: list[str], pipeline: str | None) -> list[str]:
 def _without_missing_weights(cfg: DictConfig) -> DictConfig:
     """The demo runs with what it has: a learned feature whose weight file is not configured is dropped
     with a message saying which option to set (the other commands fail instead)."""
-    from . import api
-    from .core.errors import MissingWeightsError, SemlocError
-
     from omegaconf import OmegaConf
+
+    from semloc import api
+    from semloc.core.errors import MissingWeightsError, SemlocError
 
     kept, dropped = {}, []
     for label, node in cfg.features.items():
@@ -395,7 +372,8 @@ def _without_missing_weights(cfg: DictConfig) -> DictConfig:
 #: the pipeline the demo names as the next thing to try: the most recall per second on this 2-core CPU
 #: that beats SIFT at night and matches it by day, within 3 s per query, on the calibrated default world
 #: (docs/features.md, "The best pipeline this CPU can afford"); then the one with more recall at about
-#: 1.7x the time (compare: 3.03 against 1.82 s per query). Their overrides: SuperPoint's weights are never a default (non-commercial licence).
+#: 1.7x the time (compare: 3.03 against 1.82 s per query). Their overrides: SuperPoint's weights are never a default
+#: (non-commercial licence).
 NEXT_PIPELINES = ("superpoint", "hybrid_superpoint")
 NEXT_OVERRIDES = ("features.superpoint.weights=official:superpoint", "weights=synth")
 
@@ -425,9 +403,10 @@ def demo(cfg: DictConfig) -> int:
 
     from omegaconf import OmegaConf
 
-    from . import api
-    from .core import evaluation, pipeline, provenance
-    from .core.synth import world
+    from semloc import api, pipeline
+    from semloc.core import provenance
+    from semloc.core.evaluation import metrics as evaluation
+    from semloc.core.synth import world
 
     _threads(cfg)
     root = Path(cfg.out)

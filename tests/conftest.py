@@ -50,7 +50,7 @@ def tiny_map(tiny_world, tmp_path_factory):
     """(config, components) of the default pipeline with its map built on the tiny world from its ground-truth
     depth and label files (asked for by name: the defaults build the map from the images)."""
     import semloc
-    from semloc.core import pipeline
+    from semloc import pipeline
 
     map_dir = tmp_path_factory.mktemp("maps") / "tiny"
     cfg = semloc.compose("localize", [f"dataset.path={tiny_world}", f"map_dir={map_dir}", "out=unused", "map=depth",
@@ -65,8 +65,8 @@ def tiny_results(tiny_map, tmp_path_factory):
     """(config, RESULTS, {variant: [QueryResult]}): the tiny world localized once with and once without
     semantics, written as `semloc demo` writes them (RESULTS/semantic/, RESULTS/no_semantic/: poses.txt,
     results.json, segmentation/, eval.json). Read-only for the tests that share it."""
+    from semloc import pipeline
     from semloc.commands import _meta, evaluate_results
-    from semloc.core import pipeline
 
     cfg, comps = tiny_map
     out = tmp_path_factory.mktemp("results")

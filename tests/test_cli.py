@@ -59,7 +59,7 @@ def test_demo_names_a_next_pipeline_whose_command_runs_it():
     fetches weights that exist; that run names the hybrid next, and the hybrid's run names nothing."""
     import semloc
     from semloc.commands import next_to_try
-    from semloc.core.official_weights import CATALOGUE
+    from semloc.core.io.weights import CATALOGUE
 
     demo = semloc.compose("demo", ["out=here"])
     want = [["superpoint"], ["sift", "superpoint"]]

@@ -5,13 +5,13 @@ from __future__ import annotations
 
 import dataclasses
 import json
-import logging
 import shutil
 from pathlib import Path
 
 import pytest
 
-from semloc.cli import configure_logging, main
+import semloc
+from semloc.cli import main
 
 CONF = Path(__file__).resolve().parents[1] / "conf"
 
@@ -39,9 +39,9 @@ def test_an_unknown_key_lists_the_components_options(capsys):
     assert len(err) == 1 and "'bogus'" in err[0]
     for f in dataclasses.fields(RootSIFTConf):       # the component's own options, from its Conf
         assert f.name in err[0], f.name
-    # an option SIFT has but its file does not list: how to set it
-    assert main(["localize", "dataset.path=d", "map_dir=m", "out=o", "features.rootsift.sigma=1.2"]) == 2
-    assert "+features.rootsift.sigma=" in _err(capsys)[0]
+    # every option of the component's Conf is in the composed node (conf/features/rootsift.yaml lists only
+    # what it changes), so one its file does not list is set like any other
+    assert semloc.compose("localize", ["features.rootsift.sigma=1.2"]).features.rootsift.sigma == 1.2
     assert main(["localize", "dataset.path=d", "map_dir=m", "out=o", "localize.top_kk=3"]) == 2
     err = _err(capsys)[0]
     assert "'top_kk'" in err and "top_k," in err and "min_matches" in err
@@ -63,7 +63,7 @@ def test_libraries_below_warning_are_quiet_unless_verbose():
     import sys
 
     code = ("import logging, sys; from semloc.cli import configure_logging; configure_logging({v}); import faiss; "
-            "logging.getLogger('semloc.core.pipeline').info('semloc progress')")
+            "logging.getLogger('semloc.core.mapping.build').info('semloc progress')")
     quiet, verbose = (subprocess.run([sys.executable, "-c", code.format(v=v)], capture_output=True, text=True).stderr
                       for v in (False, True))
     assert "faiss" in verbose and "semloc progress" in verbose
@@ -102,8 +102,8 @@ def test_a_map_without_labels_and_localize_with_the_maps_options(tiny_world, tmp
     (here a non-default SIFT and map voxel size) without being told, refuses a real mismatch, and says
     why a semantic run cannot use this map; results.json says uniform RANSAC."""
     import semloc
-    from semloc.core import pipeline
-    from semloc.core.mapdir import read_points_ply
+    from semloc import pipeline
+    from semloc.core.io.mapdir import read_points_ply
 
     world = tmp_path / "world"
     shutil.copytree(tiny_world, world, ignore=shutil.ignore_patterns("semantics"))

@@ -13,11 +13,10 @@ from __future__ import annotations
 
 import pytest
 
-import numpy as np
-
 import semloc
+from semloc import pipeline
 from semloc.commands import evaluate_results
-from semloc.core import importers, pipeline
+from semloc.core.io import importers
 
 
 @pytest.mark.slow
@@ -28,7 +27,8 @@ def test_virtual_gallery_localizes_its_queries(shared, tmp_path, monkeypatch):
     for features in (["sift"], ["sift", "r2d2"]):
         cfg = semloc.compose("localize", [
             f"dataset.path={data}", f"map_dir={tmp_path / 'map'}", f"out={tmp_path / '_'.join(features)}",
-            f"features=[{','.join(features)}]", *(["features.r2d2.top_k=2000", "+features.r2d2.max_size=400"] if "r2d2" in features else []),
+            f"features=[{','.join(features)}]",
+            *(["features.r2d2.top_k=2000", "+features.r2d2.max_size=400"] if "r2d2" in features else []),
             "semantic=false", "localize.drop_dynamic_matches=false", "segmentation=none", "map=mvs",   # no labels here
             "map.patchmatch.scale=0.125", "map.patchmatch.levels=2", "map.patchmatch.num_sources=4", "map.sfm=triangulate",
             "map.voxel_size=0.05", "localize.top_k=6", "localize.top_k_by_condition={}"])

@@ -1,4 +1,4 @@
-# Ray actors (core/ray_executor.py; pip install 'semloc[ray]'): build-map's per-image work and localize's
+# Ray actors (core/executors/ray.py; pip install 'semloc[ray]'): build-map's per-image work and localize's
 # queries on a Ray cluster ($RAY_ADDRESS or `address`) or on a local Ray instance started here. Each actor
 # builds the components once from the config; results come back to this process, the one writer.
 # workers: auto = the cluster's CPUs / num_cpus | N

@@ -1,4 +1,6 @@
 # The sparse semantic map: labels on the SfM points of DATASET/sparse (needs points3D with tracks).
+# every option and its default: plugins/mapping/sparse_map.py (SparseSemanticMap.Conf)
+defaults:
+  - /_defaults/map/sparse@_here_
+  - _self_
 name: sparse
-min_track_length: 2
-min_cone_deg: 5.0                 # floor of the mean cone (localize.visibility=mean_cone); the paper's cone has none

@@ -1,8 +1,8 @@
 # @package _global_
 # The paper's method with aliked matched by LightGlue (its released aliked weights) instead of mutual NN.
 defaults:
-  - override /features: [aliked]
-  - override /retrieval: netvlad
+  - aliked
+  - _self_
 features:
   aliked:
     matcher:
@@ -12,4 +12,3 @@ features:
 method:
   name: aliked_lightglue
   description: "NetVLAD + aliked matched by LightGlue, dense semantic map, semantic-score-weighted RANSAC"
-  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

@@ -1,9 +1,8 @@
 # @package _global_
 # Table 1: one feature (D2-Net, multi-scale) on the same dense semantic map, NetVLAD retrieval, semantic weighting.
 defaults:
+  - base/paper
   - override /features: [d2net_multiscale]   # the paper's multi-scale detection (features=[d2net]: single scale)
-  - override /retrieval: netvlad
 method:
   name: d2net
   description: "NetVLAD + d2net only, dense semantic map, semantic-score-weighted RANSAC"
-  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

@@ -1,10 +1,9 @@
 # @package _global_
 # Baseline: DenseVLAD top-20 + D2-Net multi-scale, plain RANSAC.
 defaults:
-  - override /features: [d2net_multiscale]
+  - netvlad_d2net
   - override /retrieval: densevlad
-semantic: false
-localize: {top_k: 20, top_k_by_condition: {night: 20}}
+  - _self_
 method:
   name: densevlad_d2net
   description: "DenseVLAD top-20 + D2-Net multi-scale, no semantics"

@@ -1,8 +1,8 @@
 # @package _global_
 # The paper's method with disk matched by LightGlue (its released disk weights) instead of mutual NN.
 defaults:
-  - override /features: [disk]
-  - override /retrieval: netvlad
+  - disk
+  - _self_
 features:
   disk:
     matcher:
@@ -12,4 +12,3 @@ features:
 method:
   name: disk_lightglue
   description: "NetVLAD + disk matched by LightGlue, dense semantic map, semantic-score-weighted RANSAC"
-  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

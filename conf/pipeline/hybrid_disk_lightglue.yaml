@@ -1,8 +1,8 @@
 # @package _global_
 # A hybrid of SIFT (mutual NN + ratio 0.8) and DISK matched by LightGlue: a matcher per feature kind.
 defaults:
+  - base/paper
   - override /features: [sift, disk]
-  - override /retrieval: netvlad
 features:
   disk:
     matcher:
@@ -12,4 +12,3 @@ features:
 method:
   name: hybrid_disk_lightglue
   description: "NetVLAD + SIFT + DISK (LightGlue), dense semantic map, semantic-score-weighted RANSAC"
-  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

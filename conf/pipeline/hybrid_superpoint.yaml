@@ -3,9 +3,8 @@
 # (the paper's settings), pooled. SuperPoint's weights are never a default (non-commercial licence):
 # features.superpoint.weights=official:superpoint (semloc weights get=superpoint).
 defaults:
+  - base/paper
   - override /features: [sift, superpoint]
-  - override /retrieval: netvlad
 method:
   name: hybrid_superpoint
   description: "NetVLAD + SIFT + SuperPoint, dense semantic map, semantic-score-weighted RANSAC"
-  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

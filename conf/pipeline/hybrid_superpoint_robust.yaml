@@ -6,9 +6,9 @@
 # four RANSAC seeds") measures them against the plain pooling. SuperPoint's weights (non-commercial):
 # features.superpoint.weights=official:superpoint.
 defaults:
-  - override /features: [sift, superpoint]
-  - override /retrieval: netvlad
+  - hybrid_superpoint
   - override /solver: weighted_ransac_full
+  - _self_
 localize:
   max_scale_change: 2
 solver:

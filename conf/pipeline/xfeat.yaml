@@ -1,9 +1,8 @@
 # @package _global_
 # Table 1: one feature (xfeat) on the same dense semantic map, NetVLAD retrieval, semantic weighting.
 defaults:
+  - base/paper
   - override /features: [xfeat]
-  - override /retrieval: netvlad
 method:
   name: xfeat
   description: "NetVLAD + xfeat only, dense semantic map, semantic-score-weighted RANSAC"
-  reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

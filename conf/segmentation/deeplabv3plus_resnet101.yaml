@@ -1,10 +1,9 @@
 # DeepLabv3+ ResNet-101 with VainF's Cityscapes checkpoint
 # (best_deeplabv3plus_resnet101_cityscapes_os16.pth.tar): segmentation.weights=PATH or $SEMLOC_DEEPLAB_WEIGHTS.
+# every option and its default: plugins/segmentation/deeplab.py (DeepLab.Conf)
+defaults:
+  - /_defaults/segmentation/deeplabv3plus@_here_
+  - _self_
 name: deeplabv3plus
-weights: null
 backbone: resnet101
-output_stride: 16
-label_set: train_id
-window: null
-scale: 1.0
 device: ${device}

@@ -1,4 +1,7 @@
 # COLMAP's LO-RANSAC P3P + refinement through pycolmap, uniform sampling.
+# every option and its default: plugins/solvers/baselines.py (PycolmapSolver.Conf)
+defaults:
+  - /_defaults/solver/pycolmap@_here_
+  - _self_
 name: pycolmap
-max_reproj_error: 12.0
 seed: ${seed}

@@ -6,9 +6,9 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from .. import dataset
-from ..labels import colorize
-from .world import QUERY_CONDITIONS, db_camera, make_world
+from semloc.core.io import dataset
+from semloc.core.labels import colorize
+from semloc.core.synth.world import QUERY_CONDITIONS, db_camera, make_world
 
 
 def render_grid(preset: str, seed: int, shot_index: int | None = None, night: str | None = None) -> np.ndarray:

@@ -17,11 +17,11 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from ..errors import SemlocError
-from ..labels import ID
-from ..types import Camera, Pose
-from .noise import fbm, hash01
-from .scene import FOLIAGE, GRASS, LAMP, PAVING, PLANAR, ROAD, Mesh, Scene
+from semloc.core.errors import SemlocError
+from semloc.core.labels import ID
+from semloc.core.synth.noise import fbm, hash01
+from semloc.core.synth.scene import FOLIAGE, GRASS, LAMP, PAVING, PLANAR, ROAD, Mesh, Scene
+from semloc.core.types import Camera, Pose
 
 SKY = ID["sky"]
 

@@ -9,9 +9,9 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from ..labels import ID
-from . import textures
-from .textures import Texture
+from semloc.core.labels import ID
+from semloc.core.synth import textures
+from semloc.core.synth.textures import Texture
 
 # material kinds
 PLANAR, ROAD, PAVING, GRASS, SOLID, FOLIAGE, LAMP = range(7)

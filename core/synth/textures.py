@@ -10,7 +10,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from .noise import noise_image
+from semloc.core.synth.noise import noise_image
 
 PX_PER_M = 40  # 2.5 cm per texel: finer than a 640x480 pixel beyond about 10 m
 

@@ -14,12 +14,12 @@ import cv2
 import numpy as np
 from tqdm import tqdm
 
-from .. import colmap_model, dataset
-from ..errors import SemlocError
-from ..geometry import look_at
-from ..types import Camera, ImageRecord, Pose
-from .render import CONDITIONS, Condition, Renderer
-from .scene import Scene, Street, build_scene, dynamic_objects
+from semloc.core.errors import SemlocError
+from semloc.core.geometry import look_at
+from semloc.core.io import colmap_model, dataset
+from semloc.core.synth.render import CONDITIONS, Condition, Renderer
+from semloc.core.synth.scene import Scene, Street, build_scene, dynamic_objects
+from semloc.core.types import Camera, ImageRecord, Pose
 
 logger = logging.getLogger(__name__)
 
@@ -271,7 +271,7 @@ def sfm_points(model: colmap_model.ColmapModel, root: Path, per_image: int = 600
     database image whose depth agrees (1%) at the projection. Tracks shorter than 2 are dropped."""
     import cv2
 
-    from ..lift import lift
+    from semloc.core.localization.lift import lift
 
     sift = cv2.SIFT_create(nfeatures=per_image)
     items = sorted(model.images.items())

@@ -8,8 +8,8 @@ import numpy as np
 import torch
 from torch import nn
 
-from semloc.core import official_weights
 from semloc.core.errors import MissingWeightsError, SemlocError
+from semloc.core.io import weights as official_weights
 from semloc.core.types import Image
 
 
@@ -18,7 +18,7 @@ def load_strict(net: nn.Module, spec: str | None, config_key: str, official: str
     """`net` with the state dict of the file `spec` names (a path or `official:NAME`), loaded strictly: every
     parameter and buffer of `net` present, nothing unknown, except the keys named in `ignore` (keys the
     authors' own loader leaves aside too: say which in the caller). Returns `net` in eval
-    mode. `official` is the catalogue name (core.official_weights) the errors point to."""
+    mode. `official` is the catalogue name (core.io.weights) the errors point to."""
     ignore = set(ignore)
     f = official_weights.entry(official)
     if not spec:
@@ -30,6 +30,9 @@ def load_strict(net: nn.Module, spec: str | None, config_key: str, official: str
         state = unwrap(torch.load(Path(path), map_location="cpu", weights_only=True))
     except Exception as exc:  # not a torch file, or the wrong one
         raise SemlocError(f"{config_key}: {path} is not a {f.model} checkpoint ({type(exc).__name__}: {exc})") from None
+    if not isinstance(state, dict):
+        raise SemlocError(f"{config_key}: {path} is not a {f.model} checkpoint (it holds a {type(state).__name__}, "
+                          "not a state dict)")
     state = {k: v for k, v in state.items() if k not in ignore}
     try:
         result = net.load_state_dict(state, strict=False)

@@ -17,12 +17,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from semloc.core.devices import resolve_device
 from semloc.core.errors import MissingWeightsError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import FeatureExtractor
 from semloc.core.types import Image, LocalFeatures
-
-from semloc.core.devices import resolve_device
 
 OFFICIAL = "https://github.com/mihaidusmanu/d2-net (d2_tf.pth, d2_ots.pth; download links in its README)"
 CAFFE_MEAN_BGR = (103.939, 116.779, 123.68)

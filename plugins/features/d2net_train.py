@@ -33,10 +33,16 @@ import torch.nn as nn
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from semloc.core.training import atomic_save, resume, save_last
-
-from . import superpoint_train as SP
-from .d2net import D2NetModel, caffe_preprocess, interpolate_features, load_d2net, process_multiscale, soft_detection_score
+from semloc.core.training import atomic_save, resume_or_start, save_last
+from semloc.plugins.features import superpoint_train as SP
+from semloc.plugins.features.d2net import (
+    D2NetModel,
+    caffe_preprocess,
+    interpolate_features,
+    load_d2net,
+    process_multiscale,
+    soft_detection_score,
+)
 
 logger = logging.getLogger(__name__)
 
@@ -176,11 +182,8 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     opt = torch.optim.Adam(net.parameters(), lr=conf.lr)
     items = SP.training_pairs(worlds)
     steps = math.ceil(conf.pairs_per_epoch / conf.batch_size)
-    start, history, best = 0, [], -1.0
     last = out / "last.pt"
-    resumed = resume(last, net, opt, _conf_key(conf)) if conf.resume else None
-    if resumed:
-        start, history, best = resumed
+    start, history, best = resume_or_start(last, net, opt, _conf_key(conf), conf.resume)
     for epoch in range(start, conf.epochs):
         rng = np.random.default_rng([conf.seed, 31, epoch])
         torch.manual_seed(int(np.random.default_rng([conf.seed, 17, epoch]).integers(2**62)))

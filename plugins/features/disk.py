@@ -13,8 +13,7 @@ from semloc.core.devices import resolve_device
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import FeatureExtractor
 from semloc.core.types import Image, LocalFeatures
-
-from .checkpoints import load_strict, rgb_tensor
+from semloc.plugins.features.checkpoints import load_strict, rgb_tensor
 
 
 @dataclass(frozen=True)

@@ -21,8 +21,7 @@ from semloc.core.errors import SemlocError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import Matcher
 from semloc.core.types import LocalFeatures, Matches
-
-from .checkpoints import load_strict
+from semloc.plugins.features.checkpoints import load_strict
 
 #: the feature kinds with released LightGlue weights here, and their descriptor size
 FEATURES = {"disk": 128, "aliked": 128}

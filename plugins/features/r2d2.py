@@ -19,12 +19,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from semloc.core.devices import resolve_device
 from semloc.core.errors import MissingWeightsError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import FeatureExtractor
 from semloc.core.types import Image, LocalFeatures
-
-from semloc.core.devices import resolve_device
 
 logger = logging.getLogger(__name__)
 
@@ -216,7 +215,8 @@ class R2D2(FeatureExtractor):
     def extract(self, image: Image) -> LocalFeatures:
         c = self.conf
         xys, desc, scores = extract_multiscale(
-            self.net, normalize_rgb(image.pixels).to(self.device, memory_format=torch.channels_last), c.scale_f, c.min_scale, c.max_scale, c.min_size,
+            self.net, normalize_rgb(image.pixels).to(self.device, memory_format=torch.channels_last), c.scale_f, c.min_scale, c.max_scale,
+            c.min_size,
             c.max_size, c.reliability_thr, c.repeatability_thr)
         order = torch.argsort(scores, stable=True)
         if c.top_k:

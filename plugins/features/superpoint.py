@@ -12,12 +12,11 @@ import torch
 import torch.nn.functional as F
 from torch import nn
 
+from semloc.core.devices import resolve_device
 from semloc.core.errors import MissingWeightsError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import FeatureExtractor
 from semloc.core.types import Image, LocalFeatures
-
-from semloc.core.devices import resolve_device
 
 OFFICIAL = "https://github.com/magicleap/SuperPointPretrainedNetwork (superpoint_v1.pth)"
 
@@ -119,7 +118,7 @@ def frontend(net: SuperPointNet, gray: np.ndarray, c: SuperPointConf, device: to
 
 def load_superpoint(path: str | Path) -> SuperPointNet:
     """The network with the weights `path` names: a file, or `official:superpoint` (the weights cache)."""
-    from semloc.core import official_weights
+    from semloc.core.io import weights as official_weights
 
     if str(path).startswith(official_weights.PREFIX):
         path = official_weights.resolve(path, "features.superpoint.weights")

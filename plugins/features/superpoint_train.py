@@ -31,7 +31,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -42,12 +41,12 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from semloc.core.dataset import Dataset
-from semloc.core.training import atomic_save, resume, save_last
 from semloc.core.errors import DatasetError, SemlocError
+from semloc.core.io import files
+from semloc.core.io.dataset import Dataset
+from semloc.core.training import atomic_save, resume_or_start, save_last
 from semloc.core.types import Camera, Pose
-
-from .superpoint import SuperPointConf, SuperPointNet, frontend
+from semloc.plugins.features.superpoint import SuperPointConf, SuperPointNet, frontend
 
 logger = logging.getLogger(__name__)
 
@@ -369,9 +368,7 @@ def epoch_pairs(items: list[tuple[int, Pair]], conf, rng: np.random.Generator) -
 def write_report(out: Path, conf, history: list, report: dict) -> None:
     doc = {"conf": asdict(conf), "history": history, "held_out": report,
            "worlds": {"train": list(conf.data), "held_out": list(conf.val)}}
-    tmp = out / "report.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, out / "report.json")
+    files.write_text(out / "report.json", json.dumps(doc, indent=1))
 
 
 # -- training --------------------------------------------------------------------------------------------------
@@ -387,8 +384,7 @@ def _conf_key(conf: TrainConf) -> str:
 def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = None) -> dict:
     """Train (or resume) into conf.out; returns {"report", "history", "model"}."""
     from semloc.core.devices import resolve_device
-
-    from .superpoint import load_superpoint
+    from semloc.plugins.features.superpoint import load_superpoint
 
     out = Path(conf.out)
     out.mkdir(parents=True, exist_ok=True)
@@ -401,11 +397,8 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     opt = torch.optim.Adam(net.parameters(), lr=conf.lr)
     items = training_pairs(worlds)
     steps = math.ceil(conf.pairs_per_epoch / conf.batch_size)
-    start, history, best = 0, [], -1.0
     last = out / "last.pt"
-    resumed = resume(last, net, opt, _conf_key(conf)) if conf.resume else None
-    if resumed:
-        start, history, best = resumed
+    start, history, best = resume_or_start(last, net, opt, _conf_key(conf), conf.resume)
     for epoch in range(start, conf.epochs):
         rng = np.random.default_rng([conf.seed, 29, epoch])
         torch.manual_seed(int(np.random.default_rng([conf.seed, 13, epoch]).integers(2**62)))

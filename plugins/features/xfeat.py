@@ -7,15 +7,13 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-import numpy as np
 import torch
 
 from semloc.core.devices import resolve_device
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import FeatureExtractor
 from semloc.core.types import Image, LocalFeatures
-
-from .checkpoints import load_strict, rgb_tensor
+from semloc.plugins.features.checkpoints import load_strict, rgb_tensor
 
 
 @dataclass(frozen=True)

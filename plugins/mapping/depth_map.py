@@ -15,12 +15,14 @@ from pathlib import Path
 import numpy as np
 from tqdm import tqdm
 
-from semloc.core import colmap_model, lift
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import MapBuilder
-from semloc.core.labels import DEFAULT_DYNAMIC, NAMES as L_NAMES, NUM_CLASSES, VOID, ids_of, vote_labels
-from semloc.core.mapdir import MapDir, SemanticPoints, store_depths, write_semantic_points
+from semloc.core.io import colmap_model
+from semloc.core.io.mapdir import MapDir, SemanticPoints, store_depths, write_semantic_points
+from semloc.core.labels import DEFAULT_DYNAMIC, NUM_CLASSES, VOID, ids_of, vote_labels
+from semloc.core.labels import NAMES as L_NAMES
+from semloc.core.localization import lift
 from semloc.core.semantic import visibility_statistics
 from semloc.core.types import MapHandle
 

@@ -12,8 +12,8 @@ import numpy as np
 from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import MapBuilder
+from semloc.core.io.mapdir import MapDir, SemanticPoints, store_depths, write_semantic_points
 from semloc.core.labels import DEFAULT_DYNAMIC, NUM_CLASSES, VOID, ids_of, vote_labels
-from semloc.core.mapdir import MapDir, SemanticPoints, store_depths, write_semantic_points
 from semloc.core.semantic import visibility_statistics
 from semloc.core.types import MapHandle
 

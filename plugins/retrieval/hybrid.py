@@ -53,9 +53,9 @@ class HybridRetrieval(Retriever):
 
     def __init__(self, conf: HybridConf | None = None) -> None:
         super().__init__(conf)
-        import semloc
+        from semloc.core.components import build
 
-        self.members = [semloc.build("retrieval", dict(self.conf.first)), semloc.build("retrieval", dict(self.conf.second))]
+        self.members = [build("retrieval", dict(self.conf.first)), build("retrieval", dict(self.conf.second))]
         self.random_weights = any(getattr(m, "random_weights", False) for m in self.members)
 
     def _split(self, desc: np.ndarray) -> list[np.ndarray]:

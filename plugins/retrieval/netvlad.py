@@ -149,7 +149,7 @@ def is_semloc_checkpoint(ck) -> bool:
 def resolve_weights(spec: str) -> Path:
     """`semloc:NAME` = a model shipped with semloc (semloc/models/NAME.pt); anything else is a path."""
     if spec.startswith("semloc:"):
-        from semloc.plugins.segmentation.deeplab import shipped_model_path, shipped_models
+        from semloc.core.io.weights import shipped_model_path, shipped_models
 
         path = shipped_model_path(spec[len("semloc:"):])
         if not path.is_file():

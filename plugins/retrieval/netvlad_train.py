@@ -25,7 +25,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -36,11 +35,11 @@ import torch
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from semloc.core.dataset import Dataset
-from semloc.core.training import atomic_save, resume, save_last
 from semloc.core.errors import DatasetError, SemlocError
-
-from .netvlad import SEMLOC_FORMAT, MobileNetVLADNet
+from semloc.core.io import files
+from semloc.core.io.dataset import Dataset
+from semloc.core.training import atomic_save, resume, save_last
+from semloc.plugins.retrieval.netvlad import SEMLOC_FORMAT, MobileNetVLADNet
 
 logger = logging.getLogger(__name__)
 
@@ -185,7 +184,8 @@ def build(conf: TrainConf, worlds: list[World], device: torch.device) -> MobileN
     net = MobileNetVLADNet({"backbone": "mobilenetv2", "width_mult": conf.width_mult,
                             "output_stride": conf.output_stride, "clusters": conf.clusters, "whiten": None})
     if conf.init:
-        from semloc.plugins.segmentation.deeplab import load_model, resolve_weights as seg_weights
+        from semloc.plugins.segmentation.deeplab import load_model
+        from semloc.plugins.segmentation.deeplab import resolve_weights as seg_weights
 
         seg, _ = load_model(seg_weights(conf.init))
         if seg.arch.backbone != "mobilenetv2" or seg.arch.width_mult != conf.width_mult:
@@ -419,7 +419,5 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
                                    "held_out": json.dumps(report)})
     doc = {"conf": asdict(conf), "history": history, "held_out": report,
            "worlds": {"train": list(conf.data), "held_out": list(conf.val)}}
-    tmp = out / "report.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, out / "report.json")
+    files.write_text(out / "report.json", json.dumps(doc, indent=1))
     return {"report": report, "history": history, "model": net}

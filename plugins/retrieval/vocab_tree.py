@@ -2,7 +2,8 @@
 vote-and-verify): hierarchical k-means over RootSIFT, TF-IDF weighting, inverted-file scoring, then the
 top candidates re-ranked by the inliers of a fundamental matrix fitted to their unique-word matches.
 
-Written in numpy/scipy (numpy k-means whether or not faiss is installed: the same tree either way) instead of pycolmap's VisualIndex, which aborts the
+Written in numpy/scipy (numpy k-means whether or not faiss is installed: the same tree either way) instead of pycolmap's
+VisualIndex, which aborts the
 process on a missing vocabulary and returns no scores to Python. The tree is built from the database and
 saved in the map (`state`).
 """
@@ -19,8 +20,7 @@ from scipy import sparse
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import Retriever
 from semloc.core.types import Image
-
-from .densevlad import kmeans
+from semloc.plugins.retrieval.densevlad import kmeans
 
 logger = logging.getLogger(__name__)
 

@@ -33,6 +33,7 @@ from semloc.core.devices import resolve_device
 from semloc.core.errors import MissingWeightsError, SemlocError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import Segmenter
+from semloc.core.io.weights import shipped_model_path, shipped_models
 from semloc.core.types import Image, LabelMap
 
 logger = logging.getLogger(__name__)
@@ -327,18 +328,6 @@ def resolve_weights(spec: str | None, env: str = "SEMLOC_DEEPLAB_WEIGHTS") -> Pa
             raise MissingWeightsError(f"no shipped segmentation model {spec!r} ({path}); shipped: {shipped_models()}")
         return path
     return Path(spec).expanduser()
-
-
-def shipped_model_path(name: str) -> Path:
-    import semloc
-
-    return Path(semloc.__file__).resolve().parent / "models" / f"{name}.pt"
-
-
-def shipped_models() -> list[str]:
-    import semloc
-
-    return sorted(p.stem for p in (Path(semloc.__file__).resolve().parent / "models").glob("*.pt"))
 
 
 # -- inference --------------------------------------------------------------------------------------------

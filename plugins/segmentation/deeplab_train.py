@@ -16,7 +16,6 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Callable
@@ -28,11 +27,11 @@ import torch.nn.functional as F
 from tqdm import tqdm
 
 from semloc.core import labels as L
-from semloc.core.dataset import Dataset
-from semloc.core.training import atomic_save, resume, save_last
 from semloc.core.errors import DatasetError
-
-from .deeplab import Arch, DeepLabV3Plus, load_model, normalize, predict_logits
+from semloc.core.io import files
+from semloc.core.io.dataset import Dataset
+from semloc.core.training import atomic_save, resume_or_start, save_last
+from semloc.plugins.segmentation.deeplab import Arch, DeepLabV3Plus, load_model, normalize, predict_logits
 
 logger = logging.getLogger(__name__)
 
@@ -236,7 +235,7 @@ def format_report(report: dict, title: str) -> str:
 def _initial_model(path: str) -> torch.nn.Module:
     """The model to fine-tune: DeepLabv3+ (VainF's or semloc's checkpoint) or ESPNetv2 (its authors' or
     semloc's), told apart by the file's contents."""
-    from . import deeplab, espnetv2
+    from semloc.plugins.segmentation import deeplab, espnetv2
 
     ckpt = deeplab.load_checkpoint(path)
     if espnetv2.is_checkpoint(ckpt):
@@ -276,11 +275,8 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
     balanced = class_weights(train_set, model.arch.num_classes, conf.class_weight_max)
     weights = balanced.to(device) if conf.class_balanced else None
     crop_weights = balanced.numpy() ** conf.rare_crop_power if conf.rare_crop > 0 else None
-    start, history, best = 0, [], -1.0
     last = out / "last.pt"
-    resumed = resume(last, model, opt, _conf_key(conf)) if conf.resume else None
-    if resumed:
-        start, history, best = resumed
+    start, history, best = resume_or_start(last, model, opt, _conf_key(conf), conf.resume)
     for epoch in range(start, conf.epochs):
         model.train()
         rng = np.random.default_rng([conf.seed, 29, epoch])
@@ -312,7 +308,8 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
                 export(model, out / "best.pt", {"best_score": best, "epoch": epoch + 1})
         history.append(stats)
         logger.info("epoch %d: %s", epoch + 1, stats)
-        save_last(last, model, opt, epoch, best, history, _conf_key(conf), cur_itrs=(epoch + 1) * iters_per_epoch, arch=model.arch.to_dict())
+        save_last(last, model, opt, epoch, best, history, _conf_key(conf), cur_itrs=(epoch + 1) * iters_per_epoch,
+                  arch=model.arch.to_dict())
         if on_epoch_end is not None:
             on_epoch_end(epoch, stats)
     report = evaluate(model, val_set, device) if val_set else {}
@@ -320,9 +317,7 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
                                      "trained_with": _conf_key(conf)})
     doc = {"conf": asdict(conf), "history": history, "held_out": report,
            "split": {"train": [s.name for s in train_set], "held_out": [s.name for s in val_set]}}
-    tmp = out / "report.json.tmp"
-    tmp.write_text(json.dumps(doc, indent=1))
-    os.replace(tmp, out / "report.json")
+    files.write_text(out / "report.json", json.dumps(doc, indent=1))
     return {"report": report, "history": history, "model": model}
 
 

@@ -26,10 +26,10 @@ import torch.nn as nn
 import torch.nn.functional as F
 
 from semloc.core import labels as L
-from semloc.core import official_weights
 from semloc.core.devices import resolve_device
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import Segmenter
+from semloc.core.io import weights as official_weights
 from semloc.core.types import Image, LabelMap
 
 logger = logging.getLogger(__name__)

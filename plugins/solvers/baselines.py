@@ -5,9 +5,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semloc.core import colmap
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import PoseSolver
+from semloc.core.io import colmap
 from semloc.core.types import Camera, Pose, PoseEstimate
 
 

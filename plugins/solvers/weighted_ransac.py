@@ -28,8 +28,7 @@ import numpy as np
 from semloc.core.hookspecs import hookimpl
 from semloc.core.interfaces import PoseSolver
 from semloc.core.types import Camera, Pose, PoseEstimate
-
-from .baselines import RansacConf, _checked, camera_dict
+from semloc.plugins.solvers.baselines import RansacConf, _checked, camera_dict
 
 
 @dataclass(frozen=True)
@@ -197,7 +196,7 @@ class WeightedRansac(PoseSolver):
         needed, it = c.max_iterations, 0
         compiled = c.kernel == "compiled"
         if compiled:
-            from . import kernels
+            from semloc.plugins.solvers import kernels
 
             use_sub = bool(c.preemptive) and n > 2 * c.preemptive
             R_b, t_b, mask_b, acc_b = np.empty((3, 3)), np.empty(3), np.empty(n, bool), np.empty(ngroups)

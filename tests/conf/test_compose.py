@@ -1,9 +1,11 @@
 """Every option of every config group composes and builds through the registry."""
 from __future__ import annotations
 
+import re
 from importlib import resources
 
 import pytest
+from omegaconf import OmegaConf
 
 import semloc
 from semloc.core.errors import MissingWeightsError
@@ -33,20 +35,62 @@ def test_every_group_has_options():
     assert {"features", "matcher", "segmentation", "solver", "dataset", "pipeline"} <= groups
 
 
+#: a learned component without weights by default -> the file that builds it: the authors' in ../shared
+#: (a path under reference/official_weights), or a model semloc ships (semloc:NAME)
+SHARED_WEIGHTS = {
+    "superpoint": "magicleap_superpoint/superpoint_v1.pth",
+    "r2d2": {"r2d2": "naver_r2d2/r2d2_WASF_N16.pt", "r2d2_paper": "naver_r2d2/r2d2_WASF_N8_big.pt"},
+    "disk": "cvlab_disk/depth-save.pth",
+    "aliked": {"aliked": "shiaoming_aliked/aliked-n16.pth", "aliked_n32": "shiaoming_aliked/aliked-n32.pth"},
+    "xfeat": "verlab_xfeat/xfeat.pt",
+    "espnetv2": "sacmehta_espnetv2/espnetv2_s_2.0_city_1024x512.pth",
+    "deeplabv3plus": {"segmentation": "semloc:synth_day"},
+}
+#: learned components no file here builds, and where one is built with real weights instead
+ELSEWHERE = {
+    "lightglue": "LightGlue's files come from wheels: tests/plugins/features/test_lightglue.py",
+    "d2net": "no official D2-Net file here: tests/plugins/features/test_d2net_train.py trains and loads one",
+    "netvlad": "NetVLAD's Pitts30k file is not here: tests/plugins/retrieval/test_shipped_netvlad.py loads semloc's",
+}
+WEIGHTS_KEY = re.compile(r"([a-z_0-9]+(?:\.[a-z_0-9]+)*\.weights)=")
+
+
 @pytest.mark.parametrize("group,option", all_options())
-def test_option_composes_and_builds(group, option):
+def test_option_composes_and_builds(group, option, shared, tmp_path):
+    """Every option builds through the registry into the class its name registers; a learned component
+    builds with its official file from ../shared where one is here (the key its error names gets it), and
+    any other missing file must be a key listed in ELSEWHERE (a new learned component fails here)."""
     override = f"{group}=[{option}]" if group == "features" else f"{group}={option}"
-    seg = [] if group == "segmentation" else ["segmentation=synth"]   # the default on real photos needs ESPNetv2's file
-    cfg = semloc.compose("localize", [*seg, override, "dataset.path=/tmp/ds", "map_dir=/tmp/m", "out=/tmp/o"])
-    try:
-        built = semloc.build_components(cfg)
-    except MissingWeightsError as exc:  # learned components without weights must say what to set
-        # ... naming the option of this group (a pipeline: of the component that lacks them)
-        keys = ("features.", "segmentation.", "matcher.", "retrieval.") if group == "pipeline" else (f"{group}.",)
-        assert ".weights=" in str(exc) and any(k in str(exc) for k in keys), str(exc)
-        return
+    seg = [] if group == "segmentation" else ["segmentation=synth"]   # the default on real photos is ESPNetv2
+    given: list[str] = ["features=[disk]"] if (group, option) == ("matcher", "lightglue") else []   # not SIFT's ratio test
+    for _ in range(4):
+        cfg = semloc.compose("localize", [*seg, override, f"dataset.path={tmp_path}", "map_dir=/tmp/m", "out=/tmp/o", *given])
+        try:
+            built = semloc.build_components(cfg)
+            break
+        except MissingWeightsError as exc:   # the message names the key to set; ../shared has the file or not
+            m = WEIGHTS_KEY.search(str(exc))
+            assert m, f"no `KEY.weights=` in the error: {exc}"
+            key = m.group(1)
+            node = OmegaConf.select(cfg, key.rsplit(".", 1)[0])
+            name, label = str(node.name), key.split(".")[-2]     # the component, and its node's key
+            if name == "deeplabv3plus" and node.get("backbone") == "resnet101":
+                name = "deeplabv3plus_resnet101"                 # no ResNet-101 file here or shipped
+            found = SHARED_WEIGHTS.get(name)
+            found = found.get(label) if isinstance(found, dict) else found
+            if found:
+                path = found if found.startswith("semloc:") else shared / "reference" / "official_weights" / found
+                given.append(f"{key}={path}")
+                continue
+            assert name in ELSEWHERE or name == "deeplabv3plus_resnet101", \
+                f"{group}={option}: a learned component without weights here ({name}) names {key}: {exc}"
+            return
+    else:
+        pytest.fail(f"{group}={option} still misses weights after {given}")
     if group == "features":
-        assert option in built["features"]
+        assert type(built["features"][option]) is semloc.registry().get("features", cfg.features[option].name).cls
+    elif group == "matcher":
+        assert all(type(m) is semloc.registry().get("matcher", cfg.matcher.name).cls for m in built["matchers"].values())
     elif group in KINDS:
         assert type(built[group]) is semloc.registry().get(group, cfg[group].name).cls
 
@@ -65,7 +109,7 @@ def test_the_defaults_read_no_ground_truth(tiny_world, tmp_path):
     segmenter and, on a synthetic world, semloc's shipped models (recorded as `auto_picked`); on real photos
     the Cityscapes ESPNetv2 and DenseVLAD. Ground truth (label files, depth files) only when named."""
     from semloc.core import provenance
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     cfg = semloc.compose("localize", [f"dataset.path={tiny_world}", "map_dir=/tmp/m", "out=/tmp/o"])
     assert cfg.map.name == "mvs" and cfg.segmentation.weights == "semloc:synth_night"

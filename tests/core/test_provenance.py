@@ -8,7 +8,7 @@ import shutil
 import semloc
 from semloc.cli import main
 from semloc.core import provenance
-from semloc.core.dataset import Dataset
+from semloc.core.io.dataset import Dataset
 
 
 def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_world):

@@ -5,7 +5,7 @@ import numpy as np
 import pytest
 
 from semloc.core.geometry import look_at
-from semloc.core.mapdir import SemanticPoints
+from semloc.core.io.mapdir import SemanticPoints
 from semloc.core.semantic import semantic_score, visibility_statistics, visible_from
 from semloc.core.types import Camera, Pose
 
@@ -144,7 +144,8 @@ def test_correct_pose_scores_higher_than_an_off_pose():
     bad = semantic_score(pts, Pose.from_Rt(R2, -R2 @ c2), cam, q)
     assert good.score > 0 and good.ratio == 1.0
     assert bad.score < 0.8 * good.score, (good, bad)
-    behind = semantic_score(pts, Pose.from_Rt(look_at(np.array([0, 20.0, 0]), [0, 30, 0]), -look_at(np.array([0, 20.0, 0]), [0, 30, 0]) @ [0, 20, 0]), cam, q)
+    R = look_at(np.array([0, 20.0, 0]), [0, 30, 0])
+    behind = semantic_score(pts, Pose.from_Rt(R, -R @ [0, 20, 0]), cam, q)
     assert behind.score == 0
 
 
@@ -153,7 +154,7 @@ def test_point_index_scores_equal_testing_every_point(margin):
     """A map of 40 blocks of points 200 m apart (d_max 5-60 m): the score from the index's candidates
     equals the score over every point, for cameras inside the map and outside it, and the candidates are
     a fraction of the map (the point of the index) that holds every point within reach."""
-    from semloc.core.mapdir import SemanticPoints
+    from semloc.core.io.mapdir import SemanticPoints
     from semloc.core.semantic import PointIndex
 
     rng = np.random.default_rng(3)

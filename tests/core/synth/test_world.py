@@ -8,9 +8,9 @@ import numpy as np
 import pytest
 
 import semloc
-from semloc.core import colmap
-from semloc.core.dataset import Dataset
 from semloc.core.errors import SemlocError
+from semloc.core.io import colmap
+from semloc.core.io.dataset import Dataset
 from semloc.core.labels import DEFAULT_DYNAMIC, ids_of
 from semloc.core.synth.render import CONDITIONS
 from semloc.core.synth.world import PRESETS, db_camera, make_world, nearest_db, query_camera, write_world

@@ -64,7 +64,8 @@ def test_sample_positions_of_a_fronto_parallel_plane_are_the_hand_computed_shift
 @pytest.mark.slow
 def test_resume_equals_an_uninterrupted_run_and_the_file_loads_officially(tiny_world, tmp_path):
     torch.set_num_threads(1)
-    conf = lambda out, **kw: D.TrainConf(data=[str(tiny_world)], out=str(out), **{**SMALL, **kw})
+    def conf(out, **kw):
+        return D.TrainConf(data=[str(tiny_world)], out=str(out), **{**SMALL, **kw})
     whole = D.train(conf(tmp_path / "whole"))
 
     def interrupt(epoch, stats):
@@ -84,7 +85,7 @@ def test_resume_equals_an_uninterrupted_run_and_the_file_loads_officially(tiny_w
         D.train(conf(tmp_path / "cut", lr=1e-2))
     # the official layout ({"model": state dict}, strict keys) read through the plugin path
     d2 = semloc.create("features", "d2net", weights=str(tmp_path / "cut" / "model.pt"))
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     ds = Dataset.open(tiny_world)
     f = d2.extract(ds.image(ds.database[0].name))

@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 import semloc
-from semloc.core import pipeline
-from semloc.core.dataset import Dataset
+from semloc import pipeline
+from semloc.core.io.dataset import Dataset
 
 
 @pytest.mark.slow

@@ -9,17 +9,18 @@ import numpy as np
 import pytest
 
 import semloc
-from semloc.core import pipeline
-from semloc.core.dataset import Dataset
+from semloc import pipeline
+from semloc.core.io.dataset import Dataset
 
 
 def test_a_matcher_per_feature_kind_in_the_config():
     cfg = semloc.compose("localize", ["dataset.path=x", "map_dir=y", "out=z", "pipeline=hybrid_disk_lightglue"])
-    assert semloc.api.matcher_options(cfg, "sift") == {"name": "nearest_neighbor", "mutual": True, "ratio_test": 0.8}
+    sift = semloc.api.matcher_options(cfg, "sift")        # the group's node (every option of its Conf) under sift's keys
+    assert sift.items() >= {"name": "nearest_neighbor", "mutual": True, "ratio_test": 0.8}.items()
     assert semloc.api.matcher_options(cfg, "disk") == {"name": "lightglue", "features": "disk", "weights": "official:disk_lightglue"}
     # a kind's own options for the run's matcher still merge over the matcher group
     cfg = semloc.compose("localize", ["dataset.path=x", "map_dir=y", "out=z", "features=[xfeat]", "+features.xfeat.matcher.ratio_test=0.9"])
-    assert semloc.api.matcher_options(cfg, "xfeat") == {"name": "nearest_neighbor", "mutual": True, "ratio_test": 0.9}
+    assert semloc.api.matcher_options(cfg, "xfeat").items() >= {"name": "nearest_neighbor", "mutual": True, "ratio_test": 0.9}.items()
     for name in ("disk", "aliked", "xfeat", "disk_lightglue", "aliked_lightglue"):   # a pipeline per new feature
         cfg = semloc.compose("localize", ["dataset.path=x", "map_dir=y", "out=z", f"pipeline={name}"])
         assert cfg.method.name == name and len(cfg.features) == 1
@@ -58,7 +59,8 @@ def test_a_kinds_own_matcher_without_weights_names_its_own_key(shared, tmp_path,
     with pytest.raises(MissingWeightsError, match=r"features\.disk\.matcher\.weights=official:disk_lightglue"):
         semloc.api.components(cfg)
     # a kind's own matcher node without a weights key: LightGlue's own default, still named by the kind's key
-    cfg = semloc.compose("localize", [f"dataset.path={tmp_path}", "map_dir=y", "out=z", "features=[sift,disk]", f"features.disk.weights={disk}",
+    cfg = semloc.compose("localize", [f"dataset.path={tmp_path}", "map_dir=y", "out=z", "features=[sift,disk]",
+                                      f"features.disk.weights={disk}",
                                       "+features.disk.matcher={name: lightglue, features: disk}"])
     with pytest.raises(MissingWeightsError, match=r"needs its weights: set features\.disk\.matcher\.weights=official:disk_lightglue"):
         semloc.api.components(cfg)

@@ -43,8 +43,9 @@ def test_parity_with_the_official_frontend_and_weights_on_real_photos(shared):
     """The official demo frontend with the official superpoint_v1.pth on three real photos (the authors' code run
     by tests/fixtures/official/make_superpoint_parity.py): the same keypoints, scores and descriptors; and on
     graf 1-3 at least the correct matches of the demo's own two-way matching (nn_thresh 0.7)."""
-    import cv2
     from pathlib import Path
+
+    import cv2
 
     ref = np.load(Path(__file__).parents[2] / "fixtures" / "official" / "superpoint_v1_parity.npz")
     weights = shared / "reference" / "official_weights" / "magicleap_superpoint" / "superpoint_v1.pth"

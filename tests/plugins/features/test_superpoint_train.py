@@ -71,7 +71,7 @@ def test_pairs_see_the_same_place_and_the_warp_agrees_with_the_written_labels(ti
     """The world's label maps were written at generation time: a pixel of A that the warp calls visible in B
     must carry the same class in B's label map, and a query's ray-cast depth is zero exactly on its sky."""
     from semloc.core import labels as L
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     ds = Dataset.open(tiny_world)
     views, pairs = T.load_world(str(tiny_world), T.TrainConf(data=["x"]))
@@ -95,7 +95,8 @@ def test_pairs_see_the_same_place_and_the_warp_agrees_with_the_written_labels(ti
 @pytest.mark.slow
 def test_resume_equals_an_uninterrupted_run_and_the_file_loads_officially(tiny_world, held_out_copy, tmp_path):
     torch.set_num_threads(1)
-    conf = lambda out, **kw: T.TrainConf(data=[str(tiny_world)], val=[str(held_out_copy)], out=str(out), **{**SMALL, **kw})
+    def conf(out, **kw):
+        return T.TrainConf(data=[str(tiny_world)], val=[str(held_out_copy)], out=str(out), **{**SMALL, **kw})
     whole = T.train(conf(tmp_path / "whole"))
 
     def interrupt(epoch, stats):
@@ -113,7 +114,7 @@ def test_resume_equals_an_uninterrupted_run_and_the_file_loads_officially(tiny_w
         T.train(conf(tmp_path / "cut", lr=1e-2))
     # the official loader (magicleap's layout, strict) reads the result through the plugin path
     sp = semloc.create("features", "superpoint", weights=str(tmp_path / "cut" / "model.pt"))
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     ds = Dataset.open(tiny_world)
     f = sp.extract(ds.image(ds.database[0].name))

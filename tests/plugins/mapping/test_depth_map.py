@@ -6,9 +6,9 @@ import numpy as np
 import open3d as o3d
 import pytest
 
-from semloc.core.dataset import Dataset
+from semloc.core.io.dataset import Dataset
+from semloc.core.io.mapdir import MapDir, read_points_ply
 from semloc.core.labels import DEFAULT_DYNAMIC, ids_of
-from semloc.core.mapdir import MapDir, read_points_ply
 from semloc.core.synth.world import make_world
 
 
@@ -72,7 +72,7 @@ def test_visibility_statistics_match_brute_force(built):
 
 def test_parts_are_cached_by_config_hash(tiny_map, tmp_path):
     import semloc
-    from semloc.core import pipeline
+    from semloc import pipeline
 
     cfg, comps = tiny_map
     md = MapDir.open_existing(cfg.map_dir)
@@ -92,7 +92,8 @@ def test_colmap_dense_workspace_import(tiny_map, tmp_path):
     import shutil
 
     import semloc
-    from semloc.core import colmap_model, pipeline
+    from semloc import pipeline
+    from semloc.core.io import colmap_model
 
     cfg, _ = tiny_map
     ds = Dataset.open(cfg.dataset.path)

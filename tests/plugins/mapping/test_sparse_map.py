@@ -8,10 +8,10 @@ import open3d as o3d
 import pytest
 
 import semloc
-from semloc.core import pipeline
-from semloc.core.dataset import Dataset
+from semloc import pipeline
 from semloc.core.errors import DatasetError
-from semloc.core.mapdir import read_points_ply
+from semloc.core.io.dataset import Dataset
+from semloc.core.io.mapdir import read_points_ply
 from semloc.core.synth.world import make_world
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 
 import semloc
-from semloc.core.dataset import Dataset
+from semloc.core.io.dataset import Dataset
 from semloc.plugins.retrieval.densevlad import dense_sift, kmeans
 
 
@@ -45,7 +45,7 @@ def test_describe_needs_fit_and_state_round_trip(tiny_world):
 
 def test_retrieves_the_nearest_database_image(tiny_world, tiny_map):
     cfg, comps = tiny_map
-    from semloc.core.pipeline import Localizer
+    from semloc.core.localization.localizer import Localizer
 
     loc = Localizer(cfg, comps)
     meta = json.loads((tiny_world / "synthetic.json").read_text())["queries"]

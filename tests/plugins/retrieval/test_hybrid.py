@@ -16,7 +16,7 @@ def test_union_interleaves_without_repeats_and_rrf_ranks():
 
 @pytest.mark.slow
 def test_hybrid_members_state_and_query(tiny_world):
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     ds = Dataset.open(tiny_world)
     images = [ds.image(r.name) for r in ds.database[:8]]

@@ -65,7 +65,8 @@ def test_matlab_struct_loads_with_hloc_transforms(tmp_path):
     net = load_mat(tmp_path / "Small_struct.mat")
     modules = list(net.backbone.children())
     for i, (W, b) in convs.items():
-        assert np.array_equal(modules[i].weight.detach().numpy(), W.transpose(3, 2, 0, 1)) and np.array_equal(modules[i].bias.detach().numpy(), b)
+        assert np.array_equal(modules[i].weight.detach().numpy(), W.transpose(3, 2, 0, 1))
+        assert np.array_equal(modules[i].bias.detach().numpy(), b)
     assert isinstance(modules[28], torch.nn.Conv2d) and len(modules) == 29  # no ReLU after conv5_3
     assert np.array_equal(net.netvlad.score_proj.weight.detach().numpy()[:, :, 0], vlad[0].T)
     assert np.array_equal(net.netvlad.centers.detach().numpy(), -vlad[1])

@@ -12,7 +12,6 @@ import torch
 
 import semloc
 from semloc.core.errors import SemlocError
-from semloc.core.types import Image
 from semloc.plugins.retrieval import netvlad_train as T
 from semloc.plugins.retrieval.netvlad import MobileNetVLADNet, load_semloc
 
@@ -109,7 +108,7 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(tiny_world, held_
 
 
 def test_exported_model_is_read_by_the_netvlad_plugin(tiny_world, held_out_copy, tmp_path):
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     T.train(_conf(tiny_world, held_out_copy, tmp_path, epochs=1))
     ck = torch.load(tmp_path / "model.pt", weights_only=True)

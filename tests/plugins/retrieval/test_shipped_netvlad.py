@@ -12,8 +12,8 @@ import pytest
 import torch
 
 import semloc
+from semloc.core.evaluation.metrics import retrieval_recall
 from semloc.core.types import Camera, Image
-from semloc.core.evaluation import retrieval_recall
 from semloc.plugins.retrieval.netvlad import MobileNetVLADNet
 from semloc.plugins.segmentation.deeplab import shipped_model_path
 
@@ -41,7 +41,8 @@ def default_world_subset():
 
 def _recall(retriever, subset) -> dict:
     db, qs, poses = subset
-    cam = lambda rgb: Camera("PINHOLE", rgb.shape[1], rgb.shape[0], np.array([500.0, 500.0, rgb.shape[1] / 2, rgb.shape[0] / 2]))
+    def cam(rgb):
+        return Camera("PINHOLE", rgb.shape[1], rgb.shape[0], np.array([500.0, 500.0, rgb.shape[1] / 2, rgb.shape[0] / 2]))
     names = sorted(db)
     retriever.index(names, np.stack([retriever.describe(Image(n, db[n], cam(db[n]))) for n in names]))
     got = {n: [m for m, _ in retriever.query(retriever.describe(Image(n, rgb, cam(rgb))), 5)] for n, (_, rgb) in qs.items()}
@@ -88,7 +89,7 @@ def test_weights_synth_is_one_switch_for_every_netvlad_and_leaves_the_rest():
 
 def test_provenance_names_the_retrieval_weights(tiny_map):
     from semloc.core import provenance
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     cfg = semloc.compose("localize", ["pipeline=hybrid", "weights=synth", "features=[sift]", "map_dir=m", "out=o",
                                       f"dataset.path={tiny_map[0].dataset.path}"])

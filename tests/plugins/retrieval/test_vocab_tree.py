@@ -9,7 +9,7 @@ import json
 import numpy as np
 
 import semloc
-from semloc.core.dataset import Dataset
+from semloc.core.io.dataset import Dataset
 
 
 def test_recall_rerank_and_round_trip(tiny_world):
@@ -20,7 +20,7 @@ def test_recall_rerank_and_round_trip(tiny_world):
     descs = tree.fit_describe(db_images)
     assert descs.shape == (19, 1000) and np.allclose(np.linalg.norm(descs, axis=1), 1, atol=1e-5)
     tree.index([r.name for r in ds.database], descs)
-    from semloc.core.evaluation import retrieval_recall
+    from semloc.core.evaluation.metrics import retrieval_recall
 
     day = [q for q in ds.queries if q.condition == "day" and not meta[q.name]["reverse"]]
     gt = {q.name: p for q, p in ((q, ds.query_ground_truth()[q.name]) for q in day)}

@@ -6,7 +6,7 @@ import pytest
 
 import semloc
 from semloc.core.interfaces import RetrievedImage, ScoringInput
-from semloc.core.mapdir import SemanticPoints
+from semloc.core.io.mapdir import SemanticPoints
 from semloc.core.types import Camera, Correspondences2D3D, Pose
 from semloc.plugins.scoring.consistency import rotation_about
 

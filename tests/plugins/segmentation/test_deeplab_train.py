@@ -72,7 +72,7 @@ def test_resume_after_interruption_equals_an_uninterrupted_run(tiny_world, tmp_p
 
 def test_exported_model_loads_as_a_segmenter(tiny_world, tmp_path):
     import semloc
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     T.train(_conf(tiny_world, tmp_path, epochs=1))
     assert torch.load(tmp_path / "model.pt", weights_only=True)["model_state"]["classifier.classifier.3.weight"].dtype == torch.float16
@@ -108,9 +108,10 @@ def test_rare_class_crops_centre_on_rare_pixels():
 
 
 def test_the_night_recipe_is_30_night_images_and_120_day_replays():
+    from omegaconf import OmegaConf
+
     import semloc
     from semloc.core.config import conf_from_options
-    from omegaconf import OmegaConf
 
     cfg = semloc.compose("train-segmenter", ["recipe=night_finetune", "data=[w]", "out=o", "init=day.pt"])
     opts = OmegaConf.to_container(cfg, resolve=True)

@@ -94,7 +94,7 @@ def test_night_recipe_fine_tunes_the_authors_model_and_the_export_loads(shared, 
     before = torch.load(init, map_location="cpu", weights_only=True)
     moved = [k for k, v in seg.model.state_dict().items() if v.is_floating_point() and not torch.allclose(v, before[k], atol=1e-3)]
     assert len(moved) > 100                                   # fine-tuned, not the file it started from
-    from semloc.core.dataset import Dataset
+    from semloc.core.io.dataset import Dataset
 
     ds = Dataset.open(tiny_world)
     lab = seg.segment(ds.image(ds.database[0].name))

@@ -66,7 +66,8 @@ def test_refinement_accept_rules_on_a_refinement_that_reaches_the_true_pose(scen
     px = CAM.project(pose.transform(world)) + rng.normal(scale=2.0, size=(300, 2))
     edge = rng.random(300) < 0.15
     ang = rng.uniform(0, 2 * np.pi, edge.sum())
-    px[edge] = CAM.project(pose.transform(world[edge])) + rng.uniform(12.1, 12.6, edge.sum())[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+    offset = rng.uniform(12.1, 12.6, edge.sum())[:, None] * np.stack([np.cos(ang), np.sin(ang)], 1)
+    px[edge] = CAM.project(pose.transform(world[edge])) + offset
 
     def to_true_pose(*args, **kwargs):
         p = poselib.CameraPose()
@@ -176,8 +177,9 @@ def _rot_y(deg):
 @pytest.mark.parametrize("kernel", ["compiled", "python"])
 def test_kind_score_log_prefers_two_kinds_agreeing_to_one_kinds_crowd(kernel):
     px, X, kinds, place, wrong = _two_kinds_two_places()
-    make = lambda **kw: semloc.create("solver", "weighted_ransac", seed=0, kernel=kernel, min_iterations=2000,
-                                      preemptive=0, final_refinement=False, **kw)
+    def make(**kw):
+        return semloc.create("solver", "weighted_ransac", seed=0, kernel=kernel, min_iterations=2000,
+                                          preemptive=0, final_refinement=False, **kw)
     count = make().solve(px, X, CAM)
     assert np.linalg.norm(count.cam_from_world.center - wrong.center) < 0.1          # the trap works
     assert count.num_inliers == 46
