@@ -51,3 +51,28 @@ def resume_or_start(path: Path, model: torch.nn.Module, opt: torch.optim.Optimiz
     it exists (model and optimizer restored), else a fresh start (0, [], -1.0)."""
     resumed = resume(path, model, opt, conf_key) if enabled else None
     return resumed if resumed else (0, [], -1.0)
+
+
+def end_epoch(net: torch.nn.Module, opt: torch.optim.Optimizer, epoch: int, stats: dict, held_out: dict | None,
+              score: float | None, best: float, out: Path, history: list, conf_key: str, on_epoch_end=None) -> float:
+    """An epoch's close: its held-out report into `stats`, the weights to OUT/best.pt when `score` beats
+    `best`, `stats` into the history and the log, OUT/last.pt (resume point), then `on_epoch_end(epoch,
+    stats)`. Returns the best score so far."""
+    if held_out is not None:
+        stats["held_out"] = held_out
+        if score > best:
+            best = score
+            atomic_save({k: v.clone() for k, v in net.state_dict().items()}, out / "best.pt")
+    history.append(stats)
+    logger.info("epoch %d: %s", epoch + 1, {k: v for k, v in stats.items() if k != "held_out"} |
+                ({"held_out all": stats["held_out"].get("all")} if held_out is not None else {}))
+    save_last(out / "last.pt", net, opt, epoch, best, history, conf_key)
+    if on_epoch_end is not None:
+        on_epoch_end(epoch, stats)
+    return best
+
+
+def load_best(net: torch.nn.Module, out: Path) -> None:
+    """The weights of OUT/best.pt into `net` (when a held-out set chose them)."""
+    if (out / "best.pt").exists():
+        net.load_state_dict(torch.load(out / "best.pt", map_location="cpu", weights_only=True))

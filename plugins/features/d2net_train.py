@@ -33,7 +33,7 @@ import torch.nn as nn
 import torch.nn.functional as F
 from tqdm import tqdm
 
-from semloc.core.training import atomic_save, resume_or_start, save_last
+from semloc.core.training import atomic_save, end_epoch, load_best, resume_or_start
 from semloc.plugins.features import superpoint_train as SP
 from semloc.plugins.features.d2net import (
     D2NetModel,
@@ -213,21 +213,14 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
             losses.append(loss.item())
             bar.set_postfix(loss=f"{losses[-1]:.3f}")
         stats = {"epoch": epoch + 1, "loss": round(float(np.mean(losses)), 5) if losses else float("nan")}
+        rep = None
         if vals:
             net.eval()
             rep = SP.evaluate_matching(extractor(net, conf, device), vals, conf)
-            stats["held_out"] = rep
-            if SP.score(rep) > best:
-                best = SP.score(rep)
-                atomic_save({k: v.clone() for k, v in net.state_dict().items()}, out / "best.pt")
-        history.append(stats)
-        logger.info("epoch %d: %s", epoch + 1, {k: v for k, v in stats.items() if k != "held_out"} |
-                    ({"held_out all": stats["held_out"].get("all")} if vals else {}))
-        save_last(last, net, opt, epoch, best, history, _conf_key(conf))
-        if on_epoch_end is not None:
-            on_epoch_end(epoch, stats)
-    if vals and (out / "best.pt").exists():
-        net.load_state_dict(torch.load(out / "best.pt", map_location="cpu", weights_only=True))
+        best = end_epoch(net, opt, epoch, stats, rep, SP.score(rep) if vals else None, best, out, history, _conf_key(conf),
+                         on_epoch_end)
+    if vals:
+        load_best(net, out)
     net.eval()
     report = SP.evaluate_matching(extractor(net, conf, device), vals, conf) if vals else {}
     atomic_save({"model": {k: v.float() for k, v in net.state_dict().items()}}, out / "model.pt")   # the official layout

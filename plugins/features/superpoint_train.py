@@ -44,7 +44,7 @@ from tqdm import tqdm
 from semloc.core.errors import DatasetError, SemlocError
 from semloc.core.io import files
 from semloc.core.io.dataset import Dataset
-from semloc.core.training import atomic_save, resume_or_start, save_last
+from semloc.core.training import atomic_save, end_epoch, load_best, resume_or_start
 from semloc.core.types import Camera, Pose
 from semloc.plugins.features.superpoint import SuperPointConf, SuperPointNet, frontend
 
@@ -429,20 +429,11 @@ def train(conf: TrainConf, on_epoch_end: Callable[[int, dict], None] | None = No
             bar.set_postfix(det=f"{losses[-1][0]:.3f}", desc=f"{losses[-1][1]:.3f}")
         stats = {"epoch": epoch + 1, "detector_loss": round(float(np.mean([l[0] for l in losses])), 5),
                  "descriptor_loss": round(float(np.mean([l[1] for l in losses])), 5)}
-        if vals:
-            rep = evaluate(net, vals, conf, device)
-            stats["held_out"] = rep
-            if score(rep) > best:
-                best = score(rep)
-                atomic_save({k: v.clone() for k, v in net.state_dict().items()}, out / "best.pt")
-        history.append(stats)
-        logger.info("epoch %d: %s", epoch + 1, {k: v for k, v in stats.items() if k != "held_out"} |
-                    ({"held_out all": stats["held_out"].get("all")} if vals else {}))
-        save_last(last, net, opt, epoch, best, history, _conf_key(conf))
-        if on_epoch_end is not None:
-            on_epoch_end(epoch, stats)
-    if vals and (out / "best.pt").exists():
-        net.load_state_dict(torch.load(out / "best.pt", map_location="cpu", weights_only=True))
+        rep = evaluate(net, vals, conf, device) if vals else None
+        best = end_epoch(net, opt, epoch, stats, rep, score(rep) if vals else None, best, out, history, _conf_key(conf),
+                         on_epoch_end)
+    if vals:
+        load_best(net, out)
     report = evaluate(net, vals, conf, device) if vals else {}
     atomic_save({k: v.float() for k, v in net.state_dict().items()}, out / "model.pt")   # the official layout
     write_report(out, conf, history, report)
