@@ -20,5 +20,5 @@ PY=${PYTHON:-python3}
 .venv/bin/python -m pip install -q torch==2.13.0
 .venv/bin/python -m pip install -q -e '.[test,ray]'   # ray: optional for users (executor=ray), tested here
 # compile the numba kernels once (RANSAC, matching, PatchMatch's cost; numba caches them) instead of in the first query
-.venv/bin/python -c "from semloc.plugins.solvers import kernels; kernels.warm(); from semloc.plugins.features import matchers; matchers.warm(); from semloc.plugins.mapping import patchmatch_kernel; patchmatch_kernel.warm()"
+.venv/bin/python -c "from semloc.plugins.solvers import kernels; kernels.warm(); from semloc.plugins.features import matchers; matchers.warm(); from semloc.plugins.mapping.mvs import kernel; kernel.warm()"
 echo "semloc installed in $(pwd)/.venv (activate with: . .venv/bin/activate)"
