@@ -174,22 +174,17 @@ def title(base: str, block: dict[str, Any]) -> str:
     return f"{base} [{', '.join(f)}]" if f else base
 
 
-#: how pipeline descriptions name the semantic weighting, replaced in a run without it
-_WEIGHTING = ("semantic-score-weighted RANSAC", "per-match semantic consistency weights", "weighted RANSAC")
-
-
 def method_of(cfg: DictConfig, semantic: bool) -> dict:
-    """The pipeline's method block as this run ran it: a run with semantic=false says uniform RANSAC (the
-    pipeline file describes the semantic run), and a map without segmentation says it is unlabelled."""
+    """The pipeline's method block as this run ran it. A pipeline file names two parts of its description
+    as fields: `weighting` (how its final RANSAC weights the matches, when the pipeline weights them
+    semantically) and `map` (its dense semantic map). A run with semantic=false gets uniform RANSAC as its
+    weighting, and one whose map has no labels (segmentation=none) an unlabelled map; the description
+    interpolates both."""
     from omegaconf import OmegaConf
 
-    m = OmegaConf.to_container(cfg.method, resolve=True)
-    d = str(m.get("description", ""))
-    if not semantic:
-        for words in _WEIGHTING:
-            if words in d:
-                d = d.replace(words, "uniform RANSAC (semantic=false: no semantic score)")
-                break
-    if str(cfg.segmentation.name) == "none":
-        d = d.replace("dense semantic map", "dense map without labels (segmentation=none)")
-    return {**m, "description": d, "semantic": semantic}
+    node = OmegaConf.create(OmegaConf.to_container(cfg.method, resolve=False))
+    if not semantic and node.get("weighting"):
+        node.weighting = "uniform RANSAC (semantic=false: no semantic score)"
+    if str(cfg.segmentation.name) == "none" and node.get("map"):
+        node.map = str(node.map).replace("dense semantic map", "dense map without labels (segmentation=none)")
+    return {**OmegaConf.to_container(node, resolve=True), "semantic": semantic}

@@ -5,4 +5,6 @@ defaults:
   - override /features: [aliked]
 method:
   name: aliked
-  description: "NetVLAD + aliked only, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + aliked only, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

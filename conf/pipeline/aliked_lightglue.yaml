@@ -11,4 +11,6 @@ features:
       weights: ${oc.env:SEMLOC_ALIKED_LIGHTGLUE_WEIGHTS,official:aliked_lightglue}
 method:
   name: aliked_lightglue
-  description: "NetVLAD + aliked matched by LightGlue, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + aliked matched by LightGlue, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

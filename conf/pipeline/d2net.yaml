@@ -5,4 +5,6 @@ defaults:
   - override /features: [d2net_multiscale]   # the paper's multi-scale detection (features=[d2net]: single scale)
 method:
   name: d2net
-  description: "NetVLAD + d2net only, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + d2net only, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

@@ -5,4 +5,6 @@ defaults:
   - override /features: [disk]
 method:
   name: disk
-  description: "NetVLAD + disk only, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + disk only, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

@@ -6,4 +6,6 @@ defaults:
   - override /features: [rootsift, r2d2_paper]
 method:
   name: hybrid
-  description: "NetVLAD + RootSIFT + R2D2, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + RootSIFT + R2D2, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

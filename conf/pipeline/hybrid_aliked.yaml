@@ -5,4 +5,6 @@ defaults:
   - override /features: [sift, aliked]
 method:
   name: hybrid_aliked
-  description: "NetVLAD + SIFT + ALIKED, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + SIFT + ALIKED, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

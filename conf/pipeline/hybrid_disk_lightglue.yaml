@@ -11,4 +11,6 @@ features:
       weights: ${oc.env:SEMLOC_DISK_LIGHTGLUE_WEIGHTS,official:disk_lightglue}
 method:
   name: hybrid_disk_lightglue
-  description: "NetVLAD + SIFT + DISK (LightGlue), dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + SIFT + DISK (LightGlue), ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

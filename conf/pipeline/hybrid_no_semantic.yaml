@@ -7,3 +7,5 @@ semantic: false
 method:
   name: hybrid_no_semantic
   description: "NetVLAD + RootSIFT + R2D2, dense map, uniform RANSAC (no semantics)"
+  weighting: null
+  map: null

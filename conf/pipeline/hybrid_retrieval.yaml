@@ -8,5 +8,7 @@ retrieval:
   second: {name: netvlad, weights: "${oc.env:SEMLOC_NETVLAD_WEIGHTS,null}"}
 method:
   name: hybrid_retrieval
-  description: "NetVLAD + vocabulary tree (fused) + RootSIFT + R2D2, dense semantic map, weighted RANSAC"
+  description: "NetVLAD + vocabulary tree (fused) + RootSIFT + R2D2, ${.map}, ${.weighting}"
+  weighting: "weighted RANSAC"
+  map: "dense semantic map"
   reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

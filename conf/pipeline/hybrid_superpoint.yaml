@@ -7,4 +7,6 @@ defaults:
   - override /features: [sift, superpoint]
 method:
   name: hybrid_superpoint
-  description: "NetVLAD + SIFT + SuperPoint, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + SIFT + SuperPoint, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

@@ -15,5 +15,7 @@ solver:
   local_optimization: true
 method:
   name: hybrid_superpoint_robust
-  description: "NetVLAD + SIFT + SuperPoint, dense semantic map, semantic-score-weighted RANSAC with depth-plausible inliers, full scoring and LO"
+  description: "NetVLAD + SIFT + SuperPoint, ${.map}, ${.weighting} with depth-plausible inliers, full scoring and LO"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"
   reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features; semloc's options"

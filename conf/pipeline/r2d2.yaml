@@ -5,4 +5,6 @@ defaults:
   - override /features: [r2d2_paper]
 method:
   name: r2d2
-  description: "NetVLAD + r2d2 only, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + r2d2 only, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

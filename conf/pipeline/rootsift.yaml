@@ -5,4 +5,6 @@ defaults:
   - override /features: [rootsift]
 method:
   name: rootsift
-  description: "NetVLAD + rootsift only, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + rootsift only, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

@@ -8,5 +8,6 @@ defaults:
   - override /scorer: match_consistency
 method:
   name: semantic_match_consistency
-  description: "NetVLAD + SIFT, sparse semantic map, per-match semantic consistency weights"
+  description: "NetVLAD + SIFT, sparse semantic map, ${.weighting}"
+  weighting: "per-match semantic consistency weights"
   reference: "Toft et al., Semantic match consistency for long-term visual localization, ECCV 2018"

@@ -6,4 +6,6 @@ defaults:
   - override /features: [sift]
 method:
   name: sift
-  description: "NetVLAD + plain SIFT only, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + plain SIFT only, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

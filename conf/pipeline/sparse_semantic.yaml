@@ -6,4 +6,5 @@ defaults:
   - override /map: sparse
 method:
   name: sparse_semantic
-  description: "NetVLAD + RootSIFT + R2D2, sparse semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + RootSIFT + R2D2, sparse semantic map, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"

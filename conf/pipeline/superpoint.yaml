@@ -5,4 +5,6 @@ defaults:
   - override /features: [superpoint]
 method:
   name: superpoint
-  description: "NetVLAD + superpoint only, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + superpoint only, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

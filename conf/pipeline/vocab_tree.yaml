@@ -5,5 +5,7 @@ defaults:
   - override /retrieval: vocab_tree
 method:
   name: vocab_tree
-  description: "vocabulary tree + RootSIFT + R2D2, dense semantic map, semantic-score-weighted RANSAC"
+  description: "vocabulary tree + RootSIFT + R2D2, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"
   reference: "Shi et al., dense semantic 3D map based long-term visual localization with hybrid features"

@@ -5,4 +5,6 @@ defaults:
   - override /features: [xfeat]
 method:
   name: xfeat
-  description: "NetVLAD + xfeat only, dense semantic map, semantic-score-weighted RANSAC"
+  description: "NetVLAD + xfeat only, ${.map}, ${.weighting}"
+  weighting: "semantic-score-weighted RANSAC"
+  map: "dense semantic map"

@@ -103,3 +103,31 @@ def test_failed_queries_are_counted_and_localize_fails_when_all_do(tiny_map, tmp
     assert all("cannot read image" in q["reason"] and q["error"] for q in doc["queries"])
     assert doc["num_failed"] == 12 and doc["provenance"]["failed"]["all"] == 12
     assert "failed 12/12" in doc["provenance"]["flags"] and "12 failed with an error" in captured.out
+
+
+def test_method_of_says_how_this_run_weighted_and_what_its_map_holds():
+    import semloc
+    from semloc.core.provenance import method_of
+
+    cfg = semloc.compose("localize", ["dataset.path=/tmp", "pipeline=hybrid"])
+    assert method_of(cfg, True)["description"] == "NetVLAD + RootSIFT + R2D2, dense semantic map, semantic-score-weighted RANSAC"
+    assert method_of(cfg, False)["description"] == ("NetVLAD + RootSIFT + R2D2, dense semantic map, uniform RANSAC "
+                                                    "(semantic=false: no semantic score)")
+    unlabelled = semloc.compose("localize", ["dataset.path=/tmp", "pipeline=hybrid", "segmentation=none"])
+    assert method_of(unlabelled, False)["description"] == ("NetVLAD + RootSIFT + R2D2, dense map without labels "
+                                                           "(segmentation=none), uniform RANSAC (semantic=false: no semantic score)")
+    plain = semloc.compose("localize", ["dataset.path=/tmp", "pipeline=hybrid_no_semantic"])
+    assert method_of(plain, False)["description"] == "NetVLAD + RootSIFT + R2D2, dense map, uniform RANSAC (no semantics)"
+
+
+def test_every_semantic_pipeline_names_its_weighting():
+    """A run of a semantic pipeline with semantic=false is described by replacing `method.weighting`: a
+    pipeline that weights semantically without naming it would describe an unweighted run as weighted."""
+    import semloc
+    from semloc import api
+
+    for name in api.group_options("pipeline"):
+        cfg = semloc.compose("localize", ["dataset.path=/tmp", f"pipeline={name}"])
+        assert bool(cfg.method.get("weighting")) == bool(cfg.semantic), name
+        if cfg.method.get("weighting"):
+            assert cfg.method.weighting in cfg.method.description, name
