@@ -93,13 +93,10 @@ class _ImageWork:
 def _image_work_from_config(cfg: dict, part: str) -> _ImageWork:
     from omegaconf import OmegaConf
 
-    from semloc.core.components import build, build_features
+    from semloc.core.components import components
 
     c = OmegaConf.create(cfg)
-    comps = Components(features=build_features(c.features) if part != "semantics" else {}, matchers={},
-                       retrieval=None, segmentation=build("segmentation", c.segmentation) if part == "semantics" else None,
-                       map=None, solver=None, temp_solver=None, scorer=None)
-    return _ImageWork(c, comps, part)
+    return _ImageWork(c, components(c, only=("segmentation",) if part == "semantics" else ("features",)), part)
 
 
 class _RetrievalWork:

@@ -30,11 +30,14 @@ def test_components_builds_every_field_and_only_the_asked_ones(tmp_path):
     assert set(full.features) == set(full.matchers) == {"sift", "rootsift"}
     assert full.features["rootsift"].conf.root and not full.features["sift"].conf.root
     assert full.matchers["sift"].conf.ratio_test == 0.8                  # sift.yaml's own matcher key over the group
-    for field in ("retrieval", "segmentation", "map", "solver", "temp_solver", "scorer"):
-        assert getattr(full, field) is not None
-    assert type(full.temp_solver) is C.registry().get("solver", cfg.temp_solver.name).cls
+    for field, kind in (("retrieval", "retrieval"), ("segmentation", "segmentation"), ("map", "map"), ("solver", "solver"),
+                        ("temp_solver", "solver"), ("scorer", "scorer")):   # each the class its config node names
+        assert type(getattr(full, field)) is C.registry().get(kind, cfg[field].name).cls, field
+    reg = C.registry()   # the paper's two solvers: weighted RANSAC for the final pose, PoseLib for the temporary ones
+    assert type(full.solver) is reg.get("solver", "weighted_ransac").cls and type(full.temp_solver) is reg.get("solver", "poselib").cls
     part = C.components(cfg, only=("segmentation",))
-    assert part.features == {} and part.matchers == {} and part.retrieval is None and part.segmentation is not None
+    assert part.features == {} and part.matchers == {} and part.retrieval is None and part.solver is None
+    assert type(part.segmentation) is C.registry().get("segmentation", "deeplabv3plus").cls
 
 
 def test_a_missing_dataset_folder_is_named_before_the_auto_picks(tmp_path):
