@@ -20,5 +20,6 @@ PY=${PYTHON:-python3}
 .venv/bin/python -m pip install -q torch==2.13.0
 .venv/bin/python -m pip install -q -e '.[test,ray]'   # ray: optional for users (executor=ray), tested here
 # compile the numba kernels once (RANSAC, matching, PatchMatch's cost; numba caches them) instead of in the first query
-.venv/bin/python -c "from semloc.plugins.solvers import kernels; kernels.warm(); from semloc.plugins.features import matchers; matchers.warm(); from semloc.plugins.mapping.mvs import kernel; kernel.warm()"
+# (tests/test_install_warmup.py: build-map and localize then compile nothing)
+.venv/bin/python -c "from semloc.plugins import warm_kernels; warm_kernels()"
 echo "semloc installed in $(pwd)/.venv (activate with: . .venv/bin/activate)"

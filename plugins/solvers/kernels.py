@@ -394,6 +394,13 @@ def batch_best(u, cdf, perm, c0, c1, i_lo, i_hi, bearings, X, xy, f, thr2, zlo, 
     return k, best_sup, best_cost
 
 
+def kernel_array(a, dtype) -> np.ndarray:
+    """`a` as the kernels take it: C-contiguous, aligned and writeable, of `dtype` (a copy only where it is not).
+    numba compiles one machine version per array type, and read-only or strided is another type: passing
+    every array through here keeps each kernel at the one signature `warm` compiles."""
+    return np.require(a, dtype, ["C_CONTIGUOUS", "ALIGNED", "WRITEABLE"])
+
+
 def warm() -> None:
     """Compile (or load from numba's cache) every kernel with the types the solver calls them with."""
     rng = np.random.default_rng(0)

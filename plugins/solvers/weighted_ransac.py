@@ -200,8 +200,12 @@ class WeightedRansac(PoseSolver):
 
             use_sub = bool(c.preemptive) and n > 2 * c.preemptive
             R_b, t_b, mask_b, acc_b = np.empty((3, 3)), np.empty(3), np.empty(n, bool), np.empty(ngroups)
-            f_c, sub_c, sw_c = np.ascontiguousarray(f, np.float64), sub.astype(np.int64), np.ascontiguousarray(support_w)
-            xy_c, X_c = np.ascontiguousarray(xy), np.ascontiguousarray(X)
+            # one signature per kernel, the one install's warm-up compiles (kernels.warm): C-contiguous, writeable
+            # float64 and int64 arrays, whatever the caller passed (a read-only map array made numba compile again)
+            f_c, sub_c, sw_c, xy_c, X_c, zlo, zhi, bearings, group = (
+                kernels.kernel_array(a, t) for a, t in ((f, np.float64), (sub, np.int64), (support_w, np.float64),
+                                                        (xy, np.float64), (X, np.float64), (zlo, np.float64),
+                                                        (zhi, np.float64), (bearings, np.float64), (group, np.int64)))
         while it < c.min_iterations or it < min(needed, c.max_iterations):
             u = rng.random((c.batch, 3))
             seg = segments[(it // c.batch) % len(segments)]      # (c0, c1, i_lo, i_hi): whose turn it is
