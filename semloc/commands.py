@@ -6,6 +6,7 @@ import logging
 from omegaconf import DictConfig
 
 from semloc import overrides as ov
+from semloc.core import provenance
 from semloc.core.io import files
 from semloc.core.provenance import method_of
 
@@ -110,15 +111,16 @@ def evaluate_results(dataset_path, out, conf=None) -> dict:
         result["provenance"] = doc.get("provenance") or {"flags": ["provenance unknown (results.json has none)"]}
     else:
         result["provenance"] = {"flags": [f"provenance unknown (no {Path(out) / 'results.json'})"]}
-    if ds.benchmark is None and any(dataset.condition_matches(c, "night") for c in conds.values()):
-        logger.info("%s has no benchmark.txt: night queries are scored at the standard thresholds (an Aachen "
-                    "dataset imported by an older semloc: write `aachen` into it)", ds.root)
+    if ds.benchmark is None and not provenance.is_synthetic(ds) and \
+            any(dataset.condition_matches(c, "night") for c in conds.values()):
+        logger.info("%s has no benchmark.txt: its night queries are scored at the standard thresholds (0.25 m, 2 deg) / "
+                    "(0.5 m, 5 deg) / (5 m, 10 deg); if it is Aachen Day-Night imported by an older semloc, write `aachen` "
+                    "into %s to score its night at Aachen's (0.5 / 1 / 5 m)", ds.root, ds.root / dataset.BENCHMARK)
     files.write_text(Path(out) / "eval.json", json.dumps(result, indent=1))
     return result
 
 
 def evaluate(cfg: DictConfig) -> int:
-    from semloc.core import provenance
     from semloc.core.evaluation import metrics as evaluation
 
     result = evaluate_results(cfg.dataset.path, cfg.out, cfg.get("evaluate"))

@@ -8,7 +8,8 @@
     DATASET/depth/<name>.npy                  optional: float32 (H, W) z-depth in metres, 0 = unknown
     DATASET/semantics/<name>.png              optional: uint8 Cityscapes train ids, 255 = void
     DATASET/benchmark.txt                     optional: the benchmark it was imported from (aachen | robotcar | cmu),
-                                              which picks the evaluation's thresholds per condition
+                                              which picks the evaluation's thresholds per condition, or `synth`
+                                              (a synthetic world: the standard thresholds)
     DATASET/thresholds.txt                    optional: the scene's own thresholds (`CONDITION p1 r1 p2 r2 p3 r3`,
                                               `*` = every condition; a scene in other units than metres)
 

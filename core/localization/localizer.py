@@ -127,6 +127,8 @@ class Localizer:
         self.db = {r.name: r for r in self.ds.database}
         self.lc: LocalizeConf = conf_from_options(LocalizeConf, cfg.localize, "localize")
         self.up = map_up(self.ds.database)
+        self.db_centers = np.array([r.cam_from_world.center for r in self.ds.database if r.cam_from_world is not None])
+        self.extent = scene_extent(self.db_centers, self.points.xyz)
         self._cache: collections.OrderedDict[str, tuple] = collections.OrderedDict()
         if self.lc.max_scale_change is not None:
             if "depth_range" not in inspect.signature(comps.solver.solve).parameters:
@@ -291,8 +293,12 @@ class Localizer:
             res.timings["final_pose"] = time.perf_counter() - t
             if uniform:
                 res.fallback = "uniform sampling: every semantic weight was zero"
+            why = None if est is None or not self.lc.reject_implausible else \
+                implausible(est, used, self.db_centers, self.extent)
             if est is None:
                 res.reason = "no pose supported by enough inliers (or degenerate correspondences)"
+            elif why:
+                res.reason, res.num_inliers = f"implausible pose: {why}", est.num_inliers
             else:
                 res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
                 res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (used.kind_ids == i))) for i, k in enumerate(used.kinds)}
@@ -588,6 +594,31 @@ def k_for_condition(condition: str | None, default: int, by_condition) -> int:
         return default
     keys = [k for k in by_condition if condition_matches(condition, k)]
     return int(by_condition[max(keys, key=lambda k: (k == condition, len(k)))]) if keys else default
+
+
+def scene_extent(centers: np.ndarray, points: np.ndarray) -> float:
+    """The diagonal of the box around the database camera centres and the map's points (per axis from the
+    points' 1st to 99th percentile, so that a few stray points do not stretch it); 0 with neither."""
+    parts = [c for c in (centers, np.percentile(points, [1, 99], axis=0) if len(points) else None)
+             if c is not None and len(c)]
+    if not parts:
+        return 0.0
+    allp = np.concatenate(parts)
+    return float(np.linalg.norm(allp.max(0) - allp.min(0)))
+
+
+def implausible(est: PoseEstimate, used: Correspondences2D3D, db_centers: np.ndarray, extent: float) -> str | None:
+    """Why a solver's pose cannot be the query's (None: it can): an inlier lies behind the camera, or the
+    camera is farther from every database camera than the scene's extent (localize.reject_implausible)."""
+    pose = est.cam_from_world
+    z = used.points3d[est.inlier_mask] @ pose.R[2] + pose.tvec[2]
+    if np.any(z <= 0):
+        return f"{int(np.sum(z <= 0))} of its {len(z)} inliers lie behind the camera"
+    if len(db_centers) and extent > 0:
+        d = float(np.min(np.linalg.norm(db_centers - pose.center, axis=1)))
+        if d > extent:
+            return f"{d:.4g} m from the nearest database camera, beyond the scene's extent ({extent:.4g} m)"
+    return None
 
 
 def map_up(database) -> np.ndarray:

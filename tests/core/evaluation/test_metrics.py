@@ -124,3 +124,29 @@ def test_thresholds_of_the_config_and_of_the_dataset_replace_the_benchmarks(tmp_
     (tmp_path / "thresholds.txt").write_text("night 0.5 2 1\n")
     with pytest.raises(DatasetError, match="thresholds.txt:1"):
         Dataset.thresholds.fget(SimpleNamespace(root=tmp_path))
+
+
+def test_evaluate_names_aachen_only_for_a_dataset_that_is_not_synthetic(tiny_results, tmp_path, caplog):
+    """A synthetic world says what it is (benchmark.txt: synth) and evaluate says nothing of Aachen there; a
+    dataset with night queries and no benchmark.txt is told how its night is scored and how to score Aachen's."""
+    import logging
+    import shutil
+
+    from semloc.commands import evaluate_results
+    from semloc.core.io.dataset import Dataset
+
+    cfg, out, _ = tiny_results
+    world = cfg.dataset.path
+    assert Dataset.open(world).benchmark == "synth"
+    with caplog.at_level(logging.INFO, logger="semloc.commands"):
+        evaluate_results(world, out / "semantic")
+    assert "benchmark.txt" not in caplog.text
+    real = tmp_path / "imported"       # the same files, as a dataset of unknown origin (no synthetic.json)
+    shutil.copytree(world, real, ignore=shutil.ignore_patterns("synthetic.json", "benchmark.txt"))
+    runs = tmp_path / "run"
+    shutil.copytree(out / "semantic", runs)
+    caplog.clear()
+    with caplog.at_level(logging.INFO, logger="semloc.commands"):
+        result = evaluate_results(real, runs)
+    assert "has no benchmark.txt: its night queries are scored at the standard thresholds" in caplog.text
+    assert "write `aachen` into" in caplog.text and result["benchmark"] is None

@@ -220,3 +220,60 @@ def test_final_pose_passes_each_matchs_kind_to_a_solver_that_declares_kinds(tiny
     pipeline.Localizer(cfg, dataclasses.replace(comps, solver=WithoutKinds(comps.solver.conf))).final_pose(
         corr, camera, None, None)
     assert calls == [{}]
+
+
+def test_scene_extent_is_the_box_of_database_cameras_and_map_points():
+    from semloc.core.localization.localizer import scene_extent
+
+    cams = np.array([[0.0, 0, 0], [10, 0, 0]])
+    pts = np.concatenate([np.zeros((98, 3)) + [5, 4, 0], [[5, 4, 3]] * 100, [[1e6, 1e6, 1e6]]])  # one stray point
+    # box x 0..10 (cameras), y 0..4 (points), z 0..3 (points; the stray point is beyond the 99th percentile)
+    assert scene_extent(cams, pts) == pytest.approx(np.sqrt(10**2 + 4**2 + 3**2))
+    assert scene_extent(cams, np.zeros((0, 3))) == pytest.approx(10)
+    assert scene_extent(np.zeros((0, 3)), np.zeros((0, 3))) == 0.0
+
+
+def test_a_pose_behind_its_inliers_or_beyond_the_scene_is_implausible():
+    from semloc.core.localization.localizer import implausible
+    from semloc.core.types import Correspondences2D3D, Pose, PoseEstimate
+
+    X = np.array([[0.0, 0, 5], [1, 0, 5], [0, 1, 5], [0, 0, -5]])       # the last one behind a camera at the origin
+    corr = Correspondences2D3D(np.zeros((4, 2)), X, np.ones(4), np.zeros(4), np.zeros(4), ("sift",), ("a",))
+    at = lambda c: Pose.from_Rt(np.eye(3), -np.asarray(c, float))      # noqa: E731  (camera centre c, looking +z)
+    db = np.array([[0.0, 0, 0], [3, 0, 0]])
+    front = np.array([True, True, True, False])
+    assert implausible(PoseEstimate(at([0, 0, 0]), front), corr, db, 10.0) is None
+    assert implausible(PoseEstimate(at([0, 0, 0]), np.ones(4, bool)), corr, db, 10.0) == \
+        "1 of its 4 inliers lie behind the camera"
+    # 11 m from the nearest database camera (3, 0, 0), the scene 10 m across; all inliers still in front (z < 5)
+    assert implausible(PoseEstimate(at([3, 0, -6.0]), front), corr, db, 10.0) is None     # 6 m: inside
+    why = implausible(PoseEstimate(at([3, 0, -11.0]), front), corr, db, 10.0)
+    assert why == "11 m from the nearest database camera, beyond the scene's extent (10 m)"
+
+
+def test_an_implausible_pose_is_recorded_as_failed_with_its_reason(tiny_map):
+    """The localizer records the solver's far-off pose as a failure naming why (localize.reject_implausible),
+    and as localized when the check is off."""
+    import dataclasses
+
+    from semloc.core.types import Pose, PoseEstimate
+
+    cfg, comps = tiny_map
+
+    class FarOff(type(comps.solver)):
+        def solve(self, points2d, points3d, camera, weights=None, depth_range=None, kinds=None):
+            far = Pose.from_Rt(np.eye(3), -(points3d.mean(0) - [0, 0, 1.6e9]))   # 1.6e9 m behind the points
+            return PoseEstimate(far, np.ones(len(points2d), bool), 1, "far_off")
+
+    loc = pipeline.Localizer(cfg, dataclasses.replace(comps, solver=FarOff(comps.solver.conf)))
+    q = loc.ds.queries[0]
+    with loc.stores():
+        res = loc._localize(q, {"no_semantic": False})["no_semantic"]
+    assert not res.localized and res.cam_from_world is None and res.num_inliers == res.num_matches > 0
+    assert res.reason.startswith("implausible pose: 1.6e+09 m from the nearest database camera, beyond the scene's extent")
+    off = cfg.copy()
+    off.localize.reject_implausible = False
+    loc = pipeline.Localizer(off, dataclasses.replace(comps, solver=FarOff(comps.solver.conf)))
+    with loc.stores():
+        res = loc._localize(q, {"no_semantic": False})["no_semantic"]
+    assert res.localized and res.reason == ""
