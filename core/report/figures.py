@@ -208,12 +208,37 @@ def stacked_bars(names: Sequence[str], parts: Mapping[str, Sequence[float]], pat
     return _save(fig, path)
 
 
+def map_box(parts: Sequence[np.ndarray | None], margin: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """The bird's-eye view's axes: the box around the map's points (1st to 99th percentile per axis, the first
+    part), the database cameras and the ground-truth query centres (the other parts), widened by `margin` of
+    its size on each side."""
+    pts = [np.percentile(parts[0], [1, 99], axis=0)] if parts and parts[0] is not None and len(parts[0]) else []
+    pts += [np.atleast_2d(q) for q in parts[1:] if q is not None and len(q)]
+    allp = np.concatenate(pts) if pts else np.zeros((1, 2))
+    lo, hi = allp.min(0), allp.max(0)
+    pad = margin * np.maximum(hi - lo, 1e-6).max()
+    return lo - pad, hi + pad
+
+
+def border_point(start: np.ndarray, end: np.ndarray, lo: np.ndarray, hi: np.ndarray) -> np.ndarray | None:
+    """Where the segment from `start` (inside the box lo..hi) to `end` leaves the box; None when `end` is inside."""
+    start, end = np.asarray(start, np.float64), np.asarray(end, np.float64)
+    if np.all(end >= lo) and np.all(end <= hi):
+        return None
+    d = end - start
+    with np.errstate(divide="ignore", invalid="ignore"):
+        t = np.where(d > 0, (hi - start) / d, np.where(d < 0, (lo - start) / d, np.inf))
+    return start + max(0.0, float(t.min())) * d
+
+
 def map_view(xyz: np.ndarray, labels: np.ndarray, up: np.ndarray, path: Path, cameras: np.ndarray | None = None,
              queries: Mapping[str, tuple[np.ndarray | None, np.ndarray | None]] | None = None,
              max_points: int = 200_000, seed: int = 0) -> Path:
     """A bird's-eye view of the semantic map (points in Cityscapes colours, seen along -up), database
     camera centres (black), and per query its ground-truth centre (green) and estimated centre (red),
-    joined by a line."""
+    joined by a line. The axes stay on the map (map_box); an estimate off it is an arrow at the border,
+    labelled with its distance from the ground truth (so one pose a million metres off does not shrink
+    the map to a dot)."""
     from matplotlib.figure import Figure
 
     up = np.asarray(up, np.float64) / np.linalg.norm(up)
@@ -225,21 +250,39 @@ def map_view(xyz: np.ndarray, labels: np.ndarray, up: np.ndarray, path: Path, ca
     if len(idx) > max_points:
         idx = np.sort(np.random.default_rng(seed).choice(len(idx), max_points, replace=False))
     p = np.asarray(xyz)[idx] @ plane
+    c = None if cameras is None or not len(cameras) else np.asarray(cameras) @ plane
+    flat = {name: (None if gt is None else np.asarray(gt) @ plane, None if est is None else np.asarray(est) @ plane)
+            for name, (gt, est) in (queries or {}).items()}
+    lo, hi = map_box([p, c, *(g for g, _ in flat.values())])
     fig = Figure(figsize=(6, 6), dpi=100, layout="constrained")
     ax = fig.subplots()
     ax.scatter(p[:, 0], p[:, 1], s=1.0, c=colorize(np.asarray(labels)[idx]) / 255, linewidths=0, rasterized=True)
-    if cameras is not None and len(cameras):
-        c = np.asarray(cameras) @ plane
+    if c is not None:
         ax.scatter(c[:, 0], c[:, 1], s=6, c="black", marker="s", label="database cameras")
-    for i, (name, (gt, est)) in enumerate((queries or {}).items()):
-        g = None if gt is None else np.asarray(gt) @ plane
-        e = None if est is None else np.asarray(est) @ plane
+    first_off = True
+    for i, (g, e) in enumerate(flat.values()):
         if g is not None:
             ax.scatter(*g, s=18, c="lime", edgecolors="black", linewidths=0.5, label="query (ground truth)" if i == 0 else None)
-        if e is not None:
+        if e is None:
+            continue
+        start = g if g is not None else (lo + hi) / 2
+        edge = border_point(start, e, lo, hi)
+        if edge is None:
             ax.scatter(*e, s=18, c="red", marker="X", linewidths=0.3, label="query (estimate)" if i == 0 else None)
-        if g is not None and e is not None:
-            ax.plot([g[0], e[0]], [g[1], e[1]], color="red", lw=0.6)
+            if g is not None:
+                ax.plot([g[0], e[0]], [g[1], e[1]], color="red", lw=0.6)
+            continue
+        # off the map: an arrow to the border towards it, with its distance (from the ground truth, else the map's centre)
+        ax.annotate("", xy=edge, xytext=start, arrowprops={"arrowstyle": "-|>", "color": "red", "lw": 0.8})
+        inward = -(edge - start) / max(float(np.linalg.norm(edge - start)), 1e-12) * 16     # points, off the arrow head
+        ax.annotate(f"{float(np.linalg.norm(e - start)):.3g}", xy=edge, fontsize=7, color="red", ha="center", va="center",
+                    xytext=(inward[0] - 8 * (abs(inward[1]) > abs(inward[0])), inward[1]), textcoords="offset points",
+                    bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7})
+        if first_off:
+            ax.plot([], [], color="red", marker=">", lw=0.8, label="estimate off the map (distance)")
+            first_off = False
+    ax.set_xlim(lo[0], hi[0])
+    ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")
     ax.set_xlabel("map units (ground plane)")
     if cameras is not None or queries:

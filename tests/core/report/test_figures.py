@@ -78,3 +78,35 @@ def test_semantic_projection_and_its_picture_by_hand(tmp_path):
     assert tuple(img[40, 50]) == figures.AGREE and tuple(img[40, 60]) == figures.DISAGREE
     assert np.abs(img[70, 10] - (0.55 * 70 + 0.45 * 200)).max() <= 1      # Cityscapes building (70, 70, 70)
     assert np.abs(img[20, 50] - 0.45 * 200).max() <= 1                   # void: black under the image
+
+
+def test_border_point_and_map_box_by_hand():
+    lo, hi = np.array([0.0, 0.0]), np.array([10.0, 10.0])
+    assert figures.border_point([5, 5], [6, 7], lo, hi) is None                          # inside: drawn as is
+    assert np.allclose(figures.border_point([5, 5], [5, 1.6e9], lo, hi), [5, 10])        # straight up
+    assert np.allclose(figures.border_point([5, 5], [25, 15], lo, hi), [10, 7.5])        # leaves by x first (t = 1/4)
+    assert np.allclose(figures.border_point([5, 5], [-15, -5], lo, hi), [0, 2.5])
+    pts = np.concatenate([np.tile([[0.0, 0.0], [10.0, 20.0]], (50, 1)), [[1e6, 1e6]]])  # one stray point
+    lo, hi = figures.map_box([pts, np.array([[-10.0, 5.0]]), np.array([3.0, 30.0])], margin=0.1)
+    # points 0..10 x 0..20 (the stray one past the 99th percentile), a camera at x = -10, a query at y = 30:
+    # box -10..10 x 0..30, 10 % of its larger side (30) on each side
+    assert np.allclose(lo, [-13, -3]) and np.allclose(hi, [13, 33])
+
+
+def test_map_view_keeps_the_map_in_view_with_a_far_off_estimate(tmp_path):
+    """A pose 1.6e9 m off (the demo's) leaves the map filling the plot: its points span most of the
+    picture, as they do without that query, and the estimate is an arrow at the border."""
+    from semloc.core.labels import ids_of
+
+    rng = np.random.default_rng(0)
+    xyz = np.concatenate([rng.uniform(0, 100, (5000, 2)), np.zeros((5000, 1))], 1)
+    labels = np.full(5000, ids_of(["building"])[0], np.uint8)
+    building = tuple(int(v) for v in figures.colorize(labels[:1])[0])
+    spans = []
+    for est in ([50.0, 50.0, 0.0], [50.0, 1.6e9, 0.0]):
+        path = figures.map_view(xyz, labels, np.array([0.0, 0.0, 1.0]), tmp_path / "m.png",
+                                queries={"q": (np.array([50.0, 40.0, 0.0]), np.array(est))})
+        ys, xs = np.nonzero((np.abs(_read(path) - np.array(building)).max(axis=2) <= 2))
+        spans.append((xs.max() - xs.min(), ys.max() - ys.min()))
+    w = _read(path).shape[1]
+    assert min(spans[1]) > 0.6 * w and np.allclose(spans[1], spans[0], atol=0.05 * w)   # (legends differ)
