@@ -206,13 +206,16 @@ class WeightedRansac(PoseSolver):
                 kernels.kernel_array(a, t) for a, t in ((f, np.float64), (sub, np.int64), (support_w, np.float64),
                                                         (xy, np.float64), (X, np.float64), (zlo, np.float64),
                                                         (zhi, np.float64), (bearings, np.float64), (group, np.int64)))
+            Xt, xyt = np.ascontiguousarray(X_c.T), np.ascontiguousarray(xy_c.T)    # by coordinate: count_inliers
+            counts_support = c.score == "count" and ngroups == 1      # support = inlier count: candidates below the best skip
         while it < c.min_iterations or it < min(needed, c.max_iterations):
             u = rng.random((c.batch, 3))
             seg = segments[(it // c.batch) % len(segments)]      # (c0, c1, i_lo, i_hi): whose turn it is
             it += c.batch
             if compiled:
                 k, sup_j, cost_j = kernels.batch_best(u, cdf, perm, *seg, bearings, X_c, xy_c, f_c, thr2, zlo, zhi, sub_c,
-                                                      use_sub, sw_c, group, ngroups, R_b, t_b)
+                                                      use_sub, sw_c, group, ngroups, R_b, t_b, Xt, xyt,
+                                                      best_support if counts_support else -1.0)
                 if k == 0 or (sup_j, -cost_j) <= (best_support, -best_cost):
                     continue
                 kernels.inliers(R_b, t_b, X_c, xy_c, f_c, thr2, zlo, zhi, sw_c, group, acc_b, mask_b)

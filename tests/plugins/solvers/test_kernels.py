@@ -96,3 +96,24 @@ def test_the_compiled_solver_is_the_numpy_solver(scene, outliers, options):
         dpos, drot = a.cam_from_world.errors_to(b.cam_from_world)
         assert dpos < 1e-6 and drot < 1e-5, (seed, dpos, drot)
         assert a.cam_from_world.errors_to(pose)[0] < 0.25        # and the right pose (the benchmark's finest threshold)
+
+
+def test_count_inliers_counts_what_the_numpy_scoring_counts():
+    """count_inliers (branch-free, by coordinate) against the numpy scoring's mask: points behind the camera,
+    at zero depth and outside their depth bounds are not inliers."""
+    from semloc.plugins.solvers.weighted_ransac import _score
+
+    rng = np.random.default_rng(3)
+    n = 997                                               # not a multiple of any vector width
+    X = rng.normal(size=(n, 3)) * 4 + [0, 0, 6]           # some behind the camera (z < 0)
+    X[:5, 2] = 0.0                                        # and some at depth 0
+    xy = X[:, :2] / np.where(X[:, 2:] == 0, 1, X[:, 2:]) + rng.normal(scale=0.02, size=(n, 2))
+    f, thr2 = np.array([500.0, 480.0]), 144.0
+    zlo, zhi = np.full(n, 1e-9), np.full(n, np.inf)
+    zhi[::7] = 3.0                                        # depth bounds exclude some more
+    Xt, xyt = np.ascontiguousarray(X.T), np.ascontiguousarray(xy.T)
+    for trial in range(20):
+        R = Pose(np.array([1.0, 0, 0, 0]) + rng.normal(scale=0.02, size=4), np.zeros(3)).R
+        t = rng.normal(scale=0.05, size=3)
+        mask, _ = _score(R[None], t[None], X, xy, f, thr2, zlo, zhi)
+        assert kernels.count_inliers(R, t, Xt, xyt, f, thr2, zlo, zhi) == mask[0].sum() > 0
