@@ -4,20 +4,24 @@ CPU seconds per query (one thread each), and with --map the map's wall time (bot
 hloc runs in its own environment (it is not a semloc dependency and none of its code is in semloc):
 
     python -m venv ~/hlocenv && ~/hlocenv/bin/pip install torch==2.13.0
-    ~/hlocenv/bin/pip install numpy opencv-python-headless tqdm h5py 'pycolmap>=3.13' kornia scipy matplotlib packaging pillow
+    ~/hlocenv/bin/pip install numpy opencv-python-headless tqdm h5py 'pycolmap==3.13.0' kornia scipy matplotlib packaging pillow
+    # (pycolmap 3.13.0: with 4.2.1 hloc's triangulation writes no point)
     git clone https://github.com/cvg/Hierarchical-Localization ~/hloc   # measured: commit c13273b
     ~/hlocenv/bin/pip install --no-deps -e ~/hloc      # its LightGlue requirement is a git URL, not needed for SIFT
 
-    python benchmarks/hloc_peer.py DATASET MAP_DIR --hloc-python ~/hlocenv/bin/python [--map] [--out DIR] [key=value ...]
+    python benchmarks/hloc_peer.py DATASET MAP_DIR --hloc-python ~/hlocenv/bin/python [--map] [--out DIR]
+        [--hloc-sift colmap,hloc] [key=value ...]
 
 semloc: `semloc localize` of DATASET against MAP_DIR (built by `semloc build-map`; its pipeline as recorded,
 key=value overrides as on the command line) with its full method (retrieval, segmentation, semantic
 scoring), in this process at one thread (executor.workers=1, BLAS and torch at one thread): process CPU
-time over the queries, and the per-stage split the results record. hloc: its SIFT pipeline (COLMAP's
-DoG SIFT, mutual NN + ratio 0.8, localize_sfm at 12 px) given semloc's retrieved images as its pairs, on a
-map it triangulates from the dataset's known poses (--map: built and timed here, with semloc's
-`build-map` of the same dataset timed beside it into OUT/semloc_map; without --map: OUT/hloc's map of an
-earlier --map run is reused). Both are scored by semloc's evaluation against the ground truth.
+time over the queries, and the per-stage split the results record. hloc: its SIFT pipeline (DoG SIFT
+with COLMAP's default options or hloc's own `sift` conf, mutual NN + ratio 0.8, localize_sfm at 12 px) given
+semloc's retrieved images as its pairs, at one thread, CPU seconds of its process and its data-loader
+workers; on a map it triangulates from the dataset's known poses (built when missing; --map: rebuilt and
+timed, wall seconds at the libraries' own thread counts, with semloc's `build-map` of the same dataset and
+overrides timed beside it into OUT/semloc_map, 2 worker processes). Both are scored by semloc's evaluation
+against the ground truth.
 """
 from __future__ import annotations
 
@@ -29,6 +33,8 @@ import subprocess
 import sys
 import time
 from pathlib import Path
+
+from semloc.core.io import dataset as D
 
 HERE = Path(__file__).resolve().parent
 
@@ -90,7 +96,7 @@ def main() -> None:
         t = time.perf_counter()
         subprocess.run([sys.executable, "-m", "semloc.cli", "build-map", f"dataset.path={args.dataset}",
                         f"map_dir={out / 'semloc_map'}", *args.overrides], check=True)
-        rows.append(("map (semloc wall s, hloc CPU s)", time.perf_counter() - t, None))
+        rows.append(("map, wall s", time.perf_counter() - t, None))
     cpu, res, n = semloc_queries(args.dataset, args.map_dir, out / "semloc", args.overrides)
     pairs = out / "pairs_query.txt"
     write_pairs(res, pairs)
@@ -102,27 +108,22 @@ def main() -> None:
     print(f"{n} queries, {sum(len(r.retrieved) for r in res)} query-database pairs (semloc's retrieval, given to hloc)")
     print(f"semloc CPU s per query {cpu / n:.3f} (one thread, full method):",
           ", ".join(f"{k} {v / n:.3f}" for k, v in sorted(stages.items(), key=lambda kv: -kv[1]) if v / n >= 0.0005))
-    from semloc.core.io import dataset as D
-
     print(f"recall semloc (official thresholds, %): {_recall_line(args.dataset, {r.name: r.cam_from_world for r in res if r.localized})}")
     for sift in args.hloc_sift.split(","):
         hout = out / f"hloc_{sift}"
-        t = time.perf_counter()
-        subprocess.run([args.hloc_python, str(HERE / "hloc_driver.py"), str(Path(args.dataset).resolve()), str(hout),
-                        str(pairs), "--sift", sift, *(["--map"] if args.map else [])], check=True, env=env, cwd=str(out))
-        hloc_wall = time.perf_counter() - t
-        doc = json.loads((hout / "hloc_times.json").read_text())
-        h = doc["times"]
-        hq = {k: v for k, v in h.items() if k.startswith("query")}
+        driver = [args.hloc_python, str(HERE / "hloc_driver.py"), str(Path(args.dataset).resolve()), str(hout), str(pairs),
+                  "--sift", sift]
+        if args.map or not (hout / "sfm_sift").is_dir():
+            subprocess.run([*driver, "--stages", "map"], check=True, cwd=str(out))     # its own thread counts
+            h = json.loads((hout / "hloc_times_map.json").read_text())["times"]
+            print(f"hloc ({sift} SIFT) map, wall s: " + ", ".join(f"{k} {v:.1f}" for k, v in h.items())
+                  + f"; {sum(h.values()):.1f} in all")
+            for name, sec, _ in rows:
+                print(f"{name}: semloc {sec:.1f}, hloc {sum(h.values()):.1f}, semloc / hloc = {sec / sum(h.values()):.2f}")
+        subprocess.run([*driver, "--stages", "query"], check=True, env=env, cwd=str(out))
+        hq = json.loads((hout / "hloc_times_query.json").read_text())["times"]
         print(f"hloc ({sift} SIFT) CPU s per query {sum(hq.values()) / n:.3f}:",
-              ", ".join(f"{k[7:]} {v / n:.3f}" for k, v in hq.items()), f"-> semloc / hloc = {cpu / sum(hq.values()):.2f}")
-        if doc["map_built"]:
-            hmap = sum(v for k, v in h.items() if k.startswith("map"))
-            print(f"hloc ({sift} SIFT) map, one thread, CPU s: "
-                  + ", ".join(f"{k[5:]} {v:.1f}" for k, v in h.items() if k.startswith("map"))
-                  + f"; {hmap:.1f} in all (wall of the whole hloc run {hloc_wall:.1f} s)")
-            for name, s_, _ in rows:
-                print(f"{name}: semloc {s_:.1f}, hloc {hmap:.1f}, ratio {s_ / hmap:.2f}")
+              ", ".join(f"{k} {v / n:.3f}" for k, v in hq.items()), f"-> semloc / hloc = {cpu / sum(hq.values()):.2f}")
         print(f"recall hloc ({sift} SIFT) (official thresholds, %): {_recall_line(args.dataset, D.read_poses(hout / 'hloc_poses.txt'))}")
 
 

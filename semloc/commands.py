@@ -8,7 +8,6 @@ from omegaconf import DictConfig
 from semloc import overrides as ov
 from semloc.core import provenance
 from semloc.core.io import files
-from semloc.core.provenance import method_of
 
 logger = logging.getLogger(__name__)
 
@@ -30,7 +29,7 @@ def _meta(cfg: DictConfig, semantic: bool, loc) -> dict:
     from omegaconf import OmegaConf
 
     return {
-        "method": method_of(cfg, semantic),
+        "method": provenance.method_of(cfg, semantic),
         "semantic": semantic,
         "segmentation": cfg.segmentation.name,
         "oracle_segmentation": bool(cfg.segmentation.get("oracle", False)),
@@ -406,7 +405,6 @@ def demo(cfg: DictConfig) -> int:
     from omegaconf import OmegaConf
 
     from semloc import api, pipeline
-    from semloc.core import provenance
     from semloc.core.evaluation import metrics as evaluation
     from semloc.core.synth import world
 

@@ -54,9 +54,10 @@ class LocalizeConf:
     query_cache: str | None = None    # DIR: keep query features there, by feature config (`compare` sets it)
     # covisibility: one pose per covisibility cluster of the retrieved images, most inliers wins (hloc)
     clustering: str = "none"
-    # a pose with an inlier behind the camera, or farther from every database camera than the scene's extent
-    # (the box around the database cameras and the map's points), is recorded as failed with that reason
-    # instead of as localized (it is outside every threshold of the benchmark either way: recall is unchanged)
+    # a pose with most of its inliers behind the camera, or farther from every database camera than the
+    # scene's extent (the box around the database cameras and the map's points), is recorded as failed with
+    # that reason instead of as localized (docs/speed.md; a right pose fails only for a query farther from
+    # every database camera than the scene is wide)
     reject_implausible: bool = True
     accept: AcceptConf = field(default_factory=AcceptConf)
 

@@ -289,16 +289,14 @@ class Localizer:
             res.reason = "no 2D-3D matches" if len(corr) == 0 else f"only {len(corr)} 2D-3D matches"
         else:
             t = time.perf_counter()
-            est, used, uniform = self.final_pose(corr, q.camera, weights, clusters)
+            est, used, uniform, rejected = self.final_pose(corr, q.camera, weights, clusters)
             res.timings["final_pose"] = time.perf_counter() - t
             if uniform:
                 res.fallback = "uniform sampling: every semantic weight was zero"
-            why = None if est is None or not self.lc.reject_implausible else \
-                implausible(est, used, self.db_centers, self.extent)
-            if est is None:
+            if est is None and rejected:
+                res.reason, res.num_inliers = f"implausible pose: {rejected[0]}", rejected[1]
+            elif est is None:
                 res.reason = "no pose supported by enough inliers (or degenerate correspondences)"
-            elif why:
-                res.reason, res.num_inliers = f"implausible pose: {why}", est.num_inliers
             else:
                 res.localized, res.cam_from_world, res.num_inliers = True, est.cam_from_world, est.num_inliers
                 res.inliers_by_kind = {k: int(np.sum(est.inlier_mask & (used.kind_ids == i))) for i, k in enumerate(used.kinds)}
@@ -411,12 +409,14 @@ class Localizer:
         return w
 
     def final_pose(self, corr: Correspondences2D3D, camera: Camera, weights: np.ndarray | None,
-                   clusters: list[list[int]] | None) -> tuple[PoseEstimate | None, Correspondences2D3D, bool]:
+                   clusters: list[list[int]] | None) -> tuple[PoseEstimate | None, Correspondences2D3D, bool, tuple | None]:
         """Step 5: weighted RANSAC PnP on all matches (weights normalized to sampling probabilities;
         None: uniform), or once per covisibility cluster keeping the most inliers. Returns the estimate,
-        the matches it was computed on, and whether the winner's weights were given but all zero (then its
-        sampling was uniform: the fallback every output reports)."""
-        est, used, uniform = None, corr, False
+        the matches it was computed on, whether the winner's weights were given but all zero (then its
+        sampling was uniform: the fallback every output reports), and (why, inliers) of the best pose
+        left out as implausible (localize.reject_implausible; a cluster's implausible pose gives way to
+        another cluster's plausible one) when no plausible pose remains, else None."""
+        est, used, uniform, rejected = None, corr, False, None
         bounds = self.depth_bounds(corr)
         for members in clusters or [None]:
             sel = slice(None) if members is None else np.isin(corr.db_ids, members)
@@ -432,11 +432,16 @@ class Localizer:
                 w = w / w.sum() if w.sum() > 0 else None
             fell_back = weights is not None and w is None
             e = self.c.solver.solve(sub.points2d, sub.points3d, camera, w, **extra)
+            why = None if e is None or not self.lc.reject_implausible else implausible(e, sub, self.db_centers, self.extent)
+            if why:
+                if rejected is None or e.num_inliers > rejected[1]:
+                    rejected = (why, e.num_inliers)
+                e = None
             if e is not None and (est is None or e.num_inliers > est.num_inliers):
                 est, used, uniform = e, sub, fell_back
             elif est is None and members is None:
                 uniform = fell_back          # one run without a pose: its sampling was still uniform
-        return est, used, uniform
+        return est, used, uniform, (rejected if est is None else None)
 
     def depth_bounds(self, corr: Correspondences2D3D) -> np.ndarray | None:
         """(N, 2) depths each match may have in the query camera (localize.max_scale_change = s): its
@@ -599,6 +604,7 @@ def k_for_condition(condition: str | None, default: int, by_condition) -> int:
 def scene_extent(centers: np.ndarray, points: np.ndarray) -> float:
     """The diagonal of the box around the database camera centres and the map's points (per axis from the
     points' 1st to 99th percentile, so that a few stray points do not stretch it); 0 with neither."""
+    points = np.asarray(points)[np.isfinite(points).all(1)] if len(points) else np.zeros((0, 3))
     parts = [c for c in (centers, np.percentile(points, [1, 99], axis=0) if len(points) else None)
              if c is not None and len(c)]
     if not parts:
@@ -608,11 +614,13 @@ def scene_extent(centers: np.ndarray, points: np.ndarray) -> float:
 
 
 def implausible(est: PoseEstimate, used: Correspondences2D3D, db_centers: np.ndarray, extent: float) -> str | None:
-    """Why a solver's pose cannot be the query's (None: it can): an inlier lies behind the camera, or the
-    camera is farther from every database camera than the scene's extent (localize.reject_implausible)."""
+    """Why a solver's pose cannot be the query's (None: it can): most of its inliers lie behind the camera,
+    or the camera is farther from every database camera than the scene's extent
+    (localize.reject_implausible). A right pose fails only where the query stands farther from every
+    database camera than the whole scene is wide."""
     pose = est.cam_from_world
     z = used.points3d[est.inlier_mask] @ pose.R[2] + pose.tvec[2]
-    if np.any(z <= 0):
+    if len(z) and np.sum(z <= 0) > len(z) / 2:
         return f"{int(np.sum(z <= 0))} of its {len(z)} inliers lie behind the camera"
     if len(db_centers) and extent > 0:
         d = float(np.min(np.linalg.norm(db_centers - pose.center, axis=1)))

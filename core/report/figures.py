@@ -208,12 +208,12 @@ def stacked_bars(names: Sequence[str], parts: Mapping[str, Sequence[float]], pat
     return _save(fig, path)
 
 
-def map_box(parts: Sequence[np.ndarray | None], margin: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
-    """The bird's-eye view's axes: the box around the map's points (1st to 99th percentile per axis, the first
-    part), the database cameras and the ground-truth query centres (the other parts), widened by `margin` of
-    its size on each side."""
-    pts = [np.percentile(parts[0], [1, 99], axis=0)] if parts and parts[0] is not None and len(parts[0]) else []
-    pts += [np.atleast_2d(q) for q in parts[1:] if q is not None and len(q)]
+def map_box(points: np.ndarray, *others: np.ndarray | None, margin: float = 0.05) -> tuple[np.ndarray, np.ndarray]:
+    """The bird's-eye view's axes: the box around the map's points (1st to 99th percentile per axis) and
+    `others` (the database cameras, the ground-truth query centres; None skipped), widened by `margin` of
+    its larger side on each side."""
+    pts = [np.percentile(points, [1, 99], axis=0)] if points is not None and len(points) else []
+    pts += [np.atleast_2d(q) for q in others if q is not None and len(q)]
     allp = np.concatenate(pts) if pts else np.zeros((1, 2))
     lo, hi = allp.min(0), allp.max(0)
     pad = margin * np.maximum(hi - lo, 1e-6).max()
@@ -253,22 +253,27 @@ def map_view(xyz: np.ndarray, labels: np.ndarray, up: np.ndarray, path: Path, ca
     c = None if cameras is None or not len(cameras) else np.asarray(cameras) @ plane
     flat = {name: (None if gt is None else np.asarray(gt) @ plane, None if est is None else np.asarray(est) @ plane)
             for name, (gt, est) in (queries or {}).items()}
-    lo, hi = map_box([p, c, *(g for g, _ in flat.values())])
+    lo, hi = map_box(p, c, *(g for g, _ in flat.values()))
     fig = Figure(figsize=(6, 6), dpi=100, layout="constrained")
     ax = fig.subplots()
     ax.scatter(p[:, 0], p[:, 1], s=1.0, c=colorize(np.asarray(labels)[idx]) / 255, linewidths=0, rasterized=True)
     if c is not None:
         ax.scatter(c[:, 0], c[:, 1], s=6, c="black", marker="s", label="database cameras")
-    first_off = True
-    for i, (g, e) in enumerate(flat.values()):
+    first = {"gt": True, "on": True, "off": True}    # each legend entry once
+
+    def label(key: str, text: str) -> str | None:
+        was, first[key] = first[key], False
+        return text if was else None
+
+    for g, e in flat.values():
         if g is not None:
-            ax.scatter(*g, s=18, c="lime", edgecolors="black", linewidths=0.5, label="query (ground truth)" if i == 0 else None)
+            ax.scatter(*g, s=18, c="lime", edgecolors="black", linewidths=0.5, label=label("gt", "query (ground truth)"))
         if e is None:
             continue
         start = g if g is not None else (lo + hi) / 2
         edge = border_point(start, e, lo, hi)
         if edge is None:
-            ax.scatter(*e, s=18, c="red", marker="X", linewidths=0.3, label="query (estimate)" if i == 0 else None)
+            ax.scatter(*e, s=18, c="red", marker="X", linewidths=0.3, label=label("on", "query (estimate)"))
             if g is not None:
                 ax.plot([g[0], e[0]], [g[1], e[1]], color="red", lw=0.6)
             continue
@@ -278,9 +283,8 @@ def map_view(xyz: np.ndarray, labels: np.ndarray, up: np.ndarray, path: Path, ca
         ax.annotate(f"{float(np.linalg.norm(e - start)):.3g}", xy=edge, fontsize=7, color="red", ha="center", va="center",
                     xytext=(inward[0] - 8 * (abs(inward[1]) > abs(inward[0])), inward[1]), textcoords="offset points",
                     bbox={"boxstyle": "round,pad=0.1", "fc": "white", "ec": "none", "alpha": 0.7})
-        if first_off:
-            ax.plot([], [], color="red", marker=">", lw=0.8, label="estimate off the map (distance)")
-            first_off = False
+        if first["off"]:
+            ax.plot([], [], color="red", marker=">", lw=0.8, label=label("off", "estimate off the map (distance)"))
     ax.set_xlim(lo[0], hi[0])
     ax.set_ylim(lo[1], hi[1])
     ax.set_aspect("equal")

@@ -256,7 +256,7 @@ def write_world(preset: str, seed: int, out: str | Path, overwrite: bool = False
                              "nearest_db": nearest_db(q, world.db)} for q in world.queries},
     }
     (tmp / "synthetic.json").write_text(json.dumps(meta, indent=1))
-    (tmp / dataset.BENCHMARK).write_text("synth\n")   # what it is: evaluate scores it at the standard thresholds
+    dataset.write_benchmark(tmp, "synth")   # what it is: evaluate scores it at the standard thresholds
     if out.exists():
         shutil.rmtree(out)
     out.parent.mkdir(parents=True, exist_ok=True)

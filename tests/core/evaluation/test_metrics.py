@@ -138,13 +138,18 @@ def test_evaluate_names_aachen_only_for_a_dataset_that_is_not_synthetic(tiny_res
     cfg, out, _ = tiny_results
     world = cfg.dataset.path
     assert Dataset.open(world).benchmark == "synth"
+    runs = tmp_path / "run"                 # a copy: tiny_results is read-only for the tests sharing it
+    shutil.copytree(out / "semantic", runs)
     with caplog.at_level(logging.INFO, logger="semloc.commands"):
-        evaluate_results(world, out / "semantic")
+        evaluate_results(world, runs)
     assert "benchmark.txt" not in caplog.text
+    older = tmp_path / "older_world"        # a synthetic world written before benchmark.txt: still no Aachen hint
+    shutil.copytree(world, older, ignore=shutil.ignore_patterns("benchmark.txt"))
+    with caplog.at_level(logging.INFO, logger="semloc.commands"):
+        evaluate_results(older, runs)
+    assert Dataset.open(older).benchmark is None and "benchmark.txt" not in caplog.text
     real = tmp_path / "imported"       # the same files, as a dataset of unknown origin (no synthetic.json)
     shutil.copytree(world, real, ignore=shutil.ignore_patterns("synthetic.json", "benchmark.txt"))
-    runs = tmp_path / "run"
-    shutil.copytree(out / "semantic", runs)
     caplog.clear()
     with caplog.at_level(logging.INFO, logger="semloc.commands"):
         result = evaluate_results(real, runs)

@@ -237,14 +237,15 @@ def test_a_pose_behind_its_inliers_or_beyond_the_scene_is_implausible():
     from semloc.core.localization.localizer import implausible
     from semloc.core.types import Correspondences2D3D, Pose, PoseEstimate
 
-    X = np.array([[0.0, 0, 5], [1, 0, 5], [0, 1, 5], [0, 0, -5]])       # the last one behind a camera at the origin
-    corr = Correspondences2D3D(np.zeros((4, 2)), X, np.ones(4), np.zeros(4), np.zeros(4), ("sift",), ("a",))
+    X = np.array([[0.0, 0, 5], [1, 0, 5], [0, 0, -5], [1, 0, -5], [0, 1, -5]])   # the last three behind a camera at 0
+    corr = Correspondences2D3D(np.zeros((5, 2)), X, np.ones(5), np.zeros(5), np.zeros(5), ("sift",), ("a",))
     at = lambda c: Pose.from_Rt(np.eye(3), -np.asarray(c, float))      # noqa: E731  (camera centre c, looking +z)
     db = np.array([[0.0, 0, 0], [3, 0, 0]])
-    front = np.array([True, True, True, False])
+    front = np.array([True, True, False, False, False])
     assert implausible(PoseEstimate(at([0, 0, 0]), front), corr, db, 10.0) is None
-    assert implausible(PoseEstimate(at([0, 0, 0]), np.ones(4, bool)), corr, db, 10.0) == \
-        "1 of its 4 inliers lie behind the camera"
+    assert implausible(PoseEstimate(at([0, 0, 0]), np.array([1, 1, 1, 1, 0], bool)), corr, db, 10.0) is None  # 2 of 4
+    assert implausible(PoseEstimate(at([0, 0, 0]), np.ones(5, bool)), corr, db, 10.0) == \
+        "3 of its 5 inliers lie behind the camera"
     # 11 m from the nearest database camera (3, 0, 0), the scene 10 m across; all inliers still in front (z < 5)
     assert implausible(PoseEstimate(at([3, 0, -6.0]), front), corr, db, 10.0) is None     # 6 m: inside
     why = implausible(PoseEstimate(at([3, 0, -11.0]), front), corr, db, 10.0)
@@ -277,3 +278,35 @@ def test_an_implausible_pose_is_recorded_as_failed_with_its_reason(tiny_map):
     with loc.stores():
         res = loc._localize(q, {"no_semantic": False})["no_semantic"]
     assert res.localized and res.reason == ""
+
+
+def test_an_implausible_cluster_pose_gives_way_to_a_plausible_one(tiny_map):
+    """clustering=covisibility: the cluster with most inliers has an implausible pose; the other cluster's
+    plausible pose is the result, and with both implausible the reason is the one of most inliers."""
+    import dataclasses
+
+    from semloc.core.types import Correspondences2D3D, Pose, PoseEstimate
+
+    cfg, comps = tiny_map
+    loc0 = pipeline.Localizer(cfg, comps)
+    rng = np.random.default_rng(0)
+    db_ids = np.repeat([0, 1], [30, 20])                   # cluster 0: 30 matches, cluster 1: 20
+    X = loc0.db_centers[0] + rng.normal(size=(50, 3))
+    corr = Correspondences2D3D(rng.uniform(0, 100, (50, 2)), X, np.ones(50), np.zeros(50), db_ids, ("sift",), ("a", "b"))
+    near = Pose.from_Rt(np.eye(3), -(X.mean(0) - [0, 0, 5]))        # 5 m in front of the points
+    far = Pose.from_Rt(np.eye(3), -(X.mean(0) - [0, 0, 1e7]))
+
+    class ByCluster(type(comps.solver)):
+        def solve(self, points2d, points3d, camera, weights=None, depth_range=None, kinds=None):
+            pose = self.poses[0] if len(points2d) == 30 else self.poses[1]
+            return PoseEstimate(pose, np.ones(len(points2d), bool), 1, "by_cluster")
+
+    camera = loc0.ds.queries[0].camera
+    solver = ByCluster(comps.solver.conf)
+    loc = pipeline.Localizer(cfg, dataclasses.replace(comps, solver=solver))
+    solver.poses = (far, near)
+    est, used, _, rejected = loc.final_pose(corr, camera, None, [[0], [1]])
+    assert est.cam_from_world is near and len(used) == 20 and rejected is None
+    solver.poses = (far, far)
+    est, _, _, rejected = loc.final_pose(corr, camera, None, [[0], [1]])
+    assert est is None and rejected[1] == 30 and "beyond the scene's extent" in rejected[0]

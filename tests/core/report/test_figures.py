@@ -87,7 +87,7 @@ def test_border_point_and_map_box_by_hand():
     assert np.allclose(figures.border_point([5, 5], [25, 15], lo, hi), [10, 7.5])        # leaves by x first (t = 1/4)
     assert np.allclose(figures.border_point([5, 5], [-15, -5], lo, hi), [0, 2.5])
     pts = np.concatenate([np.tile([[0.0, 0.0], [10.0, 20.0]], (50, 1)), [[1e6, 1e6]]])  # one stray point
-    lo, hi = figures.map_box([pts, np.array([[-10.0, 5.0]]), np.array([3.0, 30.0])], margin=0.1)
+    lo, hi = figures.map_box(pts, np.array([[-10.0, 5.0]]), np.array([3.0, 30.0]), None, margin=0.1)
     # points 0..10 x 0..20 (the stray one past the 99th percentile), a camera at x = -10, a query at y = 30:
     # box -10..10 x 0..30, 10 % of its larger side (30) on each side
     assert np.allclose(lo, [-13, -3]) and np.allclose(hi, [13, 33])

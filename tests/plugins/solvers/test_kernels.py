@@ -98,22 +98,62 @@ def test_the_compiled_solver_is_the_numpy_solver(scene, outliers, options):
         assert a.cam_from_world.errors_to(pose)[0] < 0.25        # and the right pose (the benchmark's finest threshold)
 
 
-def test_count_inliers_counts_what_the_numpy_scoring_counts():
-    """count_inliers (branch-free, by coordinate) against the numpy scoring's mask: points behind the camera,
-    at zero depth and outside their depth bounds are not inliers."""
+def test_count_inliers_counts_what_inliers_counts():
+    """count_inliers (branch-free, points by coordinate) against `inliers` (the kernel the full scoring
+    uses) and the numpy scoring: points behind the camera, at depth 0, outside their depth bounds and at
+    the threshold itself are counted alike."""
     from semloc.plugins.solvers.weighted_ransac import _score
 
     rng = np.random.default_rng(3)
     n = 997                                               # not a multiple of any vector width
     X = rng.normal(size=(n, 3)) * 4 + [0, 0, 6]           # some behind the camera (z < 0)
-    X[:5, 2] = 0.0                                        # and some at depth 0
+    X[:5, 2] = 0.0                                        # at depth 0 for the identity pose
     xy = X[:, :2] / np.where(X[:, 2:] == 0, 1, X[:, 2:]) + rng.normal(scale=0.02, size=(n, 2))
     f, thr2 = np.array([500.0, 480.0]), 144.0
+    j = 5 + int(np.argmax(X[5:, 2] > 1))                  # a point in front, 12 px off: at the threshold itself
+    xy[j] = X[j, :2] / X[j, 2] + [12.0 / 500.0, 0.0]
     zlo, zhi = np.full(n, 1e-9), np.full(n, np.inf)
     zhi[::7] = 3.0                                        # depth bounds exclude some more
     Xt, xyt = np.ascontiguousarray(X.T), np.ascontiguousarray(xy.T)
-    for trial in range(20):
+    sw, group, acc, mask = np.ones(n), np.zeros(n, np.int64), np.empty(1), np.empty(n, np.bool_)
+    poses = [(np.eye(3), np.zeros(3))]
+    for _ in range(20):
         R = Pose(np.array([1.0, 0, 0, 0]) + rng.normal(scale=0.02, size=4), np.zeros(3)).R
-        t = rng.normal(scale=0.05, size=3)
-        mask, _ = _score(R[None], t[None], X, xy, f, thr2, zlo, zhi)
-        assert kernels.count_inliers(R, t, Xt, xyt, f, thr2, zlo, zhi) == mask[0].sum() > 0
+        poses.append((R, rng.normal(scale=0.05, size=3)))
+    for R, t in poses:
+        sup, _ = kernels.inliers(R, t, X, xy, f, thr2, zlo, zhi, sw, group, acc, mask)
+        ref, _ = _score(R[None], t[None], X, xy, f, thr2, zlo, zhi)
+        got = kernels.count_inliers(R, t, Xt, xyt, f, thr2, zlo, zhi)
+        assert got == int(sup) == mask.sum() == ref[0].sum() > 0
+        assert not mask[:5].any()                         # depth 0 (identity) or as the others: never counted
+
+
+def test_batch_best_with_a_floor_keeps_the_winner_or_says_none_reached_it():
+    """batch_best with floor = the run's best count returns the same candidate as without a floor when the
+    batch's best reaches it, and support -1 when no candidate does."""
+    from semloc.plugins.solvers.weighted_ransac import _sampling_segments
+
+    rng = np.random.default_rng(5)
+    n = 300
+    X = rng.normal(size=(n, 3)) * 3 + [0, 0, 10]
+    xy = X[:, :2] / X[:, 2:]
+    xy[100:] = rng.uniform(-0.5, 0.5, (n - 100, 2))       # a third inliers of the identity pose
+    bearings = np.concatenate([xy, np.ones((n, 1))], 1)
+    bearings /= np.linalg.norm(bearings, axis=1, keepdims=True)
+    perm, cdf, segs = _sampling_segments(np.full(n, 1 / n), np.zeros(n, np.int64), 1)
+    f, zlo, zhi = np.array([500.0, 500.0]), np.full(n, 1e-9), np.full(n, np.inf)
+    Xt, xyt = np.ascontiguousarray(X.T), np.ascontiguousarray(xy.T)
+    common = (bearings, X, xy, f, 144.0, zlo, zhi, np.arange(5), False, np.ones(n), np.zeros(n, np.int64), 1)
+    for trial in range(5):
+        u = rng.random((32, 3))
+        R0, t0 = np.empty((3, 3)), np.empty(3)
+        k0, sup0, cost0 = kernels.batch_best(u, cdf, perm, *segs[0], *common, R0, t0, Xt, xyt, -1.0)
+        assert k0 > 0 and sup0 > 3
+        for floor, reached in ((sup0, True), (sup0 + 1, False)):
+            R1, t1 = np.empty((3, 3)), np.empty(3)
+            k1, sup1, cost1 = kernels.batch_best(u, cdf, perm, *segs[0], *common, R1, t1, Xt, xyt, float(floor))
+            assert k1 == k0
+            if reached:
+                assert (sup1, cost1) == (sup0, cost0) and np.array_equal(R1, R0) and np.array_equal(t1, t0)
+            else:
+                assert sup1 == -1.0
