@@ -59,9 +59,10 @@ COMMANDS: dict[str, Command] = {
     "import": Command(
         "Convert a published dataset (kapture, COLMAP model + images, benchmarks) or photos without poses (SfM) to the benchmark layout.",
         _lazy("semloc.commands", "import_dataset"),
-        "semloc import kapture mapping=DIR [query=DIR] out=DATASET | colmap model=DIR images=DIR [holdout=[NAME,..]] "
-        "out=DATASET | imc calibration=DIR images=DIR [holdout=[NAME,..]] out=DATASET | images images=DIR [query=DIR] "
-        "out=DATASET | aachen|robotcar|cmu root=DIR out=DATASET",
+        "semloc import kapture mapping=DIR [query=DIR] out=DATASET | colmap model=DIR images=DIR [query=DIR] [queries=FILE] "
+        "[query_camera=...] [query_gt=FILE] [holdout=[NAME,..]] out=DATASET | imc calibration=DIR images=DIR "
+        "[holdout=[NAME,..]] out=DATASET | images images=DIR [query=DIR] [queries=FILE] [query_camera=...] out=DATASET | "
+        "aachen|robotcar|cmu root=DIR out=DATASET (docs/dataset.md)",
     ),
     "train-segmenter": Command(
         "Train or fine-tune DeepLabv3+ (or fine-tune ESPNetv2) on a dataset's label maps; checkpoints per epoch, resumes, "

@@ -145,7 +145,10 @@ def import_dataset(cfg: DictConfig) -> int:
     elif cfg.format == "colmap":
         if not cfg.model or not cfg.images:
             raise SemlocError("format=colmap needs model=SPARSE_DIR and images=DIR")
-        out = importers.import_colmap(cfg.model, cfg.images, cfg.out, holdout=list(cfg.holdout or []))
+        qcam = importers.parse_camera(cfg.query_camera) if cfg.get("query_camera") else None
+        out = importers.import_colmap(cfg.model, cfg.images, cfg.out, holdout=list(cfg.holdout or []), query=cfg.query,
+                                      query_camera=qcam, query_list=cfg.get("queries"), query_gt=cfg.get("query_gt"),
+                                      prefix=prefix[1])
     elif cfg.format == "imc":
         if not cfg.calibration or not cfg.images:
             raise SemlocError("format=imc needs calibration=DIR (its calibration_<image>.h5 files) and images=DIR")
@@ -157,7 +160,9 @@ def import_dataset(cfg: DictConfig) -> int:
 
         camera = importers.parse_camera(cfg.camera) if cfg.camera else None
         sfm = OmegaConf.to_container(cfg.sfm, resolve=True)
-        out = importers.import_images(cfg.images, cfg.out, camera, cfg.query, prefix, **sfm)
+        qcam = importers.parse_camera(cfg.query_camera) if cfg.get("query_camera") else None
+        out = importers.import_images(cfg.images, cfg.out, camera, cfg.query, prefix, query_camera=qcam,
+                                      query_list=cfg.get("queries"), **sfm)
     elif cfg.format in ("aachen", "robotcar", "cmu"):
         if not cfg.root:
             raise SemlocError(f"format={cfg.format} needs root=DIR, the dataset as downloaded")

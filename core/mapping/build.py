@@ -21,6 +21,7 @@ from tqdm import tqdm
 
 from semloc.core import executors as executor
 from semloc.core.components import Components
+from semloc.core.errors import DatasetError
 from semloc.core.io import files
 from semloc.core.io.dataset import Dataset
 from semloc.core.io.mapdir import ImageStore, MapDir, StageClock, pack_arrays, pack_features
@@ -39,6 +40,7 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
     MAP/staging/, packed into their files at the end, so a killed build resumes where it stopped and
     finishes with the same map."""
     ds = Dataset.open(cfg.dataset.path)
+    _preflight(cfg, ds, comps)
     md = MapDir(cfg.map_dir)
     if str(cfg.segmentation.name) == "none" and (cfg.get("semantic", True) or cfg.localize.get("drop_dynamic_matches", True)):
         logger.warning("segmentation=none: this map's points get no labels; it serves only runs with semantic=false "
@@ -57,6 +59,25 @@ def build_map(cfg: DictConfig, comps: Components) -> MapDir:
         if not any(p.is_file() for p in (md.path / "staging").rglob("*")):
             shutil.rmtree(md.path / "staging", ignore_errors=True)   # only the empty folders of finished parts
     return md
+
+
+def _preflight(cfg: DictConfig, ds: Dataset, comps: Components) -> None:
+    """The dataset files the config reads, checked on the first database image before any part is computed
+    (instead of failing after the features): depth files for map=depth|sparse from the dataset, label files
+    for segmentation=label_files; each error names the options that need no such file."""
+    if not ds.database:
+        return
+    first = ds.database[0].name
+    m = cfg.map
+    if str(m.name) in ("depth", "sparse") and m.get("depth_source", "dataset") == "dataset" and ds.depth(first) is None:
+        raise DatasetError(f"map={m.name} reads the dataset's depth files and {ds.root / 'depth'} has none for {first!r}: "
+                           "build the depth from the images with map=mvs (the default), or give DATASET/depth/<name>.npy "
+                           "(or a COLMAP workspace: map.depth_source=colmap)")
+    path_for = getattr(comps.segmentation, "path_for", None)        # segmentation=label_files
+    if str(cfg.segmentation.name) == "label_files" and path_for is not None and not path_for(first).is_file():
+        raise DatasetError(f"segmentation=label_files reads label maps and {path_for(first)} is missing: segment the "
+                           "images with a model (segmentation=auto, the default), or build without labels for runs "
+                           "without semantics (semantic=false localize.drop_dynamic_matches=false)")
 
 
 class _ImageWork:

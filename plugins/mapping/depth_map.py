@@ -77,8 +77,9 @@ class DepthSemanticMap(MapBuilder):
         if c.depth_source == "dataset":
             depth = dataset.depth(name)
             if depth is None:
-                raise DatasetError(f"no depth map for database image {name!r} in {dataset.root / 'depth'}; "
-                                   "provide DATASET/depth/<name>.npy or use map.depth_source=colmap")
+                raise DatasetError(f"no depth map for database image {name!r} in {dataset.root / 'depth'}: map=depth reads "
+                                   "the dataset's depth files; build the depth from the images with map=mvs (the "
+                                   "default), or give DATASET/depth/<name>.npy, or a COLMAP workspace (map.depth_source=colmap)")
         else:
             path = self.depth_path_for(name)
             if not path.exists():

@@ -90,7 +90,8 @@ def _dataset_depth(dataset, rec) -> np.ndarray:
     depth = dataset.depth(rec.name)
     if depth is None:
         raise DatasetError(f"no depth map for database image {rec.name!r} in {dataset.root / 'depth'}: matches are "
-                           "lifted to 3D by depth; provide DATASET/depth/ (or import a COLMAP dense workspace)")
+                           "lifted to 3D by depth; build the map from the images with map=mvs (the default), or give "
+                           "DATASET/depth/ (or import a COLMAP dense workspace)")
     return depth
 
 

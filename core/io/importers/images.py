@@ -5,7 +5,7 @@ import logging
 from pathlib import Path
 
 from semloc.core.errors import DatasetError
-from semloc.core.io.importers.layout import image_files, image_size, write_layout
+from semloc.core.io.importers.layout import image_files, query_entries, write_layout
 from semloc.core.types import Camera
 
 logger = logging.getLogger(__name__)
@@ -21,11 +21,13 @@ def parse_camera(text: str) -> Camera:
                            "e.g. 'PINHOLE 640 480 500 500 320 240'") from None
 
 def import_images(images: str | Path, out: str | Path, camera: Camera | None = None, query: str | Path | None = None,
-                  prefix: tuple[str, str] = ("", ""), work: str | Path | None = None, **sfm) -> Path:
+                  prefix: tuple[str, str] = ("", ""), work: str | Path | None = None, query_camera: Camera | None = None,
+                  query_list: str | Path | None = None, **sfm) -> Path:
     """Database images with unknown poses: COLMAP's incremental SfM (core.io.colmap.incremental_sfm, `sfm`
     are its options) gives poses and points, and the registered images become the database. Images it
-    cannot register are left out (logged). `query` images get the database camera when the model has one
-    camera of their size; otherwise write their intrinsics into queries_with_intrinsics.txt."""
+    cannot register are left out (logged). `query` images get their intrinsics from `query_list`,
+    `query_camera`, their EXIF focal length or the model's one camera of their size
+    (layout.query_entries). (No ground truth: the SfM model's frame is its own.)"""
     from semloc.core.io import colmap
 
     images, out = Path(images), Path(out)
@@ -41,14 +43,8 @@ def import_images(images: str | Path, out: str | Path, camera: Camera | None = N
         im.name = prefix[0] + im.name
     qs = []
     if query is not None:
-        query = Path(query)
-        for name in image_files(query):
-            w, h = image_size(query / name)
-            same = [c for c in model.cameras.values() if (c.width, c.height) == (w, h)]
-            if len(model.cameras) != 1 or not same:
-                raise DatasetError(f"query {name} ({w}x{h}): no single database camera of its size to lend it; import "
-                                   "without query= and write queries_with_intrinsics.txt yourself")
-            qs.append((prefix[1] + name, query / name, same[0], None))
+        qs = query_entries(Path(query), image_files(Path(query)), query_camera, query_list, None,
+                           list(model.cameras.values()), prefix[1])
     logger.info("images: %d of %d registered by SfM, %d queries; COLMAP database and model kept in %s", len(db), len(names),
                 len(qs), work)
     return write_layout(out, db, qs, model=model, source=images)

@@ -1,10 +1,13 @@
 """The benchmark layout an importer writes (images linked, cameras, poses, queries) and the text rows the formats share."""
 from __future__ import annotations
 
+import collections
 import logging
 import os
 import shutil
 from pathlib import Path
+
+import numpy as np
 
 from semloc.core.errors import DatasetError, text_lines
 from semloc.core.io import colmap_model, dataset
@@ -88,6 +91,61 @@ def image_files(root: Path) -> list[str]:
     if not names:
         raise DatasetError(f"{root} holds no images ({', '.join(IMAGE_SUFFIXES)})")
     return names
+
+#: the diagonal of a 35 mm film frame (36 x 24 mm): EXIF's FocalLengthIn35mmFilm is the focal length that gives
+#: the photo's field of view across this diagonal
+FILM_DIAGONAL_MM = float(np.hypot(36.0, 24.0))
+
+
+def exif_camera(path: Path) -> Camera | None:
+    """A SIMPLE_PINHOLE camera from the image's EXIF (FocalLengthIn35mmFilm, by the frame's diagonal; the
+    principal point at the centre), None where the file has no such tag. Good to a few percent (Sceaux's
+    Kodak: 2,865 px against COLMAP's 2,972); a calibration is better where there is one."""
+    from PIL import Image as PILImage
+
+    with PILImage.open(path) as im:
+        w, h = im.size
+        f35 = im.getexif().get_ifd(0x8769).get(0xA405)        # the Exif IFD's FocalLengthIn35mmFilm
+    if not f35:
+        return None
+    f = float(f35) * float(np.hypot(w, h)) / FILM_DIAGONAL_MM
+    return Camera("SIMPLE_PINHOLE", w, h, [f, w / 2, h / 2])
+
+
+def query_entries(folder: Path, names: list[str], camera: Camera | None = None, listing: Path | None = None,
+                  ground_truth: Path | None = None, db_cameras: list[Camera] = (), prefix: str = "") -> list[tuple]:
+    """(name, image file, camera, pose or None) of query images, each camera from, in this order: its line
+    of `listing` (hloc's / Aachen's queries_with_intrinsics.txt: `name MODEL W H params`), `camera` (one for
+    every query), its EXIF focal length, the one database camera of its size (with a single database
+    camera); else an error naming the options. `ground_truth` (`name qw qx qy qz tx ty tz`, optional)
+    gives poses."""
+    listed = {r.name: r.camera for r in dataset.read_queries(Path(listing))} if listing else {}
+    unknown = sorted(set(listed) - set(names))
+    if unknown:
+        raise DatasetError(f"{listing}: queries {unknown[:3]} are not images of {folder}; name them as their paths in it")
+    gt = dataset.read_poses(Path(ground_truth)) if ground_truth else {}
+    out, sources = [], collections.Counter()
+    for name in names:
+        cam, how = listed.get(name), "listing"
+        if cam is None and camera is not None:
+            cam, how = camera, "query_camera"
+        if cam is None:
+            cam, how = exif_camera(folder / name), "EXIF"
+        if cam is None:
+            w, h = image_size(folder / name)
+            same = [c for c in db_cameras if (c.width, c.height) == (w, h)]
+            if len(db_cameras) == 1 and same:
+                cam, how = same[0], "database camera"
+        if cam is None:
+            raise DatasetError(f"query {name}: no intrinsics (no EXIF focal length, no single database camera of its "
+                               "size); give them: query_camera=\"MODEL W H PARAMS...\" (COLMAP's order) for every "
+                               "query, or queries=FILE with a `name MODEL W H params...` line per query")
+        sources[how] += 1
+        out.append((prefix + name, folder / name, cam, gt.get(name)))
+    logger.info("%d queries, intrinsics from: %s%s", len(out), ", ".join(f"{k} {v}" for k, v in sources.items()),
+                f"; ground truth for {sum(p is not None for *_, p in out)}" if gt else "")
+    return out
+
 
 # -- the benchmarks of visuallocalization.net ---------------------------------------------------------------
 def image_size(path: Path) -> tuple[int, int]:

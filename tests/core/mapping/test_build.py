@@ -213,3 +213,25 @@ def test_same_seed_same_poses_on_a_rerun_and_without_faiss(localized, monkeypatc
         if r.localized:
             assert np.array_equal(a.cam_from_world.qvec, r.cam_from_world.qvec)
             assert np.array_equal(a.cam_from_world.tvec, r.cam_from_world.tvec)
+
+
+def test_a_dataset_without_depth_or_label_files_fails_before_any_part_naming_the_fix(tiny_world, tmp_path):
+    """map=depth on a dataset with no depth files (a user's photos) and segmentation=label_files without label
+    maps stop before features are computed, and say which option builds without them."""
+    import shutil
+
+    import pytest
+
+    import semloc
+    from semloc import pipeline
+    from semloc.core.errors import DatasetError
+
+    photos = tmp_path / "photos"
+    shutil.copytree(tiny_world, photos, ignore=shutil.ignore_patterns("depth", "semantics", "synthetic.json"))
+    for extra, match in ((["map=depth", "segmentation=synth"], "map=depth reads the dataset's depth files.*map=mvs"),
+                         (["map=mvs", "segmentation=label_files"],
+                          "label_files reads label maps.*semantic=false localize.drop_dynamic_matches=false")):
+        cfg = semloc.compose("build-map", [f"dataset.path={photos}", f"map_dir={tmp_path / 'map'}", *extra])
+        with pytest.raises(DatasetError, match=match):
+            pipeline.build_map(cfg, semloc.api.components(cfg))
+        assert not (tmp_path / "map" / "features.h5").exists() and not (tmp_path / "map" / "staging").exists()
