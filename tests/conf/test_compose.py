@@ -164,3 +164,17 @@ def test_semantic_match_consistency_scores_per_match_on_the_sparse_map():
     cfg = semloc.compose("localize", ["pipeline=semantic_match_consistency", "dataset.path=/d", "map_dir=/m", "out=/o"])
     assert cfg.scorer.name == "match_consistency" and cfg.map.name == "sparse" and list(cfg.features) == ["sift"]
     assert semloc.compose("localize", ["pipeline=hybrid"]).scorer.name == "image_consistency"
+
+
+def test_a_pipeline_file_outside_semloc_through_hydra_searchpath(tmp_path):
+    """docs/dataset.md's own pipeline file: it starts from semloc's sift pipeline and changes one option."""
+    from pathlib import Path
+
+    doc = (Path(__file__).resolve().parents[2] / "docs" / "dataset.md").read_text()
+    yaml = re.search(r"```yaml\n# myconf/pipeline/mine.yaml\n(.*?)```", doc, re.S).group(1)
+    (tmp_path / "pipeline").mkdir()
+    (tmp_path / "pipeline" / "mine.yaml").write_text(yaml)
+    cfg = semloc.compose("localize", [f"hydra.searchpath=[file://{tmp_path}]", "pipeline=mine", "dataset.path=d",
+                                      "map_dir=m", "out=o"])
+    assert cfg.method.name == "mine" and cfg.features.sift.max_keypoints == 2048
+    assert list(cfg.features) == ["sift"] and cfg.retrieval.name == semloc.compose("localize", ["pipeline=sift"]).retrieval.name
