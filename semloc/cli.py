@@ -76,7 +76,8 @@ COMMANDS: dict[str, Command] = {
         "semloc train-retrieval data=[WORLD,...] val=[WORLD,...] out=DIR [init=SEGMENTER epochs=N ...]",
     ),
     "train-features": Command(
-        "Train SuperPoint on synthetic worlds from ground-truth correspondences (depth + poses, all conditions); resumes.",
+        "Train SuperPoint (or D2-Net: model=d2net) on synthetic worlds from ground-truth correspondences (depth + poses, "
+        "all conditions); resumes.",
         _lazy("semloc.commands", "train_features"),
         "semloc train-features data=[WORLD,...] val=[WORLD,...] out=DIR [model=superpoint epochs=N ...]",
     ),
