@@ -1,5 +1,5 @@
 #!/usr/bin/env bash
-# Install semloc into ./.venv: the system library open3d needs, the CPU build of torch, semloc itself.
+# Install semloc into ./.venv: the system library open3d needs, torch (pinned, first), semloc itself.
 set -euo pipefail
 cd "$(dirname "$0")"
 
@@ -15,9 +15,10 @@ fi
 
 PY=${PYTHON:-python3}
 [ -x .venv/bin/python ] || "$PY" -m venv .venv
-# torch first and pinned: any later requirement on torch is then satisfied by this CPU build
+# torch first and pinned: any later requirement on torch is then satisfied by this build
 # instead of pulling a multi-GB CUDA build.
-.venv/bin/python -m pip install -q torch==2.13.0
+# TORCH_INDEX=https://download.pytorch.org/whl/cpu: the CPU build where the configured index has the CUDA one (PyPI, Linux)
+.venv/bin/python -m pip install -q torch==2.13.0 ${TORCH_INDEX:+--index-url "$TORCH_INDEX"}
 .venv/bin/python -m pip install -q -e '.[test,ray]'   # ray: optional for users (executor=ray), tested here
 # compile the numba kernels once (RANSAC, matching, PatchMatch's cost; numba caches them) instead of in the first query
 # (tests/test_install_warmup.py: build-map and localize then compile nothing)
