@@ -131,6 +131,10 @@ def plugins_table() -> str:
     out = [fmt.format(*header), fmt.format(*("-" * w for w in widths))] + [fmt.format(*r) for r in rows]
     for err in reg.load_errors:
         out.append(f"FAILED plugin {err.plugin} ({err.source}): {err.error}")
+    out += ["", "config options (GROUP=OPTION on a command line: a component above with its settings, or a pipeline):"]
+    for group in ("pipeline", "features", "matcher", "retrieval", "segmentation", "map", "solver", "scorer"):
+        names = [o for o in api.group_options(group) if "/" not in o]       # (pipeline/base/ holds what others share)
+        out.append(f"{group:<{widths[0]}}  {', '.join(names)}")
     return "\n".join(out)
 
 

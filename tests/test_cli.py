@@ -20,6 +20,22 @@ def test_plugins_lists_builtins(capsys):
         assert [kind, name, "semloc"] in rows
 
 
+def test_plugins_lists_the_config_options_the_readme_names(capsys):
+    """`semloc plugins` also lists each group's config options (the names a command line takes, e.g.
+    segmentation=synth, solver=weighted_ransac_full), and every one listed composes."""
+    import semloc
+
+    assert main(["plugins"]) == 0
+    groups = {ln.split()[0]: ln.split(None, 1)[1].split(", ") for ln in capsys.readouterr().out.split("config options")[1]
+              .strip().splitlines()[1:]}
+    for group, option in [("segmentation", "synth"), ("retrieval", "netvlad_synth"), ("solver", "weighted_ransac_full"),
+                          ("features", "r2d2_paper"), ("matcher", "mutual_nn_ratio"), ("pipeline", "hybrid")]:
+        assert option in groups[group], (group, groups[group])
+    for group in ("solver", "map", "scorer"):
+        for option in groups[group]:
+            assert semloc.compose("localize", [f"{group}={option}", "dataset.path=d", "map_dir=m", "out=o"])[group]
+
+
 @pytest.mark.parametrize("command", ["demo", "synth", "build-map", "localize", "evaluate", "compare", "report", "export-map"])
 def test_help_says_what_and_shows_config(command, capsys):
     assert main([command, "--help"]) == 0
