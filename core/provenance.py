@@ -1,4 +1,4 @@
-"""What a result rests on (shared/DESIGN.md, "Provenance").
+"""What a result rests on (results.json's provenance block: docs/dataset.md).
 
 The block is collected from what ran, not guessed afterwards: the map's depth and point sources (from
 the map's config and the dataset it was built from), the segmenter (oracle label files, a model by
@@ -45,9 +45,12 @@ def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
         out = {"source": "mvs", "detail": "PatchMatch MVS depth maps from the database images",
                "sfm_points": "dataset sparse/" if uses_dataset_points else "triangulated from the images",
                "lift_fill": str(m.get("lift_fill", "none"))}
-        cut = (m.get("patchmatch") or {}).get("max_cost")
+        pm = m.get("patchmatch") or {}
+        cut = pm.get("max_cost")
         if cut is not None:      # not the paper's: a photometric cost cut before its filter
             out["max_cost"] = float(cut)
+        if float(pm.get("scale", 1.0)) != 1.0:      # depth maps at a fraction of the images' resolution (map=mvs_fast)
+            out["mvs_scale"] = float(pm.get("scale"))
         if synth and uses_dataset_points:
             gt.append("sfm_points")   # MVS source views and depth ranges come from them
     elif m.name in ("depth", "sparse") and m.get("depth_source", "dataset") == "dataset":
@@ -145,6 +148,8 @@ def flags(block: dict[str, Any]) -> list[str]:
         out.append(f"RANSAC kind sampling {block['solver']['kind_sampling']} (not the paper's)")
     if block.get("depth", {}).get("max_cost") is not None:
         out.append(f"MVS cost cut {block['depth']['max_cost']:g} (not the paper's)")
+    if block.get("depth", {}).get("mvs_scale") is not None:
+        out.append(f"MVS at scale {block['depth']['mvs_scale']:g} (not the paper's)")
     if block.get("solver", {}).get("preemptive"):
         out.append(f"RANSAC preemptive {block['solver']['preemptive']} (not the paper's)")
     if block.get("depth", {}).get("lift_fill", "none") != "none":   # not the paper's filtered depth for lifting

@@ -430,7 +430,7 @@ class PoseEstimate:
 
 @dataclass(frozen=True)
 class MapHandle:
-    """A built map on disk (layout in shared/DESIGN.md, "Map directory").
+    """A built map on disk (layout: core/io/mapdir).
 
     Attributes:
         path: the map directory.

@@ -1,4 +1,4 @@
-"""The benchmark dataset layout (shared/DESIGN.md, "Data on disk"): the one module that reads and writes it.
+"""The benchmark dataset layout (docs/dataset.md): the one module that reads and writes it.
 
     DATASET/images/<name>                     database and query images
     DATASET/sparse/                           COLMAP model of the database images

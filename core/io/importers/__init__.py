@@ -1,4 +1,4 @@
-"""Importers from published dataset formats to the benchmark layout (shared/DESIGN.md, "Data layout").
+"""Importers from published dataset formats to the benchmark layout (docs/dataset.md).
 
     kapture   (sensors.txt, rigs.txt, trajectories.txt, records_camera.txt; mapping/ and query/ parts)
     colmap    (a sparse model + its image folder; optional query list)

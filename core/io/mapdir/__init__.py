@@ -1,4 +1,4 @@
-"""The map directory (shared/DESIGN.md, "Map directory"): the one module that reads and writes it.
+"""The map directory (its layout: directory.py): the one module that reads and writes it.
 
     MAP/map.json                  format version; per part: the hash of the config that built it, done flag
     MAP/features.h5               /<kind>/<image name>/{keypoints, scores, descriptors}
