@@ -25,6 +25,8 @@ def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_worl
     assert flags("map=mvs", "map.sfm=triangulate", "segmentation=synth") == []
     # the paper filters by N and tau alone: a photometric cost cut before it is semloc's option, named
     assert flags("map=mvs", "map.patchmatch.max_cost=0.7", "segmentation=synth") == ["MVS cost cut 0.7 (not the paper's)"]
+    # depth maps at half the images' resolution (map=mvs_fast, issue 40's build time): named
+    assert flags("map=mvs_fast", "segmentation=synth") == ["MVS at scale 0.5 (not the paper's)"]
     # the lift-only fill is not the paper's depth for lifting: named
     assert flags("map=mvs", "map.lift_fill=neighbours", "segmentation=synth") == ["lift fill=neighbours"]
 
