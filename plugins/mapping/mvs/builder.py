@@ -17,7 +17,7 @@ from __future__ import annotations
 import json
 import logging
 import shutil
-from dataclasses import asdict, dataclass, field
+from dataclasses import asdict, dataclass, field, replace
 from pathlib import Path
 from typing import Iterable
 
@@ -67,12 +67,21 @@ FILTER_OPTIONS = ("max_cost", "min_views", "tau", "device", "kernel")
 GEOM_OPTIONS = ("geom_iterations", "geom_weight", "geom_max_error")
 
 
+def capped_scale(pc: P.PatchMatchConf, database) -> float:
+    """The scale PatchMatch runs at: `scale`, or less where it would put more than `max_image_size` pixels
+    on the database images' longest side."""
+    if pc.max_image_size is None or not database:
+        return pc.scale
+    side = max(max(r.camera.width, r.camera.height) for r in database)
+    return min(pc.scale, pc.max_image_size / side)
+
+
 def raw_options(pc: P.PatchMatchConf) -> dict:
     """The PatchMatch options the photometric depth maps depend on: the filter's (N, tau, max cost), the
     device, the cost's kernel (torch or numba: the same cost, to float rounding) and the geometric pass's do not, so sweeping N
     (the paper's trade-off), filtering on CPU what a
     GPU computed or trying geometric rounds reuses mvs_raw/'s photometric maps."""
-    out = {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS + GEOM_OPTIONS}
+    out = {k: v for k, v in asdict(pc).items() if k not in FILTER_OPTIONS + GEOM_OPTIONS + ("max_image_size",)}  # (scale says it)
     if not out.get("depth_near"):   # 0 is the range before the option existed: those maps stay valid
         out.pop("depth_near", None)
     return out
@@ -82,6 +91,14 @@ class MVSSemanticMap(DepthSemanticMap):
     Conf = MVSMapConf
 
     def build(self, dataset, out_dir: Path) -> MapHandle:
+        pc = self._asked = getattr(self, "_asked", None) or self.conf.patchmatch    # the options as given
+        scale = capped_scale(pc, dataset.database)
+        if scale < pc.scale:
+            side = max(max(r.camera.width, r.camera.height) for r in dataset.database)
+            logger.info("PatchMatch at scale %.3g: the database images' longest side is %d px and "
+                        "map.patchmatch.max_image_size=%d (null: no cap; map.patchmatch.scale=%g asked)", scale, side,
+                        pc.max_image_size, pc.scale)
+        self.conf = replace(self.conf, patchmatch=replace(pc, scale=scale))
         md = MapDir(out_dir)
         with self.stage("sfm") as st:
             self._model = self._sparse(dataset, md, st)

@@ -53,6 +53,10 @@ class PatchMatchConf:
     depth_near: float = 0.5         # ... and starting no farther than this times the nearest sparse point (0 = COLMAP's
                                     # rule alone: the near road of a street capture has no sparse points, docs/mvs.md)
     scale: float = 1.0              # run on images resized by this factor (depth returned at full size)
+    # ... and at most this many pixels on the database images' longest side (a smaller scale is then used and
+    # logged; COLMAP's automatic reconstruction caps at 1600 for medium quality). null: no cap. The default
+    # world's 640 px images are under it; a 12-MP photo goes to 1600 px instead of minutes per image
+    max_image_size: int | None = 1600
     max_cost: float | None = None   # before the filter: drop a photometric cost above this (cost in [0, 2]; None = keep
                                     # every depth, the paper; 0.7 = semloc's earlier cut, docs/mvs.md measures it)
     min_views: int = 1              # filter: N
@@ -75,6 +79,8 @@ class PatchMatchConf:
             raise ValueError(f"fine_candidates must be all or local, got {self.fine_candidates!r}")
         if self.min_views < 1 or self.tau <= 0 or not 0 < self.scale <= 1:
             raise ValueError("min_views >= 1, tau > 0 and 0 < scale <= 1 are required")
+        if self.max_image_size is not None and self.max_image_size < 32:
+            raise ValueError(f"max_image_size must be >= 32 pixels or null, got {self.max_image_size}")
 
 
 @dataclass

@@ -238,3 +238,35 @@ def test_raw_maps_made_before_depth_near_stay_valid_with_depth_near_0():
 
     assert "depth_near" not in raw_options(P.PatchMatchConf(depth_near=0.0))
     assert raw_options(P.PatchMatchConf())["depth_near"] == 0.5
+
+
+def test_patchmatch_scale_is_capped_by_max_image_size_by_hand():
+    from semloc.core.types import Camera, ImageRecord
+    from semloc.plugins.mapping.mvs.builder import capped_scale
+
+    photos = [ImageRecord("a.jpg", Camera("SIMPLE_PINHOLE", 2832, 2128, [2900, 1416, 1064])),
+              ImageRecord("b.jpg", Camera("SIMPLE_PINHOLE", 2128, 2832, [2900, 1064, 1416]))]
+    assert capped_scale(P.PatchMatchConf(), photos) == pytest.approx(1600 / 2832)       # the default cap, 1600 px
+    assert capped_scale(P.PatchMatchConf(scale=0.125), photos) == 0.125                  # already under it
+    assert capped_scale(P.PatchMatchConf(max_image_size=None), photos) == 1.0            # no cap
+    assert capped_scale(P.PatchMatchConf(), photos[:0]) == 1.0
+    with pytest.raises(ValueError, match="max_image_size"):
+        P.PatchMatchConf(max_image_size=8)
+
+
+@pytest.mark.slow
+def test_a_capped_build_runs_patchmatch_at_the_capped_size_and_says_so(tiny_world, tmp_path, caplog):
+    """The tiny world's 320 x 240 images with max_image_size=160: PatchMatch's depth maps are 160 x 120 and the
+    log names the scale and the option."""
+    import logging
+
+    over = [o for o in FAST if not o.startswith("map.patchmatch.scale")] + ["map.patchmatch.max_image_size=160",
+                                                                            "segmentation=synth", "executor.workers=1"]
+    cfg = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *over])
+    with caplog.at_level(logging.INFO, logger="semloc.plugins.mapping.mvs.builder"):
+        pipeline.build_map(cfg, semloc.api.components(cfg))
+    assert "PatchMatch at scale 0.5: the database images' longest side is 320 px and map.patchmatch.max_image_size=160" \
+        in caplog.text
+    raw = sorted(p for p in (tmp_path / "mvs_raw").rglob("*.npz") if "geometric" not in p.parts)
+    with np.load(raw[0]) as z:
+        assert z["depth"].shape == (120, 160)
