@@ -49,8 +49,11 @@ def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
         cut = pm.get("max_cost")
         if cut is not None:      # not the paper's: a photometric cost cut before its filter
             out["max_cost"] = float(cut)
-        if float(pm.get("scale", 1.0)) != 1.0:      # depth maps at a fraction of the images' resolution (map=mvs_fast)
-            out["mvs_scale"] = float(pm.get("scale"))
+        scale, cap = float(pm.get("scale", 1.0)), pm.get("max_image_size")
+        if cap and dataset.database:                # as the builder caps it (plugins/mapping/mvs/builder.capped_scale)
+            scale = min(scale, float(cap) / max(max(r.camera.width, r.camera.height) for r in dataset.database))
+        if scale != 1.0:      # depth maps at a fraction of the images' resolution (map=mvs_fast, large photos)
+            out["mvs_scale"] = round(scale, 4)
         if synth and uses_dataset_points:
             gt.append("sfm_points")   # MVS source views and depth ranges come from them
     elif m.name in ("depth", "sparse") and m.get("depth_source", "dataset") == "dataset":

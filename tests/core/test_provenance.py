@@ -27,6 +27,9 @@ def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_worl
     assert flags("map=mvs", "map.patchmatch.max_cost=0.7", "segmentation=synth") == ["MVS cost cut 0.7 (not the paper's)"]
     # depth maps at half the images' resolution (map=mvs_fast, issue 40's build time): named
     assert flags("map=mvs_fast", "segmentation=synth") == ["MVS at scale 0.5 (not the paper's)"]
+    # ... and where max_image_size caps it (the tiny world's 320 px images at 160)
+    assert flags("map=mvs", "map.patchmatch.max_image_size=160", "segmentation=synth") == ["MVS at scale 0.5 (not the paper's)"]
+    assert flags("map=mvs", "map.patchmatch.max_image_size=320", "segmentation=synth") == []
     # the lift-only fill is not the paper's depth for lifting: named
     assert flags("map=mvs", "map.lift_fill=neighbours", "segmentation=synth") == ["lift fill=neighbours"]
 
