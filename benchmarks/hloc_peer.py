@@ -20,8 +20,8 @@ with COLMAP's default options or hloc's own `sift` conf, mutual NN + ratio 0.8, 
 semloc's retrieved images as its pairs, at one thread, CPU seconds of its process and its data-loader
 workers; on a map it triangulates from the dataset's known poses (built when missing; --map: rebuilt and
 timed, wall seconds at the libraries' own thread counts, with semloc's `build-map` of the same dataset and
-overrides timed beside it into OUT/semloc_map, 2 worker processes). Both are scored by semloc's evaluation
-against the ground truth.
+overrides timed beside it into OUT/semloc_map, 2 worker processes, and localized against instead of
+MAP_DIR). Both are scored by semloc's evaluation against the ground truth.
 """
 from __future__ import annotations
 
@@ -97,7 +97,8 @@ def main() -> None:
         subprocess.run([sys.executable, "-m", "semloc.cli", "build-map", f"dataset.path={args.dataset}",
                         f"map_dir={out / 'semloc_map'}", *args.overrides], check=True)
         rows.append(("map, wall s", time.perf_counter() - t, None))
-    cpu, res, n = semloc_queries(args.dataset, args.map_dir, out / "semloc", args.overrides)
+    map_dir = out / "semloc_map" if args.map else args.map_dir      # with --map: the map just built and timed
+    cpu, res, n = semloc_queries(args.dataset, map_dir, out / "semloc", args.overrides)
     pairs = out / "pairs_query.txt"
     write_pairs(res, pairs)
     stages: dict[str, float] = {}
