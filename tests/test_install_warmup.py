@@ -25,9 +25,9 @@ LOCALIZE = [
     (["solver.score=weighted"], "inliers weighted by the semantic score"),
     (["features=[sift,rootsift]", "solver.kind_score=log", "solver.kind_sampling=stratified"],
      "two feature kinds: kind groups in the score and the sampling"),
-    (["solver=poselib"], "PoseLib's final solver (the temporary poses stay semloc's)"),
-    (["solver=pycolmap"], "COLMAP's final solver"),
 ]
+# (solver=poselib|pycolmap change only the final solver: the temporary poses, the one numba path there, are the
+# default's, covered above)
 
 RUN = """
 import sys
@@ -38,7 +38,7 @@ base = [f"dataset.path={world}", f"map_dir={map_dir}", "executor.workers=1", *sy
 cfg = semloc.compose("build-map", base + ["features=[rootsift,sift]"])   # both kinds' database features
 pipeline.build_map(cfg, semloc.api.components(cfg))
 for extra in sys.argv[4:]:
-    cfg = semloc.compose("localize", base + ["out=unused", *[e for e in extra.split("|") if e]])
+    cfg = semloc.compose("localize", base + ["out=unused", "localize.max_queries=4", *[e for e in extra.split("|") if e]])
     runs = pipeline.Localizer(cfg, semloc.api.components(cfg)).run({"semantic": True, "no_semantic": False})
     assert sum(r.localized for rs in runs.values() for r in rs) > 0, extra
 """
