@@ -91,12 +91,12 @@ def main() -> None:
     out = Path(args.out).resolve()
     out.mkdir(parents=True, exist_ok=True)
     env = {**os.environ, "OMP_NUM_THREADS": "1", "MKL_NUM_THREADS": "1", "OPENBLAS_NUM_THREADS": "1"}
-    rows = []
+    semloc_map_s = None
     if args.map:
         t = time.perf_counter()
         subprocess.run([sys.executable, "-m", "semloc.cli", "build-map", f"dataset.path={args.dataset}",
                         f"map_dir={out / 'semloc_map'}", *args.overrides], check=True)
-        rows.append(("map, wall s", time.perf_counter() - t, None))
+        semloc_map_s = time.perf_counter() - t
     map_dir = out / "semloc_map" if args.map else args.map_dir      # with --map: the map just built and timed
     cpu, res, n = semloc_queries(args.dataset, map_dir, out / "semloc", args.overrides)
     pairs = out / "pairs_query.txt"
@@ -119,8 +119,9 @@ def main() -> None:
             h = json.loads((hout / "hloc_times_map.json").read_text())["times"]
             print(f"hloc ({sift} SIFT) map, wall s: " + ", ".join(f"{k} {v:.1f}" for k, v in h.items())
                   + f"; {sum(h.values()):.1f} in all")
-            for name, sec, _ in rows:
-                print(f"{name}: semloc {sec:.1f}, hloc {sum(h.values()):.1f}, semloc / hloc = {sec / sum(h.values()):.2f}")
+            if semloc_map_s is not None:
+                print(f"map, wall s: semloc {semloc_map_s:.1f}, hloc {sum(h.values()):.1f}, "
+                      f"semloc / hloc = {semloc_map_s / sum(h.values()):.2f}")
         subprocess.run([*driver, "--stages", "query"], check=True, env=env, cwd=str(out))
         hq = json.loads((hout / "hloc_times_query.json").read_text())["times"]
         print(f"hloc ({sift} SIFT) CPU s per query {sum(hq.values()) / n:.3f}:",
