@@ -33,7 +33,7 @@ class LocalizeConf:
     depth_tolerance: float = 0.1      # neighbours within this relative inverse depth are interpolated (else left out)
     # 2D-3D of a database keypoint: depth (the paper: its image's depth map) | sfm_then_depth (the map's
     # triangulated SfM point of an observation within lift_radius px, else the depth map; map=mvs maps;
-    # docs/mvs.md) | sfm (the triangulated point only: hloc's triangulated map, as a reference; docs/real.md)
+    # docs/mvs_log.md) | sfm (the triangulated point only: hloc's triangulated map, as a reference; docs/real.md)
     lift: str = "depth"
     lift_radius: float = 1.0          # pixels (sfm_then_depth)
     distance_margin: float = 0.0      # widen eq. (1): d_min (1 - m) < |C_Q - X| < d_max (1 + m)

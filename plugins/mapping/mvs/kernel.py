@@ -2,7 +2,7 @@
 
 `PatchMatch.cost` in torch (patchmatch.py) builds every patch sample's source position for all pixels at
 once ((samples, H, W, 2) floats per source view), samples them with grid_sample and reduces them with three
-einsums: on a CPU that is memory traffic, not arithmetic (docs/mvs.md, cProfile of one depth map: 46 % building
+einsums: on a CPU that is memory traffic, not arithmetic (docs/mvs_log.md, cProfile of one depth map: 46 % building
 the grids, 27 % the einsums, 8 % grid_sample). This module computes the same quantity pixel by pixel: the plane's homography
 (first-order or exact, as `PatchMatchConf.warp`), bilinear samples with border padding at grid_sample's
 `align_corners=False` pixel convention, the bilateral NCC, the geometric term, and the mean of the best views,

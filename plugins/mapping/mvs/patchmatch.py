@@ -51,14 +51,14 @@ class PatchMatchConf:
     min_tri_angle_deg: float = 1.0  # view selection: points seen under less parallax do not count
     depth_margin: float = 0.25      # depth range = sparse points' 1st..99th percentile widened by this (COLMAP's rule)
     depth_near: float = 0.5         # ... and starting no farther than this times the nearest sparse point (0 = COLMAP's
-                                    # rule alone: the near road of a street capture has no sparse points, docs/mvs.md)
+                                    # rule alone: the near road of a street capture has no sparse points, docs/mvs_log.md)
     scale: float = 1.0              # run on images resized by this factor (depth returned at full size)
     # ... and at most this many pixels on the database images' longest side (a smaller scale is then used and
     # logged; COLMAP's automatic reconstruction caps at 1600 for medium quality). null: no cap. The default
     # world's 640 px images are under it; a 12-MP photo goes to 1600 px instead of minutes per image
     max_image_size: int | None = 1600
     max_cost: float | None = None   # before the filter: drop a photometric cost above this (cost in [0, 2]; None = keep
-                                    # every depth, the paper; 0.7 = semloc's earlier cut, docs/mvs.md measures it)
+                                    # every depth, the paper; 0.7 = semloc's earlier cut, docs/mvs_log.md measures it)
     min_views: int = 1              # filter: N
     tau: float = 0.01               # filter: relative depth tolerance
     device: str = "cpu"
@@ -444,7 +444,7 @@ def depth_range(points_cam_z: np.ndarray, margin: float, fallback: tuple[float, 
     """(min, max) depth of a view's hypotheses from its sparse points' depths: COLMAP's rule (1st..99th
     percentile, widened by `margin`), and with `near` > 0 down to `near` times the nearest point at least
     (for near < 1 - margin that is always the nearer bound). PatchMatch never leaves this range, and a
-    street capture's sparse points stop short of the road at the bottom of the image (docs/mvs.md,
+    street capture's sparse points stop short of the road at the bottom of the image (docs/mvs_log.md,
     "Depth range")."""
     z = points_cam_z[points_cam_z > 0]
     if len(z) < 10:

@@ -34,7 +34,7 @@ def test_semantic_weighting_weights_the_draws_and_reports_the_ablation(localized
     """The paper's ablation on the tiny world: semantic-score-weighted RANSAC vs plain RANSAC on the same
     matches. Its 12 queries cannot decide it: within (0.25 m, 2 deg) weighted vs plain measured 4 vs 3 on
     the point-sampled capture and 4 vs 5 on the supersampled one (one fog query). The ablation is
-    measured on the default world's 60 queries (docs/paper.md, docs/mvs.md); this test checks the
+    measured on the default world's 60 queries (docs/paper.md, docs/mvs_log.md); this test checks the
     mechanism: every scored image passed the temporary PnP, and the weighted run draws by unequal
     scores, while the counts are printed."""
     cfg, out, runs = localized

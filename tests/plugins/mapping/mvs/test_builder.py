@@ -137,7 +137,7 @@ def test_localizes_from_a_map_built_from_the_images_alone(tiny_world, tmp_path):
     # 5 / 5 / 5 of 12 queries, 42.8 % of the pixels with a depth at 0.96 % median error (map=depth on this
     # world: 4 of 12 within (0.25 m, 2)); before, in two runs, 1 / 1 / 3 and 1 / 3 / 4, 30.0 % at 1.50 %.
     # The tiny world's 320x240 forward-moving capture is where MVS is weakest; the accuracy targets are
-    # measured on the default world (docs/mvs.md). Asked here: localization from images alone happens, on
+    # measured on the default world (docs/mvs_log.md). Asked here: localization from images alone happens, on
     # depth close to the truth.
     assert hits["all"][0] >= 2 and hits["all"][2] >= 3
     assert np.median(e) < 0.015 and np.mean(kept) > 0.3
