@@ -56,13 +56,25 @@ def test_colmap_model_reads_back_with_pycolmap_exactly(tiny):
 
 @pytest.mark.slow
 def test_same_seed_identical_files_other_seed_other_world(tiny, tmp_path):
+    """The same seed writes the same files, byte for byte; another seed names the same images and renders
+    every one differently (checked on the first images of two sessions: a whole second world cost 35 s)."""
+    import cv2
+
+    from semloc.core.synth.world import render_session
+
     again = write_world("tiny", 0, tmp_path / "again", progress=False)
     assert tree_digest(again) == tree_digest(tiny)
-    other = write_world("tiny", 1, tmp_path / "other", progress=False)
-    a, b = tree_digest(tiny), tree_digest(other)
-    assert set(a) == set(b)
-    images = [k for k in a if k.startswith("images/")]
-    assert sum(a[k] != b[k] for k in images) == len(images)
+    ds = Dataset.open(tiny)
+    other = make_world("tiny", 1)
+    assert sorted(s.name for s in other.db) == sorted(r.name for r in ds.database)
+    assert sorted(s.name for s in other.queries) == sorted(r.name for r in ds.queries)
+    for session in ("db", "night"):
+        ours, theirs = render_session("tiny", 0, session, 3), render_session("tiny", 1, session, 3)
+        assert [n for n, _, _ in ours] == [n for n, _, _ in theirs]
+        for (name, rgb, _), (_, rgb1, _) in zip(ours, theirs):
+            written = cv2.imread(str(tiny / "images" / name))[..., ::-1].astype(int)
+            assert np.abs(written - rgb).mean() < 3          # what render_session gives is what was written (JPEG)
+            assert np.abs(rgb1.astype(int) - rgb).mean() > 10, name
 
 
 def _covisible_pairs(ds: Dataset):
