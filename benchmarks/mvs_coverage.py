@@ -4,7 +4,7 @@
 
 MAP_DIR was built by `semloc build-map dataset.path=WORLD map=mvs ...` (SfM points triangulated from the
 images, every database image's PatchMatch map). For every `step`-th database image (default 8), the map's
-own database SIFT keypoints (features.h5) with a true depth count as covered when the depth the localizer
+own database keypoints (features.h5: SIFT, else its first kind) with a true depth count as covered when the depth the localizer
 lifts them by (depth.h5 through core.localization.lift.sample_depth) is within 5 % of the truth: the issue-16 target, on
 the map itself rather than on benchmarks/mvs.py's six references with ground-truth sparse points. Rows:
 the filtered map (what lifts), and the raw geometric-round PatchMatch maps with only the cost threshold
@@ -64,10 +64,11 @@ def main() -> None:
                                    ((MapDir.get_array(fd, "", r.name).astype(np.float32), r.camera, r.cam_from_world) for r in near))
             return np.where(depth > 0, depth, zb)
 
+        fkind = "sift" if "sift" in ff else next(iter(ff.keys()))     # the map's (first) feature kind: rootsift by default
         for kidx in range(0, len(names), step):
             n = names[kidx]
             rec = recs[n]
-            kp = MapDir.get_features(ff, "sift", n).keypoints
+            kp = MapDir.get_features(ff, fkind, n).keypoints
             gt, lab = ds.depth(n), ds.semantics(n)
             zt = sample_depth(gt, kp)
             has = zt > 0

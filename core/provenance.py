@@ -49,6 +49,11 @@ def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
         cut = pm.get("max_cost")
         if cut is not None:      # not the paper's: a photometric cost cut before its filter
             out["max_cost"] = float(cut)
+        if pm.get("filter_sample", "nearest") != "nearest":   # not the paper's: an interpolated neighbour depth
+            out["filter_sample"] = str(pm.get("filter_sample"))
+        n, tau = int(pm.get("min_views", 1)), float(pm.get("tau", 0.01))
+        if (n, tau) != (1, 0.01):       # the paper's filter is N = 1, tau = 0.01
+            out["filter"] = {"min_views": n, "tau": tau}
         scale, cap = float(pm.get("scale", 1.0)), pm.get("max_image_size")
         if cap and dataset.database:                # as the builder caps it (plugins/mapping/mvs/builder.capped_scale)
             scale = min(scale, float(cap) / max(max(r.camera.width, r.camera.height) for r in dataset.database))
@@ -151,6 +156,11 @@ def flags(block: dict[str, Any]) -> list[str]:
         out.append(f"RANSAC kind sampling {block['solver']['kind_sampling']} (not the paper's)")
     if block.get("depth", {}).get("max_cost") is not None:
         out.append(f"MVS cost cut {block['depth']['max_cost']:g} (not the paper's)")
+    if block.get("depth", {}).get("filter") is not None:
+        f = block["depth"]["filter"]
+        out.append(f"MVS filter N={f['min_views']} tau={f['tau']:g} (the paper's: N=1 tau=0.01)")
+    if block.get("depth", {}).get("filter_sample") is not None:
+        out.append(f"MVS filter {block['depth']['filter_sample']} (not the paper's)")
     if block.get("depth", {}).get("mvs_scale") is not None:
         out.append(f"MVS at scale {block['depth']['mvs_scale']:g} (not the paper's)")
     if block.get("solver", {}).get("preemptive"):

@@ -1,7 +1,8 @@
-# map=mvs at half the images' resolution with one geometric round instead of two: the map from images in
-# 28 % of the time, for 5 points of recall (docs/speed.md, default world: 6.0 min against 21.7 min,
-# 76.7 / 50.0 % all / night against 81.7 / 58.3 with semantic weighting); not the paper's (its PatchMatch
-# runs at full resolution): results are flagged "MVS at scale 0.5".
+# map=mvs at half the images' resolution with one geometric round instead of two, and the filter loosened to
+# suit it (tau 0.02 instead of the paper's 0.01, neighbour depths read bilinearly): the map from images in 28 %
+# of the time (docs/speed.md, default world: 6.0 min against 21.7 min) for about 2 points of recall (mean over
+# 4 RANSAC seeds, all / night: 78.8 / 56.3 % against map=mvs's 80.8 / 58.3; at half resolution with the
+# paper's filter 77.5 / 52.1). Not the paper's: results are flagged "MVS at scale 0.5", "MVS filter ...".
 # every option and its default: plugins/mapping/mvs/builder.py (MVSSemanticMap.Conf)
 defaults:
   - mvs
@@ -9,3 +10,5 @@ defaults:
 patchmatch:
   scale: 0.5
   geom_iterations: 1
+  tau: 0.02
+  filter_sample: bilinear

@@ -26,10 +26,17 @@ def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_worl
     # the paper filters by N and tau alone: a photometric cost cut before it is semloc's option, named
     assert flags("map=mvs", "map.patchmatch.max_cost=0.7", "segmentation=synth") == ["MVS cost cut 0.7 (not the paper's)"]
     # depth maps at half the images' resolution (map=mvs_fast, issue 40's build time): named
-    assert flags("map=mvs_fast", "segmentation=synth") == ["MVS at scale 0.5 (not the paper's)"]
+    assert flags("map=mvs_fast", "segmentation=synth") == ["MVS filter N=1 tau=0.02 (the paper's: N=1 tau=0.01)",
+                                                           "MVS filter bilinear (not the paper's)",
+                                                           "MVS at scale 0.5 (not the paper's)"]
+    assert flags("map=mvs", "map.patchmatch.min_views=2", "segmentation=synth") == [
+        "MVS filter N=2 tau=0.01 (the paper's: N=1 tau=0.01)"]
     # ... and where max_image_size caps it (the tiny world's 320 px images at 160)
     assert flags("map=mvs", "map.patchmatch.max_image_size=160", "segmentation=synth") == ["MVS at scale 0.5 (not the paper's)"]
     assert flags("map=mvs", "map.patchmatch.max_image_size=320", "segmentation=synth") == []
+    # the filter reading neighbour depths interpolated rather than at the pixel: named
+    assert flags("map=mvs", "map.patchmatch.filter_sample=bilinear", "segmentation=synth") == [
+        "MVS filter bilinear (not the paper's)"]
     # the lift-only fill is not the paper's depth for lifting: named
     assert flags("map=mvs", "map.lift_fill=neighbours", "segmentation=synth") == ["lift fill=neighbours"]
 

@@ -63,7 +63,7 @@ class MVSMapConf(DepthMapConf):
             raise ValueError(f"lift_fill_views must be >= 1, got {self.lift_fill_views}")
 
 
-FILTER_OPTIONS = ("max_cost", "min_views", "tau", "device", "kernel")
+FILTER_OPTIONS = ("max_cost", "min_views", "tau", "filter_sample", "device", "kernel")
 GEOM_OPTIONS = ("geom_iterations", "geom_weight", "geom_max_error")
 
 
@@ -256,7 +256,7 @@ class MVSSemanticMap(DepthSemanticMap):
             neigh.append((store.get(other)["depth"].astype(np.float32), Ko, o.cam_from_world.R, o.cam_from_world.tvec))
         K = P.scaled_K(rec.camera, pc.scale)
         depth = P.cost_cut(depth, cost, pc.max_cost)
-        agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau)
+        agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau, pc.filter_sample)
         depth = np.where(agree >= pc.min_views, depth, 0).astype(np.float32)
         return P.depth_to_camera_grid(depth, K, rec.camera)
 
@@ -284,7 +284,7 @@ class MVSSemanticMap(DepthSemanticMap):
                 depth = lift_fill_depth(md.get_array(fd, "", rec.name).astype(np.float32), raw(rec),
                                         (raw(r) for r in others), rec.camera, rec.cam_from_world,
                                         ((md.get_array(fd, "", r.name).astype(np.float32), r.camera, r.cam_from_world)
-                                         for r in others), pc.tau, pc.min_views)
+                                         for r in others), pc.tau, pc.min_views, pc.filter_sample)
             return rec.name, depth
 
         for name, depth in tqdm(self._on_workers(torch.device("cpu"), fill, todo), desc="lift fill", unit="img",
@@ -302,7 +302,8 @@ def fill_neighbours(centers: np.ndarray, axes: np.ndarray, k: int, n: int) -> li
 
 
 def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: Iterable[tuple], camera, cam_from_world,
-                    filtered_neighbours: Iterable[tuple], tau: float, min_views: int) -> np.ndarray:
+                    filtered_neighbours: Iterable[tuple], tau: float, min_views: int,
+                    sample: str = "nearest") -> np.ndarray:
     """The depth a database image's keypoints lift by under map.lift_fill=neighbours (camera grid, 0 = none).
 
     The filtered map (the paper's: raw depth kept when min_views of its source views agree within tau) is
@@ -313,12 +314,13 @@ def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: Iterable[t
          into this camera, z-buffered): a surface this image's own PatchMatch did not resolve.
     raw and raw_neighbours are (depth on the PatchMatch grid with the cost threshold applied, K, R, t);
     filtered_neighbours are (filtered depth, Camera, cam_from_world). The neighbours may come from
-    generators: each is used once, so one neighbour map at a time needs to be in memory.
+    generators: each is used once, so one neighbour map at a time needs to be in memory. `sample`: how the
+    neighbours' depth is read at a projected point (consistent_views).
     """
     d, K, R, t = raw
     agree = np.zeros(d.shape, np.int32)
     for neighbour in raw_neighbours:
-        agree += P.consistent_views(d, K, R, t, [neighbour], tau)
+        agree += P.consistent_views(d, K, R, t, [neighbour], tau, sample)
     extra = P.depth_to_camera_grid(np.where(agree >= min_views, d, 0).astype(np.float32), K, camera)
     out = np.where(filtered > 0, filtered, extra).astype(np.float32)
     return np.where(out > 0, out, reprojected_depth(camera, cam_from_world, filtered_neighbours)).astype(np.float32)

@@ -61,6 +61,9 @@ class PatchMatchConf:
                                     # every depth, the paper; 0.7 = semloc's earlier cut, docs/mvs_log.md measures it)
     min_views: int = 1              # filter: N
     tau: float = 0.01               # filter: relative depth tolerance
+    filter_sample: str = "nearest"  # filter: the neighbour's depth at the projected point: nearest (the pixel it falls
+                                    # in) or bilinear (interpolated where the 4 pixels around it have a depth: a
+                                    # slanted surface at a coarse scale=, not the paper's; docs/speed.md measures it)
     device: str = "cpu"
     kernel: str = "auto"            # the matching cost: torch (any device), numba (CPU, compiled per pixel:
                                     # patchmatch_kernel.py, the same cost), auto = numba on a CPU, torch on CUDA
@@ -79,6 +82,8 @@ class PatchMatchConf:
             raise ValueError(f"fine_candidates must be all or local, got {self.fine_candidates!r}")
         if self.min_views < 1 or self.tau <= 0 or not 0 < self.scale <= 1:
             raise ValueError("min_views >= 1, tau > 0 and 0 < scale <= 1 are required")
+        if self.filter_sample not in ("nearest", "bilinear"):
+            raise ValueError(f"filter_sample must be nearest or bilinear, got {self.filter_sample!r}")
         if self.max_image_size is not None and self.max_image_size < 32:
             raise ValueError(f"max_image_size must be >= 32 pixels or null, got {self.max_image_size}")
 
@@ -479,19 +484,41 @@ def cost_cut(depth: np.ndarray, cost: np.ndarray, max_cost: float | None) -> np.
 
 
 def consistent_views(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,
-                     neighbours: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], tau: float) -> np.ndarray:
+                     neighbours: list[tuple[np.ndarray, np.ndarray, np.ndarray, np.ndarray]], tau: float,
+                     sample: str = "nearest") -> np.ndarray:
     """(H, W) count of neighbour depth maps that agree with each depth: the reference pixel's 3D point
-    projects into the neighbour at depth d_R, the neighbour's depth there is d_N, and |d_R - d_N| / d_N < tau."""
+    projects into the neighbour at depth d_R, the neighbour's depth there is d_N, and |d_R - d_N| / d_N < tau.
+    d_N is the depth of the pixel the point falls in (`nearest`), or (`bilinear`) interpolated between the
+    centres of the 4 pixels around it where all 4 have a depth (else the nearest)."""
+    if sample not in ("nearest", "bilinear"):
+        raise ValueError(f"sample must be nearest or bilinear, got {sample!r}")
     ok = depth > 0
     Xw = _world_points(depth, K, R, t, ok)
     count = np.zeros(depth.shape, np.int32)
     for dn, Kn, Rn, tn in neighbours:
         uv, z, inside = _project(Xw, Kn, Rn, tn, dn.shape)
         agree = np.zeros(len(z), bool)
-        d_n = dn[uv[inside, 1].astype(np.int64), uv[inside, 0].astype(np.int64)]
+        u, v = uv[inside, 0], uv[inside, 1]
+        d_n = dn[v.astype(np.int64), u.astype(np.int64)]
+        if sample == "bilinear":
+            d_n = _bilinear_where_complete(dn, u - 0.5, v - 0.5, d_n)
         agree[inside] = (d_n > 0) & (np.abs(z[inside] - d_n) < tau * d_n)
         count[ok] += agree
     return count
+
+
+def _bilinear_where_complete(dn: np.ndarray, x: np.ndarray, y: np.ndarray, nearest: np.ndarray) -> np.ndarray:
+    """dn interpolated at (x, y) in pixel-centre coordinates where the 4 surrounding pixels are inside and all
+    have a depth; `nearest` elsewhere."""
+    h, w = dn.shape
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    full = (x0 >= 0) & (y0 >= 0) & (x0 + 1 < w) & (y0 + 1 < h)
+    xi, yi = np.where(full, x0, 0), np.where(full, y0, 0)
+    a, b, c, d = dn[yi, xi], dn[yi, xi + 1], dn[yi + 1, xi], dn[yi + 1, xi + 1]
+    full &= (a > 0) & (b > 0) & (c > 0) & (d > 0)
+    fx, fy = x - x0, y - y0
+    inter = (a * (1 - fx) + b * fx) * (1 - fy) + (c * (1 - fx) + d * fx) * fy
+    return np.where(full, inter, nearest)
 
 
 def depth_sensitivity(depth: np.ndarray, K: np.ndarray, R: np.ndarray, t: np.ndarray,

@@ -356,6 +356,32 @@ def test_consistency_filter_counts_agreeing_neighbours():
     assert (P.consistent_views(np.zeros_like(d), K, *pose, [same], tau=0.01) == 0).all()   # no depth, no vote
 
 
+def test_bilinear_filter_reads_a_slanted_neighbour_between_its_pixel_centres():
+    """A surface whose depth grows by 2 % per neighbour pixel (a road at a coarse scale), seen by a reference
+    whose pixel centres project exactly halfway between the neighbour's (same pose, principal point shifted
+    by half a pixel): the point's depth is the mean of the two pixels it falls between, so the nearest pixel
+    is half a step (about 1 %) off, over tau = 0.8 %, and the interpolated depth is exact. Where one of
+    the 4 pixels around the point has no depth, bilinear falls back to the nearest."""
+    h, w = 6, 12
+    kn = np.array([[20.0, 0, 6], [0, 20.0, 3], [0, 0, 1]])
+    kr = kn.copy()
+    kr[0, 2] += 0.5                          # reference u = neighbour u + 0.5: centre j + 0.5 lands on j
+    pose = (np.eye(3), np.zeros(3))
+    dn = np.tile(10.0 * 1.02 ** np.arange(w), (h, 1))          # the neighbour's depth, pixel by pixel
+    d = np.zeros((h, w))
+    d[:, 1:] = (dn[:, :-1] + dn[:, 1:]) / 2                      # the reference's pixel j sees between j - 1 and j
+    # (a ramp in depth along u is not a plane in 3D, but the test is of the lookup: z is the same in both views)
+    inner = (slice(1, h - 1), slice(2, w - 1))
+    assert (P.consistent_views(d, kr, *pose, [(dn, kn, *pose)], 0.008)[inner] == 0).all()
+    assert (P.consistent_views(d, kr, *pose, [(dn, kn, *pose)], 0.008, "bilinear")[inner] == 1).all()
+    hole = dn.copy()
+    hole[2:4, 5] = 0                                               # pixels 5 of rows 2-3 lose their depth
+    got = P.consistent_views(d, kr, *pose, [(hole, kn, *pose)], 0.008, "bilinear")
+    assert (got[2:4, 5:7] == 0).all() and (got[2:4, 3] == 1).all()
+    with pytest.raises(ValueError, match="nearest or bilinear"):
+        P.consistent_views(d, kr, *pose, [(dn, kn, *pose)], 0.008, "cubic")
+
+
 def test_real_images_agree_with_their_sfm_points(shared):
     """Sceaux castle (11 photos, COLMAP model): downscaled to 226x170, undistorted; the MVS depth at the
     projections of the model's 3D points equals their depth (median 2% allowed; measured ~0.2%), and
