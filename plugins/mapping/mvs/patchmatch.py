@@ -7,7 +7,7 @@
       -> cost = 1 - bilaterally weighted NCC over a sparse patch, per source view, the patch warped by
          the plane-induced homography (exact, or to first order about the pixel); the views are
          aggregated by the mean of the best half (a view where the pixel is occluded drops out); on a CPU
-         one compiled pass per pixel computes it (patchmatch_kernel.py), on CUDA the tensor code below
+         one compiled pass per pixel computes it (kernel.py), on CUDA the tensor code below
       -> geometric-consistency iterations (refine_geometric, COLMAP's geom_consistency): + forward-backward
          reprojection error through the source views' photometric depth maps
     filter: a depth is kept when its reprojection agrees with at least N neighbour depth maps within a
@@ -66,7 +66,7 @@ class PatchMatchConf:
                                     # slanted surface at a coarse scale=, not the paper's; docs/speed.md measures it)
     device: str = "cpu"
     kernel: str = "auto"            # the matching cost: torch (any device), numba (CPU, compiled per pixel:
-                                    # patchmatch_kernel.py, the same cost), auto = numba on a CPU, torch on CUDA
+                                    # kernel.py, the same cost), auto = numba on a CPU, torch on CUDA
     seed: int = 0
 
     def __post_init__(self) -> None:
@@ -450,7 +450,7 @@ def depth_range(points_cam_z: np.ndarray, margin: float, fallback: tuple[float, 
     percentile, widened by `margin`), and with `near` > 0 down to `near` times the nearest point at least
     (for near < 1 - margin that is always the nearer bound). PatchMatch never leaves this range, and a
     street capture's sparse points stop short of the road at the bottom of the image (docs/mvs_log.md,
-    "Depth range")."""
+    "The depth range")."""
     z = points_cam_z[points_cam_z > 0]
     if len(z) < 10:
         return fallback

@@ -1,6 +1,6 @@
 """The segmenters shipped in semloc/models, on synthetic images they were not trained on.
 
-They were trained on the `segtrain` worlds with seeds 1 and 2 (README, "Shipped segmenter"); these images come
+They were trained on the `segtrain` worlds with seeds 1 and 2 (README, "Shipped models"); these images come
 from the demo's world (default preset, seed 0): other buildings, textures, trees, cars and people.
 """
 from __future__ import annotations
