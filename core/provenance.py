@@ -35,6 +35,14 @@ def mvs_uses_dataset_points(sfm: str, dataset) -> bool:
     return sfm == "dataset"
 
 
+def mvs_scale(scale: float, max_image_size: int | None, database) -> float:
+    """The scale map=mvs's PatchMatch runs at: `scale`, or less where it would put more than `max_image_size`
+    pixels on the database images' longest side (the builder runs at it; the provenance block reports it)."""
+    if not max_image_size or not database:
+        return scale
+    return min(scale, max_image_size / max(max(r.camera.width, r.camera.height) for r in database))
+
+
 def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
     """{source, points, ground_truth: [...]} of the map: where the depth that lifts 2D-3D matches comes
     from, where the map's 3D points come from, and which of them are a synthetic world's ground truth."""
@@ -54,9 +62,7 @@ def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
         n, tau = int(pm.get("min_views", 1)), float(pm.get("tau", 0.01))
         if (n, tau) != (1, 0.01):       # the paper's filter is N = 1, tau = 0.01
             out["filter"] = {"min_views": n, "tau": tau}
-        scale, cap = float(pm.get("scale", 1.0)), pm.get("max_image_size")
-        if cap and dataset.database:                # as the builder caps it (plugins/mapping/mvs/builder.capped_scale)
-            scale = min(scale, float(cap) / max(max(r.camera.width, r.camera.height) for r in dataset.database))
+        scale = mvs_scale(float(pm.get("scale", 1.0)), pm.get("max_image_size"), dataset.database)
         if scale != 1.0:      # depth maps at a fraction of the images' resolution (map=mvs_fast, large photos)
             out["mvs_scale"] = round(scale, 4)
         if synth and uses_dataset_points:

@@ -138,6 +138,7 @@ def import_dataset(cfg: DictConfig) -> int:
     from semloc.core.io import importers
 
     prefix = tuple(cfg.prefix)
+    qcam = importers.parse_camera(cfg.query_camera) if cfg.get("query_camera") else None     # colmap, images
     if cfg.format == "kapture":
         if not cfg.mapping:
             raise SemlocError("format=kapture needs mapping=DIR (the folder holding sensors/)")
@@ -145,7 +146,6 @@ def import_dataset(cfg: DictConfig) -> int:
     elif cfg.format == "colmap":
         if not cfg.model or not cfg.images:
             raise SemlocError("format=colmap needs model=SPARSE_DIR and images=DIR")
-        qcam = importers.parse_camera(cfg.query_camera) if cfg.get("query_camera") else None
         out = importers.import_colmap(cfg.model, cfg.images, cfg.out, holdout=list(cfg.holdout or []), query=cfg.query,
                                       query_camera=qcam, query_list=cfg.get("queries"), query_gt=cfg.get("query_gt"),
                                       prefix=prefix[1])
@@ -160,7 +160,6 @@ def import_dataset(cfg: DictConfig) -> int:
 
         camera = importers.parse_camera(cfg.camera) if cfg.camera else None
         sfm = OmegaConf.to_container(cfg.sfm, resolve=True)
-        qcam = importers.parse_camera(cfg.query_camera) if cfg.get("query_camera") else None
         out = importers.import_images(cfg.images, cfg.out, camera, cfg.query, prefix, query_camera=qcam,
                                       query_list=cfg.get("queries"), **sfm)
     elif cfg.format in ("aachen", "robotcar", "cmu"):

@@ -31,7 +31,7 @@ from semloc.core.errors import DatasetError
 from semloc.core.hookspecs import hookimpl
 from semloc.core.io import colmap, colmap_model
 from semloc.core.io.mapdir import ImageStore, MapDir, pack_arrays
-from semloc.core.provenance import mvs_uses_dataset_points
+from semloc.core.provenance import mvs_scale, mvs_uses_dataset_points
 from semloc.core.types import MapHandle
 from semloc.plugins.mapping.depth_map import DepthMapConf, DepthSemanticMap
 from semloc.plugins.mapping.mvs import patchmatch as P
@@ -68,12 +68,8 @@ GEOM_OPTIONS = ("geom_iterations", "geom_weight", "geom_max_error")
 
 
 def capped_scale(pc: P.PatchMatchConf, database) -> float:
-    """The scale PatchMatch runs at: `scale`, or less where it would put more than `max_image_size` pixels
-    on the database images' longest side."""
-    if pc.max_image_size is None or not database:
-        return pc.scale
-    side = max(max(r.camera.width, r.camera.height) for r in database)
-    return min(pc.scale, pc.max_image_size / side)
+    """The scale PatchMatch runs at (core.provenance.mvs_scale: `scale`, capped by `max_image_size`)."""
+    return mvs_scale(pc.scale, pc.max_image_size, database)
 
 
 def raw_options(pc: P.PatchMatchConf) -> dict:
@@ -94,10 +90,9 @@ class MVSSemanticMap(DepthSemanticMap):
         pc = self._asked = getattr(self, "_asked", None) or self.conf.patchmatch    # the options as given
         scale = capped_scale(pc, dataset.database)
         if scale < pc.scale:
-            side = max(max(r.camera.width, r.camera.height) for r in dataset.database)
             logger.info("PatchMatch at scale %.3g: the database images' longest side is %d px and "
-                        "map.patchmatch.max_image_size=%d (null: no cap; map.patchmatch.scale=%g asked)", scale, side,
-                        pc.max_image_size, pc.scale)
+                        "map.patchmatch.max_image_size=%d (null: no cap; map.patchmatch.scale=%g asked)", scale,
+                        round(pc.max_image_size / scale), pc.max_image_size, pc.scale)
         self.conf = replace(self.conf, patchmatch=replace(pc, scale=scale))
         md = MapDir(out_dir)
         with self.stage("sfm") as st:
