@@ -59,6 +59,8 @@ def depth_source(cfg: DictConfig, dataset) -> dict[str, Any]:
             out["max_cost"] = float(cut)
         if pm.get("filter_sample", "nearest") != "nearest":   # not the paper's: an interpolated neighbour depth
             out["filter_sample"] = str(pm.get("filter_sample"))
+        if pm.get("upsample", "nearest") != "nearest":   # not the paper's: the filtered depth interpolated at the camera's pixels
+            out["upsample"] = str(pm.get("upsample"))
         n, tau = int(pm.get("min_views", 1)), float(pm.get("tau", 0.01))
         if (n, tau) != (1, 0.01):       # the paper's filter is N = 1, tau = 0.01
             out["filter"] = {"min_views": n, "tau": tau}
@@ -167,6 +169,8 @@ def flags(block: dict[str, Any]) -> list[str]:
         out.append(f"MVS filter N={f['min_views']} tau={f['tau']:g} (the paper's: N=1 tau=0.01)")
     if block.get("depth", {}).get("filter_sample") is not None:
         out.append(f"MVS filter {block['depth']['filter_sample']} (not the paper's)")
+    if block.get("depth", {}).get("upsample") is not None:
+        out.append(f"MVS upsample {block['depth']['upsample']} (not the paper's)")
     if block.get("depth", {}).get("mvs_scale") is not None:
         out.append(f"MVS at scale {block['depth']['mvs_scale']:g} (not the paper's)")
     if block.get("solver", {}).get("preemptive"):

@@ -28,6 +28,7 @@ def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_worl
     # depth maps at half the images' resolution (map=mvs_fast, issue 40's build time): named
     assert flags("map=mvs_fast", "segmentation=synth") == ["MVS filter N=1 tau=0.02 (the paper's: N=1 tau=0.01)",
                                                            "MVS filter bilinear (not the paper's)",
+                                                           "MVS upsample bilinear (not the paper's)",
                                                            "MVS at scale 0.5 (not the paper's)"]
     assert flags("map=mvs", "map.patchmatch.min_views=2", "segmentation=synth") == [
         "MVS filter N=2 tau=0.01 (the paper's: N=1 tau=0.01)"]
@@ -37,6 +38,9 @@ def test_a_synthetic_worlds_depth_labels_and_sparse_points_are_flagged(tiny_worl
     # the filter reading neighbour depths interpolated rather than at the pixel: named
     assert flags("map=mvs", "map.patchmatch.filter_sample=bilinear", "segmentation=synth") == [
         "MVS filter bilinear (not the paper's)"]
+    # the filtered depth interpolated at the camera's pixels instead of read at the PatchMatch pixel: named
+    assert flags("map=mvs", "map.patchmatch.upsample=bilinear", "segmentation=synth") == [
+        "MVS upsample bilinear (not the paper's)"]
     # the lift-only fill is not the paper's depth for lifting: named
     assert flags("map=mvs", "map.lift_fill=neighbours", "segmentation=synth") == ["lift fill=neighbours"]
 

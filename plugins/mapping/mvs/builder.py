@@ -45,9 +45,10 @@ class MVSMapConf(DepthMapConf):
     sfm: str = "auto"                 # auto: the dataset's points if it has real ones, else triangulate; triangulate; dataset
     sfm_max_features: int = 4096
     sfm_pairs: int = 20               # triangulate: match each image with its 20 nearest cameras facing its way (0 = all pairs)
-    sfm_threads: int = 1              # COLMAP's threads for the triangulation: 1 gives the same points on every run;
-                                      # with 2 the extraction order varies and so do the points (tiny world: 3 runs,
-                                      # 3 different point sets), and with them every depth map
+    sfm_threads: int = 1              # COLMAP's threads for matching and triangulation: 1 gives the same points on
+                                      # every run; with 2 the matches' RANSAC varies and so do the points (tiny world:
+                                      # 3 runs, 3 different point sets), and with them every depth map. (Extraction
+                                      # runs on every core: its features do not depend on the thread count.)
     filter_neighbours: int = 5        # neighbour depth maps the consistency filter compares with
     lift_fill: str = "none"           # none: keypoints lift by the filtered depth (the paper); neighbours: a
                                       # lift-only fill of its holes from neighbour views (lift_fill_depth)
@@ -63,7 +64,7 @@ class MVSMapConf(DepthMapConf):
             raise ValueError(f"lift_fill_views must be >= 1, got {self.lift_fill_views}")
 
 
-FILTER_OPTIONS = ("max_cost", "min_views", "tau", "filter_sample", "device", "kernel")
+FILTER_OPTIONS = ("max_cost", "min_views", "tau", "filter_sample", "upsample", "device", "kernel")
 GEOM_OPTIONS = ("geom_iterations", "geom_weight", "geom_max_error")
 
 
@@ -253,7 +254,7 @@ class MVSSemanticMap(DepthSemanticMap):
         depth = P.cost_cut(depth, cost, pc.max_cost)
         agree = P.consistent_views(depth, K, rec.cam_from_world.R, rec.cam_from_world.tvec, neigh, pc.tau, pc.filter_sample)
         depth = np.where(agree >= pc.min_views, depth, 0).astype(np.float32)
-        return P.depth_to_camera_grid(depth, K, rec.camera)
+        return P.depth_to_camera_grid(depth, K, rec.camera, pc.upsample)
 
     # -- lift-only fill (map.lift_fill=neighbours) -------------------------------------------------------------
     def _lift_fill(self, dataset, md: MapDir, st) -> None:
@@ -279,7 +280,7 @@ class MVSSemanticMap(DepthSemanticMap):
                 depth = lift_fill_depth(md.get_array(fd, "", rec.name).astype(np.float32), raw(rec),
                                         (raw(r) for r in others), rec.camera, rec.cam_from_world,
                                         ((md.get_array(fd, "", r.name).astype(np.float32), r.camera, r.cam_from_world)
-                                         for r in others), pc.tau, pc.min_views, pc.filter_sample)
+                                         for r in others), pc.tau, pc.min_views, pc.filter_sample, pc.upsample)
             return rec.name, depth
 
         for name, depth in tqdm(self._on_workers(torch.device("cpu"), fill, todo), desc="lift fill", unit="img",
@@ -298,7 +299,7 @@ def fill_neighbours(centers: np.ndarray, axes: np.ndarray, k: int, n: int) -> li
 
 def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: Iterable[tuple], camera, cam_from_world,
                     filtered_neighbours: Iterable[tuple], tau: float, min_views: int,
-                    sample: str = "nearest") -> np.ndarray:
+                    sample: str = "nearest", upsample: str = "nearest") -> np.ndarray:
     """The depth a database image's keypoints lift by under map.lift_fill=neighbours (camera grid, 0 = none).
 
     The filtered map (the paper's: raw depth kept when min_views of its source views agree within tau) is
@@ -310,13 +311,14 @@ def lift_fill_depth(filtered: np.ndarray, raw: tuple, raw_neighbours: Iterable[t
     raw and raw_neighbours are (depth on the PatchMatch grid with the cost threshold applied, K, R, t);
     filtered_neighbours are (filtered depth, Camera, cam_from_world). The neighbours may come from
     generators: each is used once, so one neighbour map at a time needs to be in memory. `sample`: how the
-    neighbours' depth is read at a projected point (consistent_views).
+    neighbours' depth is read at a projected point (consistent_views); `upsample`: how step 1's depth is
+    resampled at the camera's pixels (depth_to_camera_grid).
     """
     d, K, R, t = raw
     agree = np.zeros(d.shape, np.int32)
     for neighbour in raw_neighbours:
         agree += P.consistent_views(d, K, R, t, [neighbour], tau, sample)
-    extra = P.depth_to_camera_grid(np.where(agree >= min_views, d, 0).astype(np.float32), K, camera)
+    extra = P.depth_to_camera_grid(np.where(agree >= min_views, d, 0).astype(np.float32), K, camera, upsample)
     out = np.where(filtered > 0, filtered, extra).astype(np.float32)
     return np.where(out > 0, out, reprojected_depth(camera, cam_from_world, filtered_neighbours)).astype(np.float32)
 

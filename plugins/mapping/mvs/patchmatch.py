@@ -64,6 +64,9 @@ class PatchMatchConf:
     filter_sample: str = "nearest"  # filter: the neighbour's depth at the projected point: nearest (the pixel it falls
                                     # in) or bilinear (interpolated where the 4 pixels around it have a depth: a
                                     # slanted surface at a coarse scale=, not the paper's; docs/speed.md measures it)
+    upsample: str = "nearest"       # the filtered depth resampled at the camera's pixels: nearest (the PatchMatch pixel
+                                    # each falls in) or bilinear (inverse depth between the 4 pixel centres on the
+                                    # nearest's surface: exact on planes; at scale < 1 a staircase otherwise)
     device: str = "cpu"
     kernel: str = "auto"            # the matching cost: torch (any device), numba (CPU, compiled per pixel:
                                     # kernel.py, the same cost), auto = numba on a CPU, torch on CUDA
@@ -84,6 +87,8 @@ class PatchMatchConf:
             raise ValueError("min_views >= 1, tau > 0 and 0 < scale <= 1 are required")
         if self.filter_sample not in ("nearest", "bilinear"):
             raise ValueError(f"filter_sample must be nearest or bilinear, got {self.filter_sample!r}")
+        if self.upsample not in ("nearest", "bilinear"):
+            raise ValueError(f"upsample must be nearest or bilinear, got {self.upsample!r}")
         if self.max_image_size is not None and self.max_image_size < 32:
             raise ValueError(f"max_image_size must be >= 32 pixels or null, got {self.max_image_size}")
 
@@ -591,13 +596,22 @@ def sparse_neighbourhood(model) -> tuple[list[str], list[set[int]], np.ndarray, 
     return [im.name for _, im in items], tracks, centers, axes
 
 
-def depth_to_camera_grid(depth: np.ndarray, K: np.ndarray, camera) -> np.ndarray:
-    """A depth map computed on the pinhole grid K, resampled (nearest) at every pixel of `camera`
-    (distortion and size); pixels that fall outside get 0."""
+def depth_to_camera_grid(depth: np.ndarray, K: np.ndarray, camera, sample: str = "nearest") -> np.ndarray:
+    """A depth map computed on the pinhole grid K, resampled at every pixel of `camera` (distortion and
+    size); pixels that fall outside get 0. `sample`: nearest (the grid pixel each falls in) or bilinear
+    (core.localization.lift.sample_depth: inverse depth interpolated over those of the 4 surrounding grid
+    pixels on the nearest's surface, so a plane stays a plane and two surfaces are never mixed)."""
     import cv2
 
+    from semloc.core.localization.lift import sample_depth
+
+    if sample not in ("nearest", "bilinear"):
+        raise ValueError(f"sample must be nearest or bilinear, got {sample!r}")
     v, u = np.mgrid[0: camera.height, 0: camera.width]
     xy = camera.pixel_rays(np.stack([u.ravel() + 0.5, v.ravel() + 0.5], 1))
     mx = (K[0, 0] * xy[:, 0] + K[0, 2] - 0.5).reshape(camera.height, camera.width).astype(np.float32)
     my = (K[1, 1] * xy[:, 1] + K[1, 2] - 0.5).reshape(camera.height, camera.width).astype(np.float32)
+    if sample == "bilinear" and min(depth.shape) >= 2:
+        z = sample_depth(depth, np.stack([mx.ravel() + 0.5, my.ravel() + 0.5], 1))
+        return z.reshape(camera.height, camera.width).astype(np.float32)
     return cv2.remap(depth.astype(np.float32), mx, my, cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT, borderValue=0)

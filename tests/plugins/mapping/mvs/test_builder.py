@@ -86,6 +86,15 @@ def test_mvs_map_builds_filters_and_resumes(tiny_world, tmp_path, monkeypatch):
     kept2, e2 = _filtered_depth_against_truth(md, ds)
     print(f"N=2: {100 * kept2:.1f}% kept, median relative error {np.median(e2):.4f}")
     assert 0 < kept2 < kept and np.median(e2) < np.median(e)
+    # the half-resolution depth interpolated at the camera's pixels (upsample=bilinear) reuses the raw maps too
+    # and lies nearer the true depth than the 2-pixel staircase of the nearest PatchMatch pixel
+    smooth = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST,
+                                          "map.patchmatch.upsample=bilinear", "executor.workers=1"])
+    pipeline.build_map(smooth, semloc.api.components(smooth))
+    assert calls == []
+    kept3, e3 = _filtered_depth_against_truth(md, ds)
+    print(f"upsample=bilinear: {100 * kept3:.1f}% kept, median relative error {np.median(e3):.4f}")
+    assert abs(kept3 - kept) < 0.02 and np.median(e3) < np.median(e)
     # other PatchMatch options redo the raw depth maps
     other = semloc.compose("build_map", [f"dataset.path={tiny_world}", f"map_dir={tmp_path}", *FAST, "map.patchmatch.num_sources=2",
                                          "executor.workers=1"])

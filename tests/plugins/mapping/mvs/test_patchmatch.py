@@ -382,6 +382,42 @@ def test_bilinear_filter_reads_a_slanted_neighbour_between_its_pixel_centres():
         P.consistent_views(d, kr, *pose, [(dn, kn, *pose)], 0.008, "cubic")
 
 
+def test_bilinear_upsampling_keeps_a_slanted_plane_and_never_mixes_two_surfaces():
+    """A half-resolution depth map of a tilted plane (a road seen at a grazing angle), resampled at the
+    camera's pixels: inverse depth is affine in the image on a plane, so the bilinear resampling is exact
+    (by hand: z = c / (n . K^-1 [u, v, 1])) wherever 4 coarse pixel centres surround the pixel, and the
+    nearest resampling is a staircase up to half a coarse pixel's depth change off. Across an occlusion
+    edge (a wall at 2 in front of the plane at 5-15) no resampled depth lies between the two surfaces."""
+    from semloc.core.types import Camera
+
+    W, H = 64, 48
+    cam = Camera("PINHOLE", W, H, [60.0, 60.0, 32.0, 24.0])
+    n, c = np.array([0.0, -0.5, -0.4]), -3.0            # the plane n . X = c: depth grows towards the image top
+
+    def plane_depth(K, w, h):
+        v, u = np.mgrid[0:h, 0:w] + 0.5
+        rays = np.linalg.inv(K) @ np.stack([u.ravel(), v.ravel(), np.ones(u.size)])
+        return (c / (n @ rays)).reshape(h, w)
+
+    Kh = P.scaled_K(cam, 0.5)
+    coarse = plane_depth(Kh, W // 2, H // 2)
+    truth = plane_depth(cam.K, W, H)
+    assert (coarse > 0).all() and truth.max() / truth.min() > 2           # a strongly slanted plane, in front
+    inner = (slice(1, H - 1), slice(1, W - 1))                          # surrounded by 4 coarse centres
+    bil = P.depth_to_camera_grid(coarse, Kh, cam, "bilinear")
+    near = P.depth_to_camera_grid(coarse, Kh, cam)
+    np.testing.assert_allclose(bil[inner], truth[inner], rtol=1e-5)
+    assert np.abs(near[inner] / truth[inner] - 1).max() > 0.01          # the staircase
+    wall = coarse.copy()
+    wall[:, 10:] = 2.0                                   # a fronto-parallel wall in front (over sample_depth's 10 %)
+    got = P.depth_to_camera_grid(wall, Kh, cam, "bilinear")
+    on_plane = np.abs(got / truth - 1) < 1e-4
+    on_wall = np.abs(got - 2.0) < 1e-4
+    assert (on_plane | on_wall)[inner].all() and on_plane[inner].any() and on_wall[inner].any()
+    with pytest.raises(ValueError, match="nearest or bilinear"):
+        P.depth_to_camera_grid(coarse, Kh, cam, "cubic")
+
+
 def test_real_images_agree_with_their_sfm_points(shared):
     """Sceaux castle (11 photos, COLMAP model): downscaled to 226x170, undistorted; the MVS depth at the
     projections of the model's 3D points equals their depth (median 2% allowed; measured ~0.2%), and
