@@ -75,9 +75,6 @@ def read_reconstruction(path) -> dict[str, tuple[Camera, Pose]]:
 
 
 # -- SfM -------------------------------------------------------------------------------------------------
-EXTRACT_THREADS = -1   # COLMAP's "every core"
-
-
 def _sift_options(max_features: int, threads: int, max_image_size: int = 1600):
     pycolmap = _pycolmap()
     opts = pycolmap.FeatureExtractionOptions()
@@ -93,10 +90,7 @@ def _sift_options(max_features: int, threads: int, max_image_size: int = 1600):
 def _extract_and_match(database: Path, image_dir: Path, names: list[str], max_features: int, threads: int,
                        pairs: list[tuple[str, str]] | None, camera: Camera | None, max_image_size: int = 1600) -> None:
     """SIFT features of `names` into a new COLMAP database, then matching (exhaustive, or the given pairs)
-    with geometric verification. The extraction runs on every core whatever `threads` says: its keypoints
-    and descriptors are the same on any number of threads (tests/core/io/test_colmap.py; 121 images of the
-    default world: 44 s on one thread, 24-28 s on two); the matching's RANSAC is not (its thread-local
-    random states), so it runs on `threads`."""
+    with geometric verification."""
     pycolmap = _pycolmap()
     reader = pycolmap.ImageReaderOptions()
     mode = pycolmap.CameraMode.AUTO
@@ -105,7 +99,7 @@ def _extract_and_match(database: Path, image_dir: Path, names: list[str], max_fe
         reader.camera_params = ",".join(str(float(p)) for p in camera.params)
         mode = pycolmap.CameraMode.SINGLE
     pycolmap.extract_features(database, image_dir, image_names=names, camera_mode=mode, reader_options=reader,
-                              extraction_options=_sift_options(max_features, EXTRACT_THREADS, max_image_size), device=pycolmap.Device.cpu)
+                              extraction_options=_sift_options(max_features, threads, max_image_size), device=pycolmap.Device.cpu)
     matching = pycolmap.FeatureMatchingOptions()
     matching.use_gpu = False
     matching.num_threads = int(threads)

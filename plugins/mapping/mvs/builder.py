@@ -45,10 +45,11 @@ class MVSMapConf(DepthMapConf):
     sfm: str = "auto"                 # auto: the dataset's points if it has real ones, else triangulate; triangulate; dataset
     sfm_max_features: int = 4096
     sfm_pairs: int = 20               # triangulate: match each image with its 20 nearest cameras facing its way (0 = all pairs)
-    sfm_threads: int = 1              # COLMAP's threads for matching and triangulation: 1 gives the same points on
-                                      # every run; with 2 the matches' RANSAC varies and so do the points (tiny world:
-                                      # 3 runs, 3 different point sets), and with them every depth map. (Extraction
-                                      # runs on every core: its features do not depend on the thread count.)
+    sfm_threads: int = 1              # COLMAP's threads for the triangulation: 1 gives the same points on every run;
+                                      # with 2 the extraction order varies and so do the points (tiny world: 3 runs,
+                                      # 3 different point sets), and with them every depth map. (Each image's
+                                      # features are the same on 1 or 2 threads; the order they reach the database
+                                      # in, and with it the image ids, is not; the matching's RANSAC is not either)
     filter_neighbours: int = 5        # neighbour depth maps the consistency filter compares with
     lift_fill: str = "none"           # none: keypoints lift by the filtered depth (the paper); neighbours: a
                                       # lift-only fill of its holes from neighbour views (lift_fill_depth)

@@ -132,29 +132,3 @@ def test_round_trip_of_colmap_dense_depth_files(tmp_path):
     depth = np.random.default_rng(0).random((7, 11)).astype(np.float32)
     colmap_model.write_array(tmp_path / "x.geometric.bin", depth)
     assert np.array_equal(colmap_model.read_array(tmp_path / "x.geometric.bin"), depth)
-
-
-def test_sift_extraction_gives_the_same_features_on_any_number_of_threads(tiny_world, tmp_path):
-    """_extract_and_match runs COLMAP's extraction on every core because its output does not depend on the
-    thread count: one thread and two write the same keypoints and descriptors for every image. (Were that to
-    change with a pycolmap release, map.sfm_threads=1 would no longer give the same SfM points every run.)"""
-    import pycolmap
-
-    names = sorted(p.relative_to(tiny_world / "images").as_posix() for p in (tiny_world / "images" / "db").glob("*"))[:6]
-
-    def features(threads: int) -> dict:
-        database = tmp_path / f"t{threads}.db"
-        pycolmap.extract_features(database, tiny_world / "images", image_names=names, camera_mode=pycolmap.CameraMode.AUTO,
-                                  extraction_options=colmap._sift_options(1024, threads), device=pycolmap.Device.cpu)
-        db = pycolmap.Database.open(str(database)) if hasattr(pycolmap.Database, "open") else pycolmap.Database(str(database))
-        out = {im.name: (np.asarray(db.read_keypoints(im.image_id)), np.asarray(db.read_descriptors(im.image_id).data))
-               for im in db.read_all_images()}
-        db.close()
-        return out
-
-    one, two = features(1), features(2)
-    assert sorted(one) == names and sorted(two) == names
-    for n in names:
-        assert len(one[n][0]) > 50
-        np.testing.assert_array_equal(one[n][0], two[n][0])
-        np.testing.assert_array_equal(one[n][1], two[n][1])
