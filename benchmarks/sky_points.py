@@ -49,10 +49,10 @@ def main() -> None:
                                             rec.cam_from_world))
     xyz = builder._fuse(np.concatenate(samples))
     obs_pt, obs_img, votes = builder._observe(md, db, xyz)
-    labels = vote_labels(votes, "majority")
+    labels = vote_labels(votes, m.get("void_vote", "majority"))        # the map's own vote and dynamic classes
     seen = np.bincount(obs_pt, minlength=len(xyz)) > 0
     target = seen & (labels == cls)
-    kept = seen & (labels != VOID) & ~np.isin(labels, ids_of(list(DEFAULT_DYNAMIC)))
+    kept = seen & (labels != VOID) & ~np.isin(labels, ids_of(list(m.get("dynamic_classes", DEFAULT_DYNAMIC))))
     print(f"{Path(sys.argv[2])}: {len(xyz)} voxels, {int(seen.sum())} seen, {int(kept.sum())} kept, "
           f"{int(target.sum())} voted {NAMES[cls]}")
     dist_px, dist_rel, far = [], [], []
